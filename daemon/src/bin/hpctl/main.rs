@@ -1,0 +1,2 @@
+//! hpctl: the command line of hpreach.
+fn main() {}
