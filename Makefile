@@ -1,0 +1,33 @@
+# hpreach: the two commands a user needs.
+#   make demo   mock UR3 + learner + daemon + one reach, on the embedded default world
+#   make test   every test
+# Both install what they need first (Debian packages, the Python test clients).
+
+SHELL := /bin/bash
+CARGO ?= cargo
+TARGET_DIR := $(or $(CARGO_TARGET_DIR),$(CURDIR)/target)
+VENV := $(CURDIR)/.venv
+export HP_MOCK_UR3 := $(TARGET_DIR)/debug/mock-ur3
+
+.PHONY: demo test deps venv build-test
+
+deps:
+	@scripts/install-deps.sh
+
+venv: deps
+	@scripts/python-venv.sh $(VENV)
+
+demo: deps
+	$(CARGO) build --release --bins
+	scripts/demo.sh $(TARGET_DIR)/release
+
+build-test: deps
+	$(CARGO) build --workspace --bins
+	$(CARGO) test --workspace --no-run
+
+test: build-test venv
+	$(CARGO) test --workspace
+	@if [ -d mock_robot/tests/python ] && ls mock_robot/tests/python/test_*.py >/dev/null 2>&1; then \
+	  $(VENV)/bin/python -m pytest -q mock_robot/tests/python; \
+	fi
+	@if [ -x systemd/verify.sh ]; then systemd/verify.sh; fi
