@@ -1,4 +1,8 @@
 //! mock-ur3: a simulated UR3 controller and ZED Mini that speaks the real UR protocols.
-//!
-//! Filled by its own issue; nothing here yet.
 #![deny(missing_docs)]
+
+mod error;
+pub mod script;
+pub mod sim;
+
+pub use error::MockError;

@@ -1,0 +1,156 @@
+//! URScript for the mock controller: a tokenizer, a parser and a stepped interpreter for a
+//! documented subset, run by the controller clock.
+//!
+//! # The subset
+//! - Programs: `def name():` / `sec name():` … `end`, or bare statements (run as one program).
+//! - Statements: assignment (`x = e`, `global x = e`, `local x = e`, `q[i] = e`), `if` /
+//!   `elif` / `else`, `while`, `break`, `continue`, `halt`, `pass`, calls.
+//! - Values: int, float, bool, string, lists, poses `p[…]`; arithmetic `+ - * / %`,
+//!   comparisons, `and` / `or` / `not`, indexing.
+//! - Built-ins: `movej(q, a=1.4, v=1.05, t=0, r=0)` (joint list), `stopj(a)`, `sleep(t)`,
+//!   `sync()`, `textmsg(a, b="")`, `set_tcp(pose)`, `get_actual_joint_positions()`,
+//!   `get_target_joint_positions()`, `get_actual_tcp_pose()`,
+//!   `read_input_{boolean,integer,float}_register(i)`,
+//!   `read_output_{boolean,integer,float}_register(i)`,
+//!   `write_output_{boolean,integer,float}_register(i, v)`, and the math helpers `d2r`, `r2d`,
+//!   `sqrt`, `sin`, `cos`, `tan`, `fabs`, `floor`, `ceil`, `norm`, `to_str`.
+//!
+//! Errors are what a controller reports as RUNTIME_EXCEPTION: a syntax error, a name that is
+//! not a built-in (found before the program starts, as a controller's compiler does), or a
+//! runtime type or value error, each with its line and column (1-based).
+
+mod interp;
+mod lexer;
+mod parser;
+
+pub use interp::{Interp, StepOutcome, Value};
+pub use parser::{parse, Program};
+
+use hp_arm::Joints;
+
+/// A position in a script: 1-based line and column.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Pos {
+    /// Line, from 1.
+    pub line: u32,
+    /// Column, from 1.
+    pub col: u32,
+}
+
+/// What kind of script error.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ScriptErrorKind {
+    /// The text does not parse.
+    Syntax,
+    /// A called function is not known.
+    NameNotFound,
+    /// A value of the wrong type.
+    Type,
+    /// Any other runtime failure (bad argument, index out of range, robot refused).
+    Runtime,
+}
+
+/// A script error with its position, as a RUNTIME_EXCEPTION carries it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("line {}, column {}: {}", pos.line, pos.col, self.controller_text())]
+pub struct ScriptError {
+    /// What kind.
+    pub kind: ScriptErrorKind,
+    /// Where.
+    pub pos: Pos,
+    /// Details.
+    pub message: String,
+}
+
+impl ScriptError {
+    pub(crate) fn syntax(pos: Pos, message: String) -> Self {
+        ScriptError {
+            kind: ScriptErrorKind::Syntax,
+            pos,
+            message,
+        }
+    }
+
+    pub(crate) fn type_error(pos: Pos, message: String) -> Self {
+        ScriptError {
+            kind: ScriptErrorKind::Type,
+            pos,
+            message,
+        }
+    }
+
+    pub(crate) fn runtime(pos: Pos, message: String) -> Self {
+        ScriptError {
+            kind: ScriptErrorKind::Runtime,
+            pos,
+            message,
+        }
+    }
+
+    /// The text of the RUNTIME_EXCEPTION, in the controller's style
+    /// (`syntax_error_on_line:3:…`, `compile_error_name_not_found:foo:`, `type_error:…`).
+    pub fn controller_text(&self) -> String {
+        match self.kind {
+            ScriptErrorKind::Syntax => {
+                format!("syntax_error_on_line:{}:{}", self.pos.line, self.message)
+            }
+            ScriptErrorKind::NameNotFound => {
+                format!("compile_error_name_not_found:{}:", self.message)
+            }
+            ScriptErrorKind::Type => format!("type_error:{}", self.message),
+            ScriptErrorKind::Runtime => format!("runtime_error:{}", self.message),
+        }
+    }
+}
+
+/// Which register bank a register call addresses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RegisterKind {
+    /// Boolean registers 0–127.
+    Bool,
+    /// Integer registers 0–47.
+    Int,
+    /// Float registers 0–47.
+    Float,
+}
+
+/// What the interpreter needs from the controller. Errors are messages; the interpreter adds
+/// the position.
+pub trait ScriptHost {
+    /// Starts a joint move (rad, rad/s², rad/s, s, m).
+    fn movej(&mut self, q: Joints, a: f64, v: f64, t: f64, r: f64) -> Result<(), String>;
+    /// Decelerates the current move (rad/s²).
+    fn stopj(&mut self, a: f64) -> Result<(), String>;
+    /// Whether a move is under way.
+    fn is_moving(&self) -> bool;
+    /// Controller time (s).
+    fn now(&self) -> f64;
+    /// Controller tick count.
+    fn tick(&self) -> u64;
+    /// Measured joint positions (rad).
+    fn actual_q(&self) -> Joints;
+    /// Commanded joint positions (rad).
+    fn target_q(&self) -> Joints;
+    /// The TCP pose from the controller's kinematics (m, axis-angle rad).
+    fn actual_tcp_pose(&self) -> [f64; 6];
+    /// Sets the TCP offset (flange → TCP; m, axis-angle rad).
+    fn set_tcp(&mut self, pose: [f64; 6]);
+    /// A text message for the log and the primary interface.
+    fn textmsg(&mut self, text: String);
+    /// Reads an input (`output == false`) or output register.
+    fn read_register(&self, kind: RegisterKind, output: bool, index: i64) -> Result<Value, String>;
+    /// Writes an output register.
+    fn write_register(
+        &mut self,
+        kind: RegisterKind,
+        index: i64,
+        value: &Value,
+    ) -> Result<(), String>;
+}
+
+/// Parses `src` and checks every called name, as a controller compiles before it runs.
+pub fn compile(src: &str) -> Result<Program, ScriptError> {
+    let program = parse(src)?;
+    interp::check_names(&program)?;
+    Ok(program)
+}

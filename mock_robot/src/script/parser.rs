@@ -1,0 +1,708 @@
+//! A recursive-descent parser for the mock's URScript subset.
+//!
+//! # Grammar
+//! ```text
+//! script   := NL* (("def" | "sec") NAME "(" ")" ":" NL block "end" NL* | block) EOF
+//! block    := (stmt NL)*
+//! stmt     := "if" expr ":" NL block ("elif" expr ":" NL block)* ["else" ":" NL block] "end"
+//!           | "while" expr ":" NL block "end"
+//!           | "break" | "continue" | "halt" | "pass"
+//!           | ["global" | "local"] NAME ["[" expr "]"] "=" expr
+//!           | expr
+//! expr     := or;  or := and ("or" and)*;  and := not ("and" not)*;  not := "not" not | cmp
+//! cmp      := sum [("==" | "!=" | "<" | "<=" | ">" | ">=") sum]
+//! sum      := term (("+" | "-") term)*;  term := unary (("*" | "/" | "%") unary)*
+//! unary    := "-" unary | postfix;  postfix := atom ("[" expr "]")*
+//! atom     := INT | FLOAT | STRING | "True" | "False" | "[" list "]" | "p[" list "]"
+//!           | NAME "(" args ")" | NAME | "(" expr ")"
+//! args     := [arg ("," arg)*];  arg := [NAME "="] expr
+//! ```
+
+use std::sync::Arc;
+
+use super::lexer::{tokenize, Tok, Token};
+use super::{Pos, ScriptError};
+
+/// A binary operator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BinOp {
+    /// `+`
+    Add,
+    /// `-`
+    Sub,
+    /// `*`
+    Mul,
+    /// `/`
+    Div,
+    /// `%`
+    Rem,
+    /// `==`
+    Eq,
+    /// `!=`
+    Ne,
+    /// `<`
+    Lt,
+    /// `<=`
+    Le,
+    /// `>`
+    Gt,
+    /// `>=`
+    Ge,
+    /// `and`
+    And,
+    /// `or`
+    Or,
+}
+
+/// An expression and where it starts.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Expr {
+    /// What it is.
+    pub kind: ExprKind,
+    /// Where it starts.
+    pub pos: Pos,
+}
+
+/// The kinds of expression.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ExprKind {
+    /// Integer literal.
+    Int(i64),
+    /// Float literal.
+    Float(f64),
+    /// Boolean literal.
+    Bool(bool),
+    /// String literal.
+    Str(String),
+    /// `[a, b, …]`
+    List(Vec<Expr>),
+    /// `p[x, y, z, rx, ry, rz]`
+    Pose(Vec<Expr>),
+    /// A variable.
+    Var(String),
+    /// `-x`
+    Neg(Box<Expr>),
+    /// `not x`
+    Not(Box<Expr>),
+    /// `a op b`
+    Binary(BinOp, Box<Expr>, Box<Expr>),
+    /// `x[i]`
+    Index(Box<Expr>, Box<Expr>),
+    /// `name(args)`
+    Call(String, Vec<Arg>),
+}
+
+/// A call argument, positional or named.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Arg {
+    /// The name of a named argument (`a=1.2`).
+    pub name: Option<String>,
+    /// Its value.
+    pub value: Expr,
+}
+
+/// A block of statements, shared by the program and the interpreter's frames.
+pub type Block = Arc<[Stmt]>;
+
+/// A statement and where it starts.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stmt {
+    /// What it is.
+    pub kind: StmtKind,
+    /// Where it starts.
+    pub pos: Pos,
+}
+
+/// The kinds of statement.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StmtKind {
+    /// `name = expr` or `name[index] = expr`.
+    Assign {
+        /// The variable.
+        name: String,
+        /// The element index, for `name[i] = …`.
+        index: Option<Expr>,
+        /// The value.
+        value: Expr,
+    },
+    /// An expression evaluated for its effect (a call).
+    Expr(Expr),
+    /// `if … elif … else … end`.
+    If {
+        /// Conditions and their blocks, in order.
+        branches: Vec<(Expr, Block)>,
+        /// The else block.
+        otherwise: Option<Block>,
+    },
+    /// `while cond: … end`.
+    While {
+        /// The condition.
+        cond: Arc<Expr>,
+        /// The body.
+        body: Block,
+    },
+    /// `break`
+    Break,
+    /// `continue`
+    Continue,
+    /// `halt`: ends the program.
+    Halt,
+    /// `pass`
+    Pass,
+}
+
+/// A parsed program.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Program {
+    /// Its name (`def name():`), or "script" for bare statements.
+    pub name: String,
+    /// Whether it is a `sec` (secondary) program.
+    pub secondary: bool,
+    /// The body.
+    pub body: Block,
+}
+
+/// Parses a script into a program.
+pub fn parse(src: &str) -> Result<Program, ScriptError> {
+    let tokens = tokenize(src)?;
+    let mut p = Parser { tokens, at: 0 };
+    p.skip_newlines();
+    let program = if let Tok::Kw(kw @ ("def" | "sec")) = p.peek().tok {
+        p.bump();
+        let name = p.ident()?;
+        p.expect_op("(")?;
+        p.expect_op(")")?;
+        p.expect_op(":")?;
+        p.expect_newline()?;
+        let body = p.block(&["end"])?;
+        p.expect_kw("end")?;
+        p.skip_newlines();
+        Program {
+            name,
+            secondary: kw == "sec",
+            body,
+        }
+    } else {
+        let body = p.block(&[])?;
+        Program {
+            name: "script".into(),
+            secondary: false,
+            body,
+        }
+    };
+    match p.peek().tok {
+        Tok::Eof => Ok(program),
+        _ => Err(p.unexpected()),
+    }
+}
+
+struct Parser {
+    tokens: Vec<Token>,
+    at: usize,
+}
+
+impl Parser {
+    fn peek(&self) -> &Token {
+        &self.tokens[self.at.min(self.tokens.len() - 1)]
+    }
+
+    fn peek2(&self) -> &Token {
+        &self.tokens[(self.at + 1).min(self.tokens.len() - 1)]
+    }
+
+    fn bump(&mut self) -> Token {
+        let t = self.peek().clone();
+        if self.at < self.tokens.len() - 1 {
+            self.at += 1;
+        }
+        t
+    }
+
+    fn unexpected(&self) -> ScriptError {
+        let t = self.peek();
+        let what = match &t.tok {
+            Tok::Int(v) => v.to_string(),
+            Tok::Float(v) => v.to_string(),
+            Tok::Str(s) => format!("\"{s}\""),
+            Tok::Ident(s) => s.clone(),
+            Tok::Kw(k) => (*k).to_string(),
+            Tok::PoseOpen => "p[".into(),
+            Tok::Op(o) => (*o).to_string(),
+            Tok::Newline => "end of line".into(),
+            Tok::Eof => "end of script".into(),
+        };
+        ScriptError::syntax(t.pos, format!("unexpected {what}"))
+    }
+
+    fn skip_newlines(&mut self) {
+        while self.peek().tok == Tok::Newline {
+            self.bump();
+        }
+    }
+
+    fn is_op(&self, op: &str) -> bool {
+        matches!(self.peek().tok, Tok::Op(o) if o == op)
+    }
+
+    fn is_kw(&self, kw: &str) -> bool {
+        matches!(self.peek().tok, Tok::Kw(k) if k == kw)
+    }
+
+    fn expect_op(&mut self, op: &str) -> Result<(), ScriptError> {
+        if self.is_op(op) {
+            self.bump();
+            Ok(())
+        } else {
+            Err(self.unexpected())
+        }
+    }
+
+    fn expect_kw(&mut self, kw: &str) -> Result<(), ScriptError> {
+        if self.is_kw(kw) {
+            self.bump();
+            Ok(())
+        } else {
+            Err(self.unexpected())
+        }
+    }
+
+    fn expect_newline(&mut self) -> Result<(), ScriptError> {
+        match self.peek().tok {
+            Tok::Newline => {
+                self.skip_newlines();
+                Ok(())
+            }
+            Tok::Eof => Ok(()),
+            _ => Err(self.unexpected()),
+        }
+    }
+
+    fn ident(&mut self) -> Result<String, ScriptError> {
+        match &self.peek().tok {
+            Tok::Ident(s) => {
+                let s = s.clone();
+                self.bump();
+                Ok(s)
+            }
+            _ => Err(self.unexpected()),
+        }
+    }
+
+    /// Statements up to (not including) one of the `terminators` keywords, or the end.
+    fn block(&mut self, terminators: &[&str]) -> Result<Block, ScriptError> {
+        let mut stmts = Vec::new();
+        loop {
+            self.skip_newlines();
+            match self.peek().tok {
+                Tok::Eof => break,
+                Tok::Kw(k) if terminators.contains(&k) => break,
+                _ => {}
+            }
+            stmts.push(self.stmt()?);
+            self.expect_newline()?;
+        }
+        Ok(stmts.into())
+    }
+
+    fn stmt(&mut self) -> Result<Stmt, ScriptError> {
+        let pos = self.peek().pos;
+        let kind = match self.peek().tok.clone() {
+            Tok::Kw("if") => {
+                self.bump();
+                let mut branches = Vec::new();
+                let cond = self.expr()?;
+                self.expect_op(":")?;
+                self.expect_newline()?;
+                let body = self.block(&["elif", "else", "end"])?;
+                branches.push((cond, body));
+                let mut otherwise = None;
+                loop {
+                    if self.is_kw("elif") {
+                        self.bump();
+                        let cond = self.expr()?;
+                        self.expect_op(":")?;
+                        self.expect_newline()?;
+                        let body = self.block(&["elif", "else", "end"])?;
+                        branches.push((cond, body));
+                    } else if self.is_kw("else") {
+                        self.bump();
+                        self.expect_op(":")?;
+                        self.expect_newline()?;
+                        otherwise = Some(self.block(&["end"])?);
+                        self.expect_kw("end")?;
+                        break;
+                    } else {
+                        self.expect_kw("end")?;
+                        break;
+                    }
+                }
+                StmtKind::If {
+                    branches,
+                    otherwise,
+                }
+            }
+            Tok::Kw("while") => {
+                self.bump();
+                let cond = self.expr()?;
+                self.expect_op(":")?;
+                self.expect_newline()?;
+                let body = self.block(&["end"])?;
+                self.expect_kw("end")?;
+                StmtKind::While {
+                    cond: Arc::new(cond),
+                    body,
+                }
+            }
+            Tok::Kw("break") => {
+                self.bump();
+                StmtKind::Break
+            }
+            Tok::Kw("continue") => {
+                self.bump();
+                StmtKind::Continue
+            }
+            Tok::Kw("halt") => {
+                self.bump();
+                StmtKind::Halt
+            }
+            Tok::Kw("pass") => {
+                self.bump();
+                StmtKind::Pass
+            }
+            Tok::Kw("global") | Tok::Kw("local") => {
+                self.bump();
+                let name = self.ident()?;
+                self.expect_op("=")?;
+                let value = self.expr()?;
+                StmtKind::Assign {
+                    name,
+                    index: None,
+                    value,
+                }
+            }
+            Tok::Ident(name) if matches!(self.peek2().tok, Tok::Op("=")) => {
+                self.bump();
+                self.bump();
+                let value = self.expr()?;
+                StmtKind::Assign {
+                    name,
+                    index: None,
+                    value,
+                }
+            }
+            _ => {
+                let e = self.expr()?;
+                if self.is_op("=") {
+                    // `name[i] = value`
+                    if let ExprKind::Index(base, index) = e.kind {
+                        if let ExprKind::Var(name) = base.kind {
+                            self.bump();
+                            let value = self.expr()?;
+                            return Ok(Stmt {
+                                kind: StmtKind::Assign {
+                                    name,
+                                    index: Some(*index),
+                                    value,
+                                },
+                                pos,
+                            });
+                        }
+                    }
+                    return Err(ScriptError::syntax(pos, "cannot assign to this".into()));
+                }
+                StmtKind::Expr(e)
+            }
+        };
+        Ok(Stmt { kind, pos })
+    }
+
+    fn expr(&mut self) -> Result<Expr, ScriptError> {
+        self.or()
+    }
+
+    fn or(&mut self) -> Result<Expr, ScriptError> {
+        let mut left = self.and()?;
+        while self.is_kw("or") {
+            let pos = self.bump().pos;
+            let right = self.and()?;
+            left = binary(BinOp::Or, left, right, pos);
+        }
+        Ok(left)
+    }
+
+    fn and(&mut self) -> Result<Expr, ScriptError> {
+        let mut left = self.not()?;
+        while self.is_kw("and") {
+            let pos = self.bump().pos;
+            let right = self.not()?;
+            left = binary(BinOp::And, left, right, pos);
+        }
+        Ok(left)
+    }
+
+    fn not(&mut self) -> Result<Expr, ScriptError> {
+        if self.is_kw("not") {
+            let pos = self.bump().pos;
+            let inner = self.not()?;
+            return Ok(Expr {
+                kind: ExprKind::Not(Box::new(inner)),
+                pos,
+            });
+        }
+        self.cmp()
+    }
+
+    fn cmp(&mut self) -> Result<Expr, ScriptError> {
+        let left = self.sum()?;
+        let op = match self.peek().tok {
+            Tok::Op("==") => BinOp::Eq,
+            Tok::Op("!=") => BinOp::Ne,
+            Tok::Op("<") => BinOp::Lt,
+            Tok::Op("<=") => BinOp::Le,
+            Tok::Op(">") => BinOp::Gt,
+            Tok::Op(">=") => BinOp::Ge,
+            _ => return Ok(left),
+        };
+        let pos = self.bump().pos;
+        let right = self.sum()?;
+        Ok(binary(op, left, right, pos))
+    }
+
+    fn sum(&mut self) -> Result<Expr, ScriptError> {
+        let mut left = self.term()?;
+        loop {
+            let op = match self.peek().tok {
+                Tok::Op("+") => BinOp::Add,
+                Tok::Op("-") => BinOp::Sub,
+                _ => return Ok(left),
+            };
+            let pos = self.bump().pos;
+            let right = self.term()?;
+            left = binary(op, left, right, pos);
+        }
+    }
+
+    fn term(&mut self) -> Result<Expr, ScriptError> {
+        let mut left = self.unary()?;
+        loop {
+            let op = match self.peek().tok {
+                Tok::Op("*") => BinOp::Mul,
+                Tok::Op("/") => BinOp::Div,
+                Tok::Op("%") => BinOp::Rem,
+                _ => return Ok(left),
+            };
+            let pos = self.bump().pos;
+            let right = self.unary()?;
+            left = binary(op, left, right, pos);
+        }
+    }
+
+    fn unary(&mut self) -> Result<Expr, ScriptError> {
+        if self.is_op("-") {
+            let pos = self.bump().pos;
+            let inner = self.unary()?;
+            return Ok(Expr {
+                kind: ExprKind::Neg(Box::new(inner)),
+                pos,
+            });
+        }
+        if self.is_op("+") {
+            self.bump();
+            return self.unary();
+        }
+        self.postfix()
+    }
+
+    fn postfix(&mut self) -> Result<Expr, ScriptError> {
+        let mut e = self.atom()?;
+        while self.is_op("[") {
+            let pos = self.bump().pos;
+            let index = self.expr()?;
+            self.expect_op("]")?;
+            e = Expr {
+                kind: ExprKind::Index(Box::new(e), Box::new(index)),
+                pos,
+            };
+        }
+        Ok(e)
+    }
+
+    fn list(&mut self, close: &str) -> Result<Vec<Expr>, ScriptError> {
+        let mut items = Vec::new();
+        if self.is_op(close) {
+            self.bump();
+            return Ok(items);
+        }
+        loop {
+            items.push(self.expr()?);
+            if self.is_op(",") {
+                self.bump();
+            } else {
+                self.expect_op(close)?;
+                return Ok(items);
+            }
+        }
+    }
+
+    fn atom(&mut self) -> Result<Expr, ScriptError> {
+        let t = self.peek().clone();
+        let pos = t.pos;
+        let kind = match t.tok {
+            Tok::Int(v) => {
+                self.bump();
+                ExprKind::Int(v)
+            }
+            Tok::Float(v) => {
+                self.bump();
+                ExprKind::Float(v)
+            }
+            Tok::Str(s) => {
+                self.bump();
+                ExprKind::Str(s)
+            }
+            Tok::Kw("True") => {
+                self.bump();
+                ExprKind::Bool(true)
+            }
+            Tok::Kw("False") => {
+                self.bump();
+                ExprKind::Bool(false)
+            }
+            Tok::Op("[") => {
+                self.bump();
+                ExprKind::List(self.list("]")?)
+            }
+            Tok::PoseOpen => {
+                self.bump();
+                ExprKind::Pose(self.list("]")?)
+            }
+            Tok::Op("(") => {
+                self.bump();
+                let e = self.expr()?;
+                self.expect_op(")")?;
+                return Ok(e);
+            }
+            Tok::Ident(name) => {
+                self.bump();
+                if self.is_op("(") {
+                    self.bump();
+                    ExprKind::Call(name, self.args()?)
+                } else {
+                    ExprKind::Var(name)
+                }
+            }
+            _ => return Err(self.unexpected()),
+        };
+        Ok(Expr { kind, pos })
+    }
+
+    fn args(&mut self) -> Result<Vec<Arg>, ScriptError> {
+        let mut args = Vec::new();
+        if self.is_op(")") {
+            self.bump();
+            return Ok(args);
+        }
+        loop {
+            let name = match (&self.peek().tok, &self.peek2().tok) {
+                (Tok::Ident(n), Tok::Op("=")) => {
+                    let n = n.clone();
+                    self.bump();
+                    self.bump();
+                    Some(n)
+                }
+                _ => None,
+            };
+            let value = self.expr()?;
+            args.push(Arg { name, value });
+            if self.is_op(",") {
+                self.bump();
+            } else {
+                self.expect_op(")")?;
+                return Ok(args);
+            }
+        }
+    }
+}
+
+fn binary(op: BinOp, left: Expr, right: Expr, pos: Pos) -> Expr {
+    Expr {
+        kind: ExprKind::Binary(op, Box::new(left), Box::new(right)),
+        pos,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_program_with_control_flow() {
+        let p = parse(
+            "def prog():\n  x = 1\n  while x < 3:\n    x = x + 1\n  end\n  if x == 3:\n    textmsg(\"ok\")\n  elif x > 3:\n    halt\n  else:\n    pass\n  end\nend\n",
+        )
+        .unwrap();
+        assert_eq!(p.name, "prog");
+        assert!(!p.secondary);
+        assert_eq!(p.body.len(), 3);
+        assert!(matches!(p.body[1].kind, StmtKind::While { .. }));
+        match &p.body[2].kind {
+            StmtKind::If {
+                branches,
+                otherwise,
+            } => {
+                assert_eq!(branches.len(), 2);
+                assert!(otherwise.is_some());
+            }
+            other => panic!("not an if: {other:?}"),
+        }
+    }
+
+    #[test]
+    fn precedence_and_named_arguments() {
+        let p = parse("movej([0, 1 + 2 * 3, -1], a=1.4, v=0.5)\n").unwrap();
+        assert_eq!(p.name, "script");
+        let StmtKind::Expr(Expr {
+            kind: ExprKind::Call(name, args),
+            ..
+        }) = &p.body[0].kind
+        else {
+            panic!("not a call")
+        };
+        assert_eq!(name, "movej");
+        assert_eq!(args.len(), 3);
+        assert_eq!(args[1].name.as_deref(), Some("a"));
+        let ExprKind::List(items) = &args[0].value.kind else {
+            panic!("not a list")
+        };
+        let ExprKind::Binary(BinOp::Add, _, right) = &items[1].kind else {
+            panic!("not +")
+        };
+        assert!(matches!(right.kind, ExprKind::Binary(BinOp::Mul, _, _)));
+    }
+
+    #[test]
+    fn syntax_errors_carry_line_and_column() {
+        let e = parse("def p():\n  x = 1\n  y = (2 +\nend\n").unwrap_err();
+        // The open parenthesis swallows the newline; `end` is where it breaks.
+        assert_eq!(e.pos, Pos { line: 4, col: 1 });
+        let e = parse("def p():\n  x = = 2\nend\n").unwrap_err();
+        assert_eq!(e.pos, Pos { line: 2, col: 7 });
+        let e = parse("def p():\n  while True:\n    sync()\n").unwrap_err();
+        assert!(e.message.contains("end of script"), "{}", e.message);
+    }
+
+    #[test]
+    fn index_assignment_and_sec_programs() {
+        let p = parse("sec s():\n  q = [1, 2]\n  q[0] = 3\nend").unwrap();
+        assert!(p.secondary);
+        assert!(matches!(
+            &p.body[1].kind,
+            StmtKind::Assign { index: Some(_), .. }
+        ));
+    }
+
+    #[test]
+    fn trailing_text_after_end_is_refused() {
+        assert!(parse("def p():\n  sync()\nend\nfoo\n").is_err());
+    }
+}
