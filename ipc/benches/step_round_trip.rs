@@ -1,0 +1,119 @@
+//! Round trip of one `reach/step` request excluding compute: StepClient → StepServer (with
+//! its worker thread and event wake-ups) → a handler that answers at once → StepClient.
+//!
+//! `cargo bench -p hp-ipc --bench step_round_trip` runs criterion's estimate, then prints
+//! one JSON line of percentiles over 20 000 round trips (the p99 goal is 100 µs).
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use criterion::{criterion_group, Criterion};
+use hp_ipc::{CancelFlag, Domain, StepClient, StepRequest, StepResponse, StepServer, StepStatus};
+
+struct Rig {
+    client: StepClient,
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    // Last: fields drop in order, and the ports need their files until they are gone.
+    _dir: tempfile::TempDir,
+}
+
+impl Rig {
+    fn new() -> Rig {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let prefix = format!("bench-{}", std::process::id());
+        let domain = Domain::isolated(&prefix, dir.path()).expect("domain");
+        let server = StepServer::new(&domain).expect("server");
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = Arc::clone(&stop);
+        let thread = std::thread::spawn(move || {
+            let _ = server.run(
+                |r: &StepRequest, _: &CancelFlag| StepResponse::no_motion(r, StepStatus::Converged),
+                &flag,
+            );
+        });
+        let client = StepClient::new(&domain).expect("client");
+        Rig {
+            client,
+            stop,
+            thread: Some(thread),
+            _dir: dir,
+        }
+    }
+
+    fn round_trip(&mut self, iteration: u32) -> Duration {
+        let request = StepRequest {
+            reach_id: 1,
+            iteration,
+            strategy: 0,
+            q: [0.0; 6],
+            dp: [0.01, 0.0, 0.0],
+            resolution_rad: 0.1f64.to_radians(),
+            threshold_m: 0.0003,
+            time_budget_s: 1.0,
+        };
+        let start = Instant::now();
+        let response = self
+            .client
+            .step(&request, Duration::from_secs(5), || false)
+            .expect("step");
+        let took = start.elapsed();
+        assert_eq!(response.iteration, iteration);
+        took
+    }
+}
+
+impl Drop for Rig {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Release);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+fn criterion_round_trip(c: &mut Criterion) {
+    let mut rig = Rig::new();
+    let mut i = 0u32;
+    c.bench_function("step_round_trip", |b| {
+        b.iter(|| {
+            i = i.wrapping_add(1);
+            rig.round_trip(i)
+        })
+    });
+}
+
+fn percentiles() {
+    let mut rig = Rig::new();
+    for i in 0..2_000 {
+        rig.round_trip(i);
+    }
+    let n = 20_000;
+    let mut us: Vec<f64> = (0..n)
+        .map(|i| rig.round_trip(i as u32).as_secs_f64() * 1e6)
+        .collect();
+    us.sort_by(f64::total_cmp);
+    let at = |p: f64| us[((us.len() as f64 - 1.0) * p).round() as usize];
+    println!(
+        "{{\"bench\":\"step_round_trip\",\"samples\":{n},\"p50_us\":{:.1},\"p90_us\":{:.1},\"p99_us\":{:.1},\"p999_us\":{:.1},\"max_us\":{:.1},\"mean_us\":{:.1}}}",
+        at(0.5),
+        at(0.9),
+        at(0.99),
+        at(0.999),
+        us[us.len() - 1],
+        us.iter().sum::<f64>() / us.len() as f64
+    );
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(50).measurement_time(Duration::from_secs(5));
+    targets = criterion_round_trip
+}
+
+fn main() {
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+    percentiles();
+}

@@ -1,0 +1,523 @@
+//! `reach/step` request-response with event wake-ups: [`StepClient`] (hpd) and
+//! [`StepServer`] (hp-learner).
+//!
+//! iceoryx2 has no blocking receive, so each direction pairs the request-response service
+//! with an event service: the client notifies `reach/step/request` after sending, the server
+//! notifies `reach/step/response` after answering. Both sides wait with timeouts in short
+//! slices and check the peer's liveness between slices.
+//!
+//! Abandoning a request is dropping it: when hpd gives up on a step (stop, timeout, a reach
+//! ended) its `PendingResponse` goes out of scope, the server's `ActiveRequest` reports
+//! `!is_connected()`, and the server cancels the computation and answers nothing.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc};
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::client::Client;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::server::Server;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+
+use crate::domain::names;
+use crate::telemetry::TelemetryPublisher;
+use crate::{
+    now_ns, Domain, IpcError, PeerState, PeerWatch, Role, StepRequest, StepResponse, StepStatus,
+    Svc, Telemetry,
+};
+
+type StepClientPort = Client<Svc, StepRequest, (), StepResponse, ()>;
+type StepServerPort = Server<Svc, StepRequest, (), StepResponse, ()>;
+
+/// How often a waiting side looks at the peer's liveness and at cancellation.
+pub const POLL_SLICE: Duration = Duration::from_millis(5);
+
+struct Endpoints {
+    node: Node<Svc>,
+    request_notifier: Notifier<Svc>,
+    request_listener: Listener<Svc>,
+    response_notifier: Notifier<Svc>,
+    response_listener: Listener<Svc>,
+}
+
+fn open_events(domain: &Domain, role: Role) -> Result<Endpoints, IpcError> {
+    let node = domain.create_node(role)?;
+    let open = |suffix: &str| {
+        node.service_builder(&domain.service_name(suffix)?)
+            .event()
+            .open_or_create()
+            .map_err(|e| IpcError::iox(format!("open event service {suffix}"), e))
+    };
+    let req = open(names::REACH_STEP_REQUEST_EVENT)?;
+    let resp = open(names::REACH_STEP_RESPONSE_EVENT)?;
+    let notifier = |f: &iceoryx2::service::port_factory::event::PortFactory<Svc>, what: &str| {
+        f.notifier_builder()
+            .create()
+            .map_err(|e| IpcError::iox(format!("create notifier {what}"), e))
+    };
+    let listener = |f: &iceoryx2::service::port_factory::event::PortFactory<Svc>, what: &str| {
+        f.listener_builder()
+            .create()
+            .map_err(|e| IpcError::iox(format!("create listener {what}"), e))
+    };
+    Ok(Endpoints {
+        request_notifier: notifier(&req, "request")?,
+        request_listener: listener(&req, "request")?,
+        response_notifier: notifier(&resp, "response")?,
+        response_listener: listener(&resp, "response")?,
+        node,
+    })
+}
+
+fn open_step_service(
+    node: &Node<Svc>,
+    domain: &Domain,
+) -> Result<
+    iceoryx2::service::port_factory::request_response::PortFactory<
+        Svc,
+        StepRequest,
+        (),
+        StepResponse,
+        (),
+    >,
+    IpcError,
+> {
+    node.service_builder(&domain.service_name(names::REACH_STEP)?)
+        .request_response::<StepRequest, StepResponse>()
+        .max_active_requests_per_client(4)
+        .max_response_buffer_size(2)
+        .max_servers(2)
+        .max_clients(4)
+        .open_or_create()
+        .map_err(|e| IpcError::iox("open service reach/step", e))
+}
+
+/// hpd's side of `reach/step`: one request at a time, blocking, with liveness and cancel.
+///
+/// Blocking on purpose (iceoryx2 has no async API); [`crate::AsyncStepClient`] runs it on
+/// its own thread for tokio.
+pub struct StepClient {
+    ends: Endpoints,
+    client: StepClientPort,
+    learner: PeerWatch,
+    last_alive_check: Option<Instant>,
+}
+
+impl std::fmt::Debug for StepClient {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("StepClient")
+            .field("learner", &self.learner)
+            .finish_non_exhaustive()
+    }
+}
+
+impl StepClient {
+    /// How long a liveness check stays valid before a request re-checks it.
+    const ALIVE_CHECK_TTL: Duration = Duration::from_millis(50);
+    /// How long a request waits for a live learner's server to appear.
+    pub const SERVER_STARTUP_WAIT: Duration = Duration::from_secs(2);
+
+    /// Opens (or creates) the services of `domain` as hpd.
+    pub fn new(domain: &Domain) -> Result<Self, IpcError> {
+        let ends = open_events(domain, Role::Daemon)?;
+        let service = open_step_service(&ends.node, domain)?;
+        let client = service
+            .client_builder()
+            .create()
+            .map_err(|e| IpcError::iox("create reach/step client", e))?;
+        Ok(StepClient {
+            ends,
+            client,
+            learner: PeerWatch::new(domain, Role::Learner),
+            last_alive_check: None,
+        })
+    }
+
+    /// The learner's liveness watch.
+    pub fn learner(&self) -> &PeerWatch {
+        &self.learner
+    }
+
+    /// Sends `request` and waits for its response until `timeout`, returning early with an
+    /// error when the learner dies, drops the request, or `cancelled()` returns true (it is
+    /// polled every [`POLL_SLICE`]; dropping the request tells the learner to stop).
+    pub fn step(
+        &mut self,
+        request: &StepRequest,
+        timeout: Duration,
+        cancelled: impl Fn() -> bool,
+    ) -> Result<StepResponse, IpcError> {
+        let start = Instant::now();
+        let (reach_id, iteration) = (request.reach_id, request.iteration);
+        if self
+            .last_alive_check
+            .is_none_or(|t| t.elapsed() > Self::ALIVE_CHECK_TTL)
+        {
+            self.learner.require_alive()?;
+            self.last_alive_check = Some(Instant::now());
+        }
+        // Drop any stale wake-ups of earlier, abandoned requests.
+        let _ = self.ends.response_listener.try_wait(|_| {});
+        let mut pending = self
+            .client
+            .send_copy(*request)
+            .map_err(|e| IpcError::iox("send step request", e))?;
+        while pending.number_of_server_connections() == 0 {
+            // The learner's node is alive but its server is not (yet) connected to us: it is
+            // starting, or this client predates it. Connect and resend, for a short while.
+            drop(pending);
+            if start.elapsed() >= timeout.min(Self::SERVER_STARTUP_WAIT) {
+                return Err(IpcError::PeerMissing {
+                    peer: Role::Learner.process(),
+                    node: self.learner.node_name(),
+                });
+            }
+            std::thread::sleep(POLL_SLICE);
+            self.learner.require_alive()?;
+            self.client
+                .update_connections()
+                .map_err(|e| IpcError::iox("connect to the learner", e))?;
+            pending = self
+                .client
+                .send_copy(*request)
+                .map_err(|e| IpcError::iox("send step request", e))?;
+        }
+        self.ends
+            .request_notifier
+            .notify()
+            .map_err(|e| IpcError::iox("notify step request", e))?;
+        let mut last_check = Instant::now();
+        loop {
+            // Read the connection state before receiving: the server answers, then drops
+            // its side, so a response sent before the disconnect is always seen.
+            let connected = pending.is_connected();
+            if let Some(response) = pending
+                .receive()
+                .map_err(|e| IpcError::iox("receive step response", e))?
+            {
+                let r = *response.payload();
+                if r.reach_id != reach_id || r.iteration != iteration {
+                    return Err(IpcError::Mismatch {
+                        want_reach: reach_id,
+                        want_iteration: iteration,
+                        got_reach: r.reach_id,
+                        got_iteration: r.iteration,
+                    });
+                }
+                return Ok(r);
+            }
+            if !connected {
+                return Err(match self.learner.state()? {
+                    PeerState::Alive => IpcError::Dropped {
+                        reach_id,
+                        iteration,
+                    },
+                    _ => IpcError::PeerDied {
+                        peer: Role::Learner.process(),
+                        reach_id,
+                        iteration,
+                    },
+                });
+            }
+            if cancelled() {
+                return Err(IpcError::Cancelled {
+                    reach_id,
+                    iteration,
+                });
+            }
+            let waited = start.elapsed();
+            if waited >= timeout {
+                return Err(IpcError::Timeout {
+                    reach_id,
+                    iteration,
+                    waited,
+                });
+            }
+            if last_check.elapsed() >= POLL_SLICE {
+                last_check = Instant::now();
+                if self.learner.state()? != PeerState::Alive {
+                    self.last_alive_check = None;
+                    return Err(IpcError::PeerDied {
+                        peer: Role::Learner.process(),
+                        reach_id,
+                        iteration,
+                    });
+                }
+            }
+            let slice = POLL_SLICE.min(timeout - waited);
+            self.ends
+                .response_listener
+                .timed_wait(|_| {}, slice)
+                .map_err(|e| IpcError::iox("wait for step response", e))?;
+        }
+    }
+}
+
+/// Flag a handler polls to learn that its request was abandoned.
+#[derive(Debug, Clone, Default)]
+pub struct CancelFlag(Arc<AtomicBool>);
+
+impl CancelFlag {
+    /// A flag that is not set.
+    pub fn new() -> Self {
+        CancelFlag::default()
+    }
+
+    /// Whether the computation should stop now.
+    pub fn is_cancelled(&self) -> bool {
+        self.0.load(Ordering::Acquire)
+    }
+
+    /// Asks the computation to stop.
+    pub fn cancel(&self) {
+        self.0.store(true, Ordering::Release)
+    }
+
+    /// The shared atomic, for APIs that take `&AtomicBool`.
+    pub fn as_atomic(&self) -> &AtomicBool {
+        &self.0
+    }
+}
+
+/// Computes one step. Runs on the server's worker thread; may spawn threads of its own.
+/// Must return soon after `cancel` is set (the answer is then discarded).
+pub trait StepHandler: Send + Sync + 'static {
+    /// The response to a validated request.
+    fn handle(&self, request: &StepRequest, cancel: &CancelFlag) -> StepResponse;
+}
+
+impl<F> StepHandler for F
+where
+    F: Fn(&StepRequest, &CancelFlag) -> StepResponse + Send + Sync + 'static,
+{
+    fn handle(&self, request: &StepRequest, cancel: &CancelFlag) -> StepResponse {
+        self(request, cancel)
+    }
+}
+
+/// Counters of a [`StepServer`] run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ServerStats {
+    /// Requests answered (any status).
+    pub served: u64,
+    /// Requests dropped because hpd had abandoned them (or died).
+    pub dropped: u64,
+    /// Requests answered with [`StepStatus::Rejected`].
+    pub rejected: u64,
+}
+
+/// hp-learner's side of `reach/step`: validates, computes on a worker thread, answers,
+/// drops requests hpd abandoned, publishes [`Telemetry`].
+pub struct StepServer {
+    ends: Endpoints,
+    server: StepServerPort,
+    telemetry: TelemetryPublisher,
+    daemon: PeerWatch,
+    stats: ServerStats,
+}
+
+impl std::fmt::Debug for StepServer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("StepServer")
+            .field("stats", &self.stats)
+            .finish_non_exhaustive()
+    }
+}
+
+struct Job {
+    request: StepRequest,
+    cancel: CancelFlag,
+}
+
+impl StepServer {
+    /// How long past its time budget a computation may run before it is cancelled.
+    pub const BUDGET_GRACE: Duration = Duration::from_millis(500);
+
+    /// Opens (or creates) the services of `domain` as the learner.
+    pub fn new(domain: &Domain) -> Result<Self, IpcError> {
+        let ends = open_events(domain, Role::Learner)?;
+        let service = open_step_service(&ends.node, domain)?;
+        let server = service
+            .server_builder()
+            .create()
+            .map_err(|e| IpcError::iox("create reach/step server", e))?;
+        let telemetry = TelemetryPublisher::new(&ends.node, domain)?;
+        Ok(StepServer {
+            ends,
+            server,
+            telemetry,
+            daemon: PeerWatch::new(domain, Role::Daemon),
+            stats: ServerStats::default(),
+        })
+    }
+
+    /// Serves until `stop` becomes true; returns the counters.
+    pub fn run<H: StepHandler>(
+        mut self,
+        handler: H,
+        stop: &AtomicBool,
+    ) -> Result<ServerStats, IpcError> {
+        let handler = Arc::new(handler);
+        let (job_tx, job_rx) = mpsc::channel::<Job>();
+        let (done_tx, done_rx) = mpsc::channel::<StepResponse>();
+        let worker_handler = Arc::clone(&handler);
+        let worker = std::thread::Builder::new()
+            .name("step-worker".into())
+            .spawn(move || {
+                while let Ok(job) = job_rx.recv() {
+                    let response = worker_handler.handle(&job.request, &job.cancel);
+                    if done_tx.send(response).is_err() {
+                        break;
+                    }
+                }
+            })
+            .map_err(|e| IpcError::iox("spawn step worker", e))?;
+        let mut last_sweep = Instant::now();
+        let result = loop {
+            if stop.load(Ordering::Acquire) {
+                break Ok(self.stats);
+            }
+            if let Err(e) = self
+                .ends
+                .request_listener
+                .timed_wait(|_| {}, Duration::from_millis(20))
+            {
+                break Err(IpcError::iox("wait for step requests", e));
+            }
+            if last_sweep.elapsed() > Duration::from_millis(200) {
+                // Cleans up a dead hpd's node, which disconnects its requests.
+                last_sweep = Instant::now();
+                let _ = self.daemon.state();
+            }
+            if let Err(e) = self.drain(&job_tx, &done_rx, stop) {
+                break Err(e);
+            }
+        };
+        drop(job_tx);
+        let _ = worker.join();
+        result
+    }
+
+    fn drain(
+        &mut self,
+        job_tx: &mpsc::Sender<Job>,
+        done_rx: &mpsc::Receiver<StepResponse>,
+        stop: &AtomicBool,
+    ) -> Result<(), IpcError> {
+        while let Some(active) = self
+            .server
+            .receive()
+            .map_err(|e| IpcError::iox("receive step request", e))?
+        {
+            let request = *active.payload();
+            if !active.is_connected() {
+                self.dropped(&request);
+                continue;
+            }
+            if let Err(fault) = request.validate() {
+                tracing::warn!(
+                    reach = request.reach_id,
+                    iteration = request.iteration,
+                    "rejected step request: {fault}"
+                );
+                self.stats.rejected += 1;
+                self.answer(
+                    &active,
+                    StepResponse::no_motion(&request, StepStatus::Rejected),
+                )?;
+                continue;
+            }
+            let cancel = CancelFlag::new();
+            job_tx
+                .send(Job {
+                    request,
+                    cancel: cancel.clone(),
+                })
+                .map_err(|_| IpcError::BridgeClosed)?;
+            let deadline = Instant::now()
+                + Duration::from_secs_f64(request.time_budget_s)
+                + Self::BUDGET_GRACE;
+            let mut last_check = Instant::now();
+            let response = loop {
+                match done_rx.recv_timeout(Duration::from_millis(1)) {
+                    Ok(r) => break r,
+                    Err(mpsc::RecvTimeoutError::Disconnected) => {
+                        return Err(IpcError::BridgeClosed)
+                    }
+                    Err(mpsc::RecvTimeoutError::Timeout) => {}
+                }
+                if cancel.is_cancelled() {
+                    continue;
+                }
+                if !active.is_connected()
+                    || stop.load(Ordering::Acquire)
+                    || Instant::now() > deadline
+                {
+                    cancel.cancel();
+                } else if last_check.elapsed() > Duration::from_millis(50) {
+                    last_check = Instant::now();
+                    if self.daemon.state()? != PeerState::Alive {
+                        cancel.cancel();
+                    }
+                }
+            };
+            if cancel.is_cancelled() || !active.is_connected() {
+                self.dropped(&request);
+                continue;
+            }
+            let mut response = response;
+            response.reach_id = request.reach_id;
+            response.iteration = request.iteration;
+            self.answer(&active, response)?;
+        }
+        Ok(())
+    }
+
+    fn answer(
+        &mut self,
+        active: &iceoryx2::active_request::ActiveRequest<Svc, StepRequest, (), StepResponse, ()>,
+        response: StepResponse,
+    ) -> Result<(), IpcError> {
+        active
+            .send_copy(response)
+            .map_err(|e| IpcError::iox("send step response", e))?;
+        self.ends
+            .response_notifier
+            .notify()
+            .map_err(|e| IpcError::iox("notify step response", e))?;
+        self.stats.served += 1;
+        self.telemetry.publish(&Telemetry {
+            stamp_ns: now_ns(),
+            reach_id: response.reach_id,
+            iteration: response.iteration,
+            status: response.status,
+            strategy_used: response.strategy_used,
+            solver_iterations: response.solver_iterations,
+            predicted_residual_m: response.predicted_residual_m,
+            compute_s: response.compute_s,
+            served: self.stats.served,
+            dropped: self.stats.dropped,
+        });
+        Ok(())
+    }
+
+    fn dropped(&mut self, request: &StepRequest) {
+        self.stats.dropped += 1;
+        tracing::info!(
+            reach = request.reach_id,
+            iteration = request.iteration,
+            "dropped a step request hpd abandoned"
+        );
+        self.telemetry.publish(&Telemetry {
+            stamp_ns: now_ns(),
+            reach_id: request.reach_id,
+            iteration: request.iteration,
+            status: Telemetry::DROPPED,
+            served: self.stats.served,
+            dropped: self.stats.dropped,
+            ..Default::default()
+        });
+    }
+}
