@@ -18,6 +18,9 @@
 //!   ERROR_CODE, RUNTIME_EXCEPTION). Encoders for all of them.
 //! - [`dashboard`] (port 29999): [`dashboard::DashboardCommand`] (→ text line) and
 //!   [`dashboard::DashboardReply`] (parsed from, and printed as, the controller's exact text).
+//! - [`script`]: URScript programs ([`script::Program`], [`script::MoveJ`], registers 24–47
+//!   by default via [`script::Register`]); only finite numbers and validated names are written;
+//!   [`script::ScriptText`] checks a hand-written program's framing.
 //! - [`modes`]: robot mode, safety mode and program state shared by the three protocols.
 //! - [`Error`]: the one error type; clients add host, port and step via [`Error::at`].
 //!
@@ -48,6 +51,7 @@ mod error;
 pub mod modes;
 pub mod primary;
 pub mod rtde;
+pub mod script;
 mod wire;
 
 pub use error::{Error, Result};
