@@ -1,0 +1,611 @@
+//! Sub-pixel detection on raw (unrectified) luma images.
+//!
+//! - **Target**: a bright block face with a dark cross mark (two lines crossing at its
+//!   centre). Coarse: a bright region of the downsampled image whose ring around the
+//!   centroid shows four dark dips. Fine: darkness-weighted centroids of profiles across
+//!   each arm (unbiased under any symmetric blur), re-centred until stable; the points of
+//!   each line are returned so the caller can fit straight lines *after* undistortion and
+//!   rectification, where the images of the 3-D lines are exactly straight.
+//! - **Needle tip**: a dark elongated region entering from the image border. Fine: the
+//!   shaft axis from profile centroids, then the integrated darkness across the axis,
+//!   which is proportional to the silhouette width whatever the blur; it falls linearly
+//!   along the conical point, and its zero crossing is the apex.
+
+use crate::image::{blobs, Blob, GrayView, Small};
+use crate::{Eye, Feature, Result, StereoError};
+
+/// Settings of the detectors. The defaults fit the mock cell: mid-grey background, light
+/// block face, dark cross lines and a dark needle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DetectorConfig {
+    /// A pixel brighter than the background by this much is part of a block face (DN).
+    pub bright_contrast_dn: f64,
+    /// A pixel darker than the background by this much is part of the needle (DN).
+    pub dark_contrast_dn: f64,
+    /// Downsampling factor of the coarse search.
+    pub downsample: usize,
+    /// Smallest block face accepted (full-resolution pixels).
+    pub min_target_area_px: usize,
+    /// Shortest visible needle accepted (px).
+    pub min_needle_length_px: f64,
+    /// Features closer than this to the image border are refused (px).
+    pub border_margin_px: f64,
+}
+
+impl Default for DetectorConfig {
+    fn default() -> Self {
+        DetectorConfig {
+            bright_contrast_dn: 40.0,
+            dark_contrast_dn: 30.0,
+            downsample: 2,
+            min_target_area_px: 300,
+            min_needle_length_px: 40.0,
+            border_margin_px: 6.0,
+        }
+    }
+}
+
+/// A straight-line fit (total least squares).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LineFit {
+    /// A point on the line (the centroid of the points).
+    pub point: (f64, f64),
+    /// Unit direction.
+    pub dir: (f64, f64),
+    /// RMS distance of the points from the line.
+    pub rms: f64,
+    /// Number of points.
+    pub n: usize,
+}
+
+impl LineFit {
+    /// Fits a line; `None` for fewer than 3 points or a degenerate spread.
+    pub fn fit(pts: &[(f64, f64)]) -> Option<LineFit> {
+        if pts.len() < 3 {
+            return None;
+        }
+        let n = pts.len() as f64;
+        let (mx, my) = pts
+            .iter()
+            .fold((0.0, 0.0), |a, p| (a.0 + p.0 / n, a.1 + p.1 / n));
+        let (mut xx, mut xy, mut yy) = (0.0, 0.0, 0.0);
+        for p in pts {
+            let (dx, dy) = (p.0 - mx, p.1 - my);
+            xx += dx * dx;
+            xy += dx * dy;
+            yy += dy * dy;
+        }
+        let angle = 0.5 * (2.0 * xy).atan2(xx - yy);
+        let dir = (angle.cos(), angle.sin());
+        let normal = (-dir.1, dir.0);
+        let ss: f64 = pts
+            .iter()
+            .map(|p| ((p.0 - mx) * normal.0 + (p.1 - my) * normal.1).powi(2))
+            .sum();
+        let spread = xx.max(yy);
+        (spread > 1e-9).then_some(LineFit {
+            point: (mx, my),
+            dir,
+            rms: (ss / (n - 2.0).max(1.0)).sqrt(),
+            n: pts.len(),
+        })
+    }
+
+    /// Unit normal.
+    pub fn normal(&self) -> (f64, f64) {
+        (-self.dir.1, self.dir.0)
+    }
+
+    /// Intersection with another line, or `None` when nearly parallel.
+    pub fn intersect(&self, o: &LineFit) -> Option<(f64, f64)> {
+        let (n1, n2) = (self.normal(), o.normal());
+        let d1 = n1.0 * self.point.0 + n1.1 * self.point.1;
+        let d2 = n2.0 * o.point.0 + n2.1 * o.point.1;
+        let det = n1.0 * n2.1 - n1.1 * n2.0;
+        if det.abs() < 0.2 {
+            return None;
+        }
+        Some(((d1 * n2.1 - d2 * n1.1) / det, (n1.0 * d2 - n2.0 * d1) / det))
+    }
+
+    /// Signed distance of a point from the line.
+    pub fn distance(&self, p: (f64, f64)) -> f64 {
+        let n = self.normal();
+        (p.0 - self.point.0) * n.0 + (p.1 - self.point.1) * n.1
+    }
+}
+
+/// The cross mark in one raw image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CrossDetection {
+    /// Centre (raw px), from lines fitted in raw coordinates.
+    pub centre: (f64, f64),
+    /// Sub-pixel points on each of the two lines (raw px).
+    pub lines: [Vec<(f64, f64)>; 2],
+}
+
+/// The needle tip in one raw image.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TipDetection {
+    /// Apex (raw px).
+    pub tip: (f64, f64),
+    /// Unit axis direction in the image, pointing from the shaft to the tip.
+    pub axis: (f64, f64),
+    /// 1-σ of the apex along the axis (px).
+    pub sigma_along_px: f64,
+    /// 1-σ of the apex across the axis (px).
+    pub sigma_across_px: f64,
+}
+
+/// The coarse view of one image: background level and candidate regions.
+#[derive(Debug, Clone)]
+pub struct Coarse {
+    small: Small,
+    background: f64,
+    bright: Vec<Blob>,
+    dark: Vec<Blob>,
+}
+
+impl Coarse {
+    /// Downsamples and segments an image.
+    pub fn new(img: &GrayView, cfg: &DetectorConfig) -> Coarse {
+        let small = Small::from(img, cfg.downsample.max(1));
+        let background = small.median() as f64;
+        let hi = background + cfg.bright_contrast_dn;
+        let lo = background - cfg.dark_contrast_dn;
+        let f2 = cfg.downsample.max(1).pow(2);
+        let bright_mask: Vec<bool> = small.data.iter().map(|&v| v as f64 > hi).collect();
+        let dark_mask: Vec<bool> = small.data.iter().map(|&v| (v as f64) < lo).collect();
+        let bright = blobs(
+            &bright_mask,
+            small.width,
+            small.height,
+            (cfg.min_target_area_px / f2).max(4),
+        );
+        let dark = blobs(&dark_mask, small.width, small.height, 6);
+        Coarse {
+            small,
+            background,
+            bright,
+            dark,
+        }
+    }
+
+    /// The background grey level (median).
+    pub fn background(&self) -> f64 {
+        self.background
+    }
+}
+
+fn err(feature: Feature, eye: Eye, reason: impl Into<String>) -> StereoError {
+    StereoError::Refinement {
+        feature,
+        eye,
+        reason: reason.into(),
+    }
+}
+
+/// Darkness-weighted centroid of a profile across a line through `c` with normal `n`,
+/// `half` px either side; background from the two outermost samples each side.
+/// Returns (offset along n, integrated darkness).
+#[inline]
+fn profile(img: &GrayView, c: (f64, f64), n: (f64, f64), half: i32) -> Option<(f64, f64)> {
+    let mut vals = [0.0f64; 128];
+    let len = (2 * half + 1) as usize;
+    if len > vals.len() {
+        return None;
+    }
+    for (k, t) in (-half..=half).enumerate() {
+        let t = t as f64;
+        vals[k] = img.sample(c.0 + t * n.0, c.1 + t * n.1)?;
+    }
+    let bg = 0.25 * (vals[0] + vals[1] + vals[len - 1] + vals[len - 2]);
+    let (mut m0, mut m1) = (0.0, 0.0);
+    for (k, v) in vals[2..len - 2].iter().enumerate() {
+        let t = (k as i32 + 2 - half) as f64;
+        let d = bg - v;
+        m0 += d;
+        m1 += d * t;
+    }
+    (m0 > 0.0).then(|| (m1 / m0, m0))
+}
+
+/// Finds the cross mark. Errors name the eye: not seen, ambiguous, at the border, or a
+/// refinement that does not converge.
+pub fn detect_cross(
+    img: &GrayView,
+    coarse: &Coarse,
+    eye: Eye,
+    cfg: &DetectorConfig,
+) -> Result<CrossDetection> {
+    let f = Feature::Target;
+    let mut found = Vec::new();
+    for blob in &coarse.bright {
+        let ((_, _), elong) = blob.principal_axis();
+        let (bw, bh) = (blob.bbox.2 - blob.bbox.0 + 1, blob.bbox.3 - blob.bbox.1 + 1);
+        let fill = blob.area as f64 / (bw * bh) as f64;
+        if elong > 4.0 || fill < 0.3 {
+            continue;
+        }
+        let c = coarse.small.to_full(blob.centroid.0, blob.centroid.1);
+        let side = ((blob.area * coarse.small.factor.pow(2)) as f64).sqrt();
+        if let Some(dirs) = ring_directions(img, c, 0.2 * side, coarse.background) {
+            found.push((blob, c, side, dirs));
+        }
+    }
+    let (blob, c, side, dirs) = match found.len() {
+        0 => return Err(StereoError::NotSeen { feature: f, eye }),
+        1 => found.remove(0),
+        count => {
+            return Err(StereoError::Ambiguous {
+                feature: f,
+                eye,
+                count,
+            })
+        }
+    };
+    if blob.touches_border {
+        return Err(StereoError::OutsideOverlap {
+            feature: f,
+            detail: format!("the block is cut by the {eye} image border"),
+        });
+    }
+    let det = refine_cross(img, c, side, dirs, eye)?;
+    let m = cfg.border_margin_px;
+    let (x, y) = det.centre;
+    if x < m || y < m || x > img.width as f64 - 1.0 - m || y > img.height as f64 - 1.0 - m {
+        return Err(StereoError::OutsideOverlap {
+            feature: f,
+            detail: format!("the cross is at the {eye} image border ({x:.1}, {y:.1})"),
+        });
+    }
+    Ok(det)
+}
+
+/// Directions (rad) of the two lines of a cross around `c`, from the four darkest dips of
+/// a ring of radius `r`; `None` when the ring does not look like a cross.
+fn ring_directions(img: &GrayView, c: (f64, f64), r: f64, bg: f64) -> Option<[f64; 2]> {
+    const N: usize = 180;
+    let mut ring = [0.0f64; N];
+    for (k, v) in ring.iter_mut().enumerate() {
+        let a = k as f64 * std::f64::consts::TAU / N as f64;
+        *v = img.sample(c.0 + r * a.cos(), c.1 + r * a.sin())?;
+    }
+    let mut sorted = ring;
+    sorted.sort_by(f64::total_cmp);
+    let face = sorted[N * 3 / 4];
+    if face < bg + 10.0 {
+        return None;
+    }
+    // Smoothed dips, then four separated minima.
+    let smooth: Vec<f64> = (0..N)
+        .map(|k| (ring[(k + N - 1) % N] + 2.0 * ring[k] + ring[(k + 1) % N]) / 4.0)
+        .collect();
+    let mut order: Vec<usize> = (0..N).collect();
+    order.sort_by(|&a, &b| smooth[a].total_cmp(&smooth[b]));
+    let mut picks: Vec<usize> = Vec::new();
+    for k in order {
+        if picks.len() == 4 {
+            break;
+        }
+        let sep = |a: usize, b: usize| {
+            let d = a.abs_diff(b);
+            d.min(N - d)
+        };
+        if picks.iter().all(|&p| sep(p, k) > N / 10) {
+            picks.push(k);
+        }
+    }
+    if picks.len() < 4 {
+        return None;
+    }
+    let depth_needed = face - 0.3 * (face - sorted[0]).max(20.0);
+    if picks.iter().any(|&k| smooth[k] > depth_needed) {
+        return None;
+    }
+    picks.sort_unstable();
+    let ang = |k: usize| k as f64 * std::f64::consts::TAU / N as f64;
+    // Dips 0 and 2 are one line, 1 and 3 the other.
+    let pair = |a: usize, b: usize| {
+        let (x, y) = (ang(a).cos() - ang(b).cos(), ang(a).sin() - ang(b).sin());
+        y.atan2(x)
+    };
+    let a = pair(picks[0], picks[2]);
+    let b = pair(picks[1], picks[3]);
+    let diff = (a - b).sin().abs();
+    (diff > 0.5).then_some([a, b])
+}
+
+fn refine_cross(
+    img: &GrayView,
+    c0: (f64, f64),
+    side: f64,
+    dirs: [f64; 2],
+    eye: Eye,
+) -> Result<CrossDetection> {
+    let f = Feature::Target;
+    let mut centre = c0;
+    let mut dir = dirs.map(|a| (a.cos(), a.sin()));
+    // Arms span about 0.35 side from the centre; keep clear of the centre and the ends.
+    let (s_in, s_out) = (0.07 * side + 3.0, 0.30 * side);
+    let half = (0.06 * side + 4.0).clamp(5.0, 60.0) as i32;
+    let mut lines: [Vec<(f64, f64)>; 2] = [Vec::new(), Vec::new()];
+    for pass in 0..4 {
+        let mut fits = Vec::with_capacity(2);
+        for (li, d) in dir.iter().enumerate() {
+            let n = (-d.1, d.0);
+            let mut pts = Vec::new();
+            let mut masses = Vec::new();
+            let steps = (s_out - s_in).max(1.0) as i32;
+            for sign in [-1.0, 1.0] {
+                for k in 0..=steps {
+                    let s = sign * (s_in + k as f64);
+                    let p = (centre.0 + s * d.0, centre.1 + s * d.1);
+                    if let Some((t, m)) = profile(img, p, n, half) {
+                        pts.push((p.0 + t * n.0, p.1 + t * n.1));
+                        masses.push(m);
+                    }
+                }
+            }
+            // Keep profiles that saw the line: mass near the typical one.
+            let mut sorted = masses.clone();
+            sorted.sort_by(f64::total_cmp);
+            let typical = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
+            let kept: Vec<(f64, f64)> = pts
+                .iter()
+                .zip(&masses)
+                .filter(|(_, &m)| m > 0.5 * typical && m < 1.5 * typical)
+                .map(|(p, _)| *p)
+                .collect();
+            let fit = LineFit::fit(&kept).ok_or_else(|| err(f, eye, "too few line points"))?;
+            // Drop outliers (occlusion by the needle, specks) and refit.
+            let lim = (3.0 * fit.rms).max(0.3);
+            let kept: Vec<(f64, f64)> = kept
+                .into_iter()
+                .filter(|p| fit.distance(*p).abs() < lim)
+                .collect();
+            let fit = LineFit::fit(&kept).ok_or_else(|| err(f, eye, "too few line points"))?;
+            if fit.n < 8 {
+                return Err(err(f, eye, format!("only {} points on line {li}", fit.n)));
+            }
+            lines[li] = kept;
+            fits.push(fit);
+        }
+        let c = fits[0]
+            .intersect(&fits[1])
+            .ok_or_else(|| err(f, eye, "the two lines are nearly parallel"))?;
+        let moved = ((c.0 - centre.0).powi(2) + (c.1 - centre.1).powi(2)).sqrt();
+        if moved > 0.25 * side {
+            return Err(err(f, eye, format!("centre ran away by {moved:.1} px")));
+        }
+        centre = c;
+        dir = [fits[0].dir, fits[1].dir];
+        if pass >= 1 && moved < 1e-3 {
+            break;
+        }
+    }
+    Ok(CrossDetection { centre, lines })
+}
+
+/// Finds the needle tip.
+pub fn detect_tip(
+    img: &GrayView,
+    coarse: &Coarse,
+    eye: Eye,
+    cfg: &DetectorConfig,
+) -> Result<TipDetection> {
+    let f = Feature::Tip;
+    let scale = coarse.small.factor as f64;
+    let mut found = Vec::new();
+    for blob in &coarse.dark {
+        let (axis, elong) = blob.principal_axis();
+        if !blob.touches_border || elong < 4.0 {
+            continue;
+        }
+        // Extent along the axis; the tip is the end away from the border.
+        let proj = |p: &(u16, u16)| {
+            (p.0 as f64 - blob.centroid.0) * axis.0 + (p.1 as f64 - blob.centroid.1) * axis.1
+        };
+        let (mut lo, mut hi) = (f64::MAX, f64::MIN);
+        for p in &blob.pixels {
+            let s = proj(p);
+            lo = lo.min(s);
+            hi = hi.max(s);
+        }
+        if (hi - lo) * scale < cfg.min_needle_length_px {
+            continue;
+        }
+        let end = |s: f64| (blob.centroid.0 + s * axis.0, blob.centroid.1 + s * axis.1);
+        let border = |p: (f64, f64)| {
+            let (w, h) = (
+                coarse.small.width as f64 - 1.0,
+                coarse.small.height as f64 - 1.0,
+            );
+            p.0.min(p.1).min(w - p.0).min(h - p.1)
+        };
+        let (tip_s, dir) = if border(end(hi)) >= border(end(lo)) {
+            (hi, axis)
+        } else {
+            (lo, (-axis.0, -axis.1))
+        };
+        let width = blob.area as f64 / (hi - lo).max(1.0) * scale;
+        let tip = coarse.small.to_full(end(tip_s).0, end(tip_s).1);
+        found.push((tip, dir, width, border(end(tip_s)) * scale));
+    }
+    let (tip, dir, width, border_px) = match found.len() {
+        0 => return Err(StereoError::NotSeen { feature: f, eye }),
+        1 => found[0],
+        count => {
+            return Err(StereoError::Ambiguous {
+                feature: f,
+                eye,
+                count,
+            })
+        }
+    };
+    if border_px < cfg.border_margin_px + 10.0 {
+        return Err(StereoError::OutsideOverlap {
+            feature: f,
+            detail: format!("the tip is at the {eye} image border ({border_px:.0} px)"),
+        });
+    }
+    refine_tip(img, tip, dir, width, eye)
+}
+
+fn refine_tip(
+    img: &GrayView,
+    tip0: (f64, f64),
+    dir0: (f64, f64),
+    width: f64,
+    eye: Eye,
+) -> Result<TipDetection> {
+    let f = Feature::Tip;
+    let half = (width + 6.0).clamp(6.0, 60.0) as i32;
+    let back = (12.0 * width).clamp(40.0, 200.0);
+    let mut tip = tip0;
+    let mut dir = dir0;
+    let mut result = None;
+    for _pass in 0..3 {
+        let n = (-dir.1, dir.0);
+        // Profiles from `back` px behind the tip estimate to well beyond it.
+        let ahead = 2.0 * half as f64 + 8.0;
+        let mut s = -back;
+        let mut prof: Vec<(f64, (f64, f64), f64)> = Vec::new(); // (s, point, mass)
+        while s <= ahead {
+            let c = (tip.0 + s * dir.0, tip.1 + s * dir.1);
+            if let Some((t, m)) = profile(img, c, n, half) {
+                prof.push((s, (c.0 + t * n.0, c.1 + t * n.1), m));
+            } else if s > 0.0 {
+                break;
+            }
+            s += 0.5;
+        }
+        if prof.len() < 20 {
+            return Err(err(f, eye, "needle profiles leave the image"));
+        }
+        // Shaft mass: median over the back half.
+        let mut back_masses: Vec<f64> = prof
+            .iter()
+            .filter(|p| p.0 < -back / 2.0)
+            .map(|p| p.2)
+            .collect();
+        back_masses.sort_by(f64::total_cmp);
+        let a0 = *back_masses
+            .get(back_masses.len() / 2)
+            .ok_or_else(|| err(f, eye, "no shaft behind the tip"))?;
+        if a0 <= 0.0 {
+            return Err(err(f, eye, "no dark shaft"));
+        }
+        // Axis: centroids of profiles with most of the shaft's mass.
+        let axis_pts: Vec<(f64, f64)> = prof
+            .iter()
+            .filter(|p| p.2 > 0.6 * a0 && p.2 < 1.4 * a0)
+            .map(|p| p.1)
+            .collect();
+        let axis = LineFit::fit(&axis_pts).ok_or_else(|| err(f, eye, "no axis"))?;
+        let mut adir = axis.dir;
+        if adir.0 * dir.0 + adir.1 * dir.1 < 0.0 {
+            adir = (-adir.0, -adir.1);
+        }
+        // The taper: mass falls linearly to zero at the apex. Use its middle part, away
+        // from the kinks at the cone's base and at the apex, and only the first descent.
+        let first_low = prof
+            .iter()
+            .position(|p| p.0 > -back / 2.0 && p.2 < 0.15 * a0)
+            .unwrap_or(prof.len());
+        let taper: Vec<(f64, f64)> = prof[..first_low]
+            .iter()
+            .filter(|p| p.0 > -back / 2.0 && p.2 > 0.25 * a0 && p.2 < 0.75 * a0)
+            .map(|p| (p.0, p.2))
+            .collect();
+        if taper.len() < 5 {
+            return Err(err(f, eye, format!("taper of {} samples", taper.len())));
+        }
+        let (slope, icept, rms) = linear_fit(&taper);
+        if slope >= -1e-6 {
+            return Err(err(f, eye, "mass does not fall toward the tip"));
+        }
+        let s_apex = -icept / slope;
+        // Apex: on the axis at s_apex.
+        let along0 = (tip.0 + s_apex * dir.0, tip.1 + s_apex * dir.1);
+        let d = axis.distance(along0);
+        let nn = axis.normal();
+        let apex = (along0.0 - d * nn.0, along0.1 - d * nn.1);
+        let moved = ((apex.0 - tip.0).powi(2) + (apex.1 - tip.1).powi(2)).sqrt();
+        let m = taper.len() as f64;
+        let span = taper.last().map(|t| t.0).unwrap_or(0.0) - taper[0].0;
+        // σ of a zero crossing extrapolated from a line fit over `span`.
+        let sigma_along = rms / slope.abs()
+            * (1.0 / m
+                + 12.0 / (m * span * span).max(1e-9)
+                    * (s_apex - 0.5 * (taper[0].0 + taper[taper.len() - 1].0)).powi(2))
+            .sqrt();
+        let sigma_across = axis.rms / (axis.n as f64).sqrt();
+        result = Some(TipDetection {
+            tip: apex,
+            axis: adir,
+            sigma_along_px: sigma_along,
+            sigma_across_px: sigma_across,
+        });
+        tip = apex;
+        dir = adir;
+        if moved < 1e-3 {
+            break;
+        }
+    }
+    result.ok_or_else(|| err(f, eye, "no result"))
+}
+
+/// Least squares y = a·x + b; returns (a, b, rms residual).
+fn linear_fit(pts: &[(f64, f64)]) -> (f64, f64, f64) {
+    let n = pts.len() as f64;
+    let (mx, my) = pts
+        .iter()
+        .fold((0.0, 0.0), |a, p| (a.0 + p.0 / n, a.1 + p.1 / n));
+    let (mut sxx, mut sxy) = (0.0, 0.0);
+    for p in pts {
+        sxx += (p.0 - mx).powi(2);
+        sxy += (p.0 - mx) * (p.1 - my);
+    }
+    let a = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+    let b = my - a * mx;
+    let ss: f64 = pts.iter().map(|p| (p.1 - a * p.0 - b).powi(2)).sum();
+    (a, b, (ss / (n - 2.0).max(1.0)).sqrt())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn line_fit_and_intersection() {
+        let a: Vec<(f64, f64)> = (0..20).map(|i| (i as f64, 2.0 + 0.5 * i as f64)).collect();
+        let b: Vec<(f64, f64)> = (0..20).map(|i| (3.0, i as f64)).collect();
+        let fa = LineFit::fit(&a).unwrap();
+        let fb = LineFit::fit(&b).unwrap();
+        assert!(fa.rms < 1e-12);
+        let p = fa.intersect(&fb).unwrap();
+        assert!(
+            (p.0 - 3.0).abs() < 1e-9 && (p.1 - 3.5).abs() < 1e-9,
+            "{p:?}"
+        );
+        assert!(LineFit::fit(&a[..2]).is_none());
+        assert!(fa.intersect(&fa).is_none());
+    }
+
+    #[test]
+    fn blank_image_sees_nothing() {
+        let data = vec![120u8; 200 * 100];
+        let img = GrayView::new(200, 100, &data).unwrap();
+        let cfg = DetectorConfig::default();
+        let coarse = Coarse::new(&img, &cfg);
+        assert!(matches!(
+            detect_cross(&img, &coarse, Eye::Left, &cfg),
+            Err(StereoError::NotSeen { .. })
+        ));
+        assert!(matches!(
+            detect_tip(&img, &coarse, Eye::Right, &cfg),
+            Err(StereoError::NotSeen { .. })
+        ));
+    }
+}

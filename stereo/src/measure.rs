@@ -1,0 +1,457 @@
+//! The measurement hpd needs: the target–tip vector in the camera frame and in the base
+//! frame, with its uncertainty, from one or N still frames.
+//!
+//! Per frame: detection on the raw images of both eyes, undistortion + rectification of
+//! the detected points (`undistortPoints` with R and P), the epipolar check (same
+//! rectified row), triangulation by the paper's equations 2–3 and by `triangulatePoints`
+//! as a cross-check, and a covariance propagated from the detections' own scatter.
+//! Over N frames the rectified coordinates are averaged before triangulating.
+
+use nalgebra::{Isometry3, Matrix2, Matrix3, Matrix3x4, Matrix4, Vector3};
+use serde::Serialize;
+
+use crate::detect::{detect_cross, detect_tip, Coarse, DetectorConfig, LineFit};
+use crate::image::GrayView;
+use crate::source::FrameSource;
+use crate::{
+    CalibrationFile, Eye, Feature, Rectifier, Result, StereoError, StereoFrame, StereoRig,
+};
+
+/// Settings of the measurement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeasureConfig {
+    /// Detector settings.
+    pub detector: DetectorConfig,
+    /// Largest accepted row difference of a feature after rectification (px).
+    pub max_epipolar_px: f64,
+    /// Largest accepted distance between equations 2–3 and `triangulatePoints` (m).
+    pub cross_check_m: f64,
+    /// 1-σ rotation uncertainty of the hand-eye transform (rad), added to the base-frame
+    /// covariance.
+    pub hand_eye_sigma_rad: f64,
+}
+
+impl Default for MeasureConfig {
+    fn default() -> Self {
+        MeasureConfig {
+            detector: DetectorConfig::default(),
+            max_epipolar_px: 1.0,
+            cross_check_m: 1e-6,
+            hand_eye_sigma_rad: 0.05f64.to_radians(),
+        }
+    }
+}
+
+/// One feature seen by both eyes, in rectified pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StereoPoint {
+    /// Rectified left (u, v).
+    pub left: (f64, f64),
+    /// Rectified right (u, v).
+    pub right: (f64, f64),
+    /// Covariance of left (u, v) (px²).
+    #[serde(skip)]
+    pub cov_left: Matrix2<f64>,
+    /// Covariance of right (u, v) (px²).
+    #[serde(skip)]
+    pub cov_right: Matrix2<f64>,
+}
+
+/// One frame's detections.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameDetections {
+    /// The cross mark.
+    pub target: StereoPoint,
+    /// The needle tip.
+    pub tip: StereoPoint,
+}
+
+/// A triangulated point in the left camera frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointEstimate {
+    /// Position (m).
+    pub position_m: Vector3<f64>,
+    /// Covariance (m²).
+    pub cov_m2: Matrix3<f64>,
+    /// Row difference after rectification (px).
+    pub epipolar_px: f64,
+    /// Disparity (px).
+    pub disparity_px: f64,
+}
+
+/// The result for hpd.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measurement {
+    /// Cross-mark centre in the left camera frame.
+    pub target: PointEstimate,
+    /// Needle tip in the left camera frame.
+    pub tip: PointEstimate,
+    /// target − tip in the left camera frame (m).
+    pub delta_camera_m: Vector3<f64>,
+    /// Its covariance (m²).
+    pub delta_cov_camera_m2: Matrix3<f64>,
+    /// Frames averaged.
+    pub frames: usize,
+}
+
+/// The target–tip vector in the robot base frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BaseDelta {
+    /// target − tip in the base frame (m).
+    pub delta_m: Vector3<f64>,
+    /// Its covariance (m²), including the hand-eye rotation uncertainty.
+    pub cov_m2: Matrix3<f64>,
+}
+
+impl BaseDelta {
+    /// 1-σ length of the uncertainty: √trace(cov) (m).
+    pub fn sigma_m(&self) -> f64 {
+        self.cov_m2.trace().max(0.0).sqrt()
+    }
+}
+
+impl Measurement {
+    /// 1-σ length of the camera-frame uncertainty: √trace(cov) (m).
+    pub fn sigma_m(&self) -> f64 {
+        self.delta_cov_camera_m2.trace().max(0.0).sqrt()
+    }
+
+    /// Rotates the vector into the base frame through the flange pose (from the robot)
+    /// and the hand-eye transform (camera pose in the flange frame). Translations cancel
+    /// in a difference vector: only the rotations matter.
+    pub fn in_base(
+        &self,
+        base_from_flange: &Isometry3<f64>,
+        flange_from_camera: &Isometry3<f64>,
+        hand_eye_sigma_rad: f64,
+    ) -> BaseDelta {
+        let r = (base_from_flange.rotation * flange_from_camera.rotation).to_rotation_matrix();
+        let r = r.matrix();
+        let delta = r * self.delta_camera_m;
+        let mut cov = r * self.delta_cov_camera_m2 * r.transpose();
+        let len = delta.norm();
+        if len > 0.0 {
+            let u = delta / len;
+            cov += (Matrix3::identity() - u * u.transpose()) * (hand_eye_sigma_rad * len).powi(2);
+        }
+        BaseDelta {
+            delta_m: delta,
+            cov_m2: cov,
+        }
+    }
+}
+
+/// Measures target and tip with one calibrated rig.
+#[derive(Debug)]
+pub struct StereoMeasurer {
+    rect: Rectifier,
+    cfg: MeasureConfig,
+}
+
+impl StereoMeasurer {
+    /// A measurer for `rig`.
+    pub fn new(rig: &StereoRig, cfg: MeasureConfig) -> Result<Self> {
+        Ok(StereoMeasurer {
+            rect: Rectifier::new(rig)?,
+            cfg,
+        })
+    }
+
+    /// A measurer from the stereo section of a calibration file.
+    pub fn from_calibration(file: &CalibrationFile, cfg: MeasureConfig) -> Result<Self> {
+        let stereo = file.stereo.as_ref().ok_or_else(|| StereoError::BadFile {
+            path: "calibration".into(),
+            reason: "no stereo section".into(),
+        })?;
+        Self::new(&stereo.rig, cfg)
+    }
+
+    /// The rectification in use.
+    pub fn rectifier(&self) -> &Rectifier {
+        &self.rect
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &MeasureConfig {
+        &self.cfg
+    }
+
+    fn views<'a>(&self, frame: &'a StereoFrame) -> Result<[GrayView<'a>; 2]> {
+        let s = self.rect.rig().size;
+        if frame.width != s.width || frame.height != s.height {
+            return Err(StereoError::SizeMismatch {
+                got_w: frame.width,
+                got_h: frame.height,
+                want_w: s.width,
+                want_h: s.height,
+            });
+        }
+        let (w, h) = (frame.width as usize, frame.height as usize);
+        let bad = || StereoError::NoFrame("frame buffer does not match its size".into());
+        Ok([
+            GrayView::new(w, h, &frame.left).ok_or_else(bad)?,
+            GrayView::new(w, h, &frame.right).ok_or_else(bad)?,
+        ])
+    }
+
+    /// Detects target and tip in both eyes of one frame.
+    pub fn detect(&self, frame: &StereoFrame) -> Result<FrameDetections> {
+        let views = self.views(frame)?;
+        let d = &self.cfg.detector;
+        let coarse = [Coarse::new(&views[0], d), Coarse::new(&views[1], d)];
+        let cross = [
+            detect_cross(&views[0], &coarse[0], Eye::Left, d),
+            detect_cross(&views[1], &coarse[1], Eye::Right, d),
+        ];
+        let tip = [
+            detect_tip(&views[0], &coarse[0], Eye::Left, d),
+            detect_tip(&views[1], &coarse[1], Eye::Right, d),
+        ];
+        let [cl, cr] = cross;
+        let (cl, cr) = both(Feature::Target, cl, cr)?;
+        let [tl, tr] = tip;
+        let (tl, tr) = both(Feature::Tip, tl, tr)?;
+        let target = StereoPoint {
+            left: (0.0, 0.0),
+            right: (0.0, 0.0),
+            cov_left: Matrix2::zeros(),
+            cov_right: Matrix2::zeros(),
+        };
+        let mut target = target;
+        (target.left, target.cov_left) = self.rectified_cross(Eye::Left, &cl.lines)?;
+        (target.right, target.cov_right) = self.rectified_cross(Eye::Right, &cr.lines)?;
+        let tip = StereoPoint {
+            left: self.rectified_tip(Eye::Left, &tl)?.0,
+            cov_left: self.rectified_tip(Eye::Left, &tl)?.1,
+            right: self.rectified_tip(Eye::Right, &tr)?.0,
+            cov_right: self.rectified_tip(Eye::Right, &tr)?.1,
+        };
+        Ok(FrameDetections { target, tip })
+    }
+
+    fn rectified_cross(
+        &self,
+        eye: Eye,
+        lines: &[Vec<(f64, f64)>; 2],
+    ) -> Result<((f64, f64), Matrix2<f64>)> {
+        let refine = |reason: &str| StereoError::Refinement {
+            feature: Feature::Target,
+            eye,
+            reason: reason.into(),
+        };
+        let a = self.rect.rectify_points(eye, &lines[0])?;
+        let b = self.rect.rectify_points(eye, &lines[1])?;
+        let fa = LineFit::fit(&a).ok_or_else(|| refine("line 0 degenerate"))?;
+        let fb = LineFit::fit(&b).ok_or_else(|| refine("line 1 degenerate"))?;
+        let c = fa
+            .intersect(&fb)
+            .ok_or_else(|| refine("lines nearly parallel after rectification"))?;
+        // Each line's offset is known to rms/√n; the point solves N·p = d.
+        let (na, nb) = (fa.normal(), fb.normal());
+        let n = Matrix2::new(na.0, na.1, nb.0, nb.1);
+        let ninv = n
+            .try_inverse()
+            .ok_or_else(|| refine("singular intersection"))?;
+        let s = Matrix2::new(
+            fa.rms.powi(2) / fa.n as f64,
+            0.0,
+            0.0,
+            fb.rms.powi(2) / fb.n as f64,
+        );
+        Ok((c, ninv * s * ninv.transpose()))
+    }
+
+    fn rectified_tip(
+        &self,
+        eye: Eye,
+        tip: &crate::detect::TipDetection,
+    ) -> Result<((f64, f64), Matrix2<f64>)> {
+        // Map the tip and a point one pixel along the axis to get the local scale.
+        let a = tip.axis;
+        let pts = self.rect.rectify_points(
+            eye,
+            &[
+                tip.tip,
+                (tip.tip.0 + a.0, tip.tip.1 + a.1),
+                (tip.tip.0 - a.1, tip.tip.1 + a.0),
+            ],
+        )?;
+        let along = (pts[1].0 - pts[0].0, pts[1].1 - pts[0].1);
+        let across = (pts[2].0 - pts[0].0, pts[2].1 - pts[0].1);
+        let j = Matrix2::new(along.0, across.0, along.1, across.1);
+        let s = Matrix2::new(
+            tip.sigma_along_px.powi(2),
+            0.0,
+            0.0,
+            tip.sigma_across_px.powi(2),
+        );
+        Ok((pts[0], j * s * j.transpose()))
+    }
+
+    /// Triangulates one stereo point: equations 2–3, checked against `triangulatePoints`.
+    pub fn triangulate(&self, feature: Feature, p: &StereoPoint) -> Result<PointEstimate> {
+        let dv = p.left.1 - p.right.1;
+        if dv.abs() > self.cfg.max_epipolar_px {
+            return Err(StereoError::Epipolar {
+                feature,
+                dv_px: dv,
+                limit_px: self.cfg.max_epipolar_px,
+            });
+        }
+        let d = p.left.0 - p.right.0;
+        if d.is_nan() || d <= 0.0 {
+            return Err(StereoError::Disparity {
+                feature,
+                disparity_px: d,
+            });
+        }
+        let rect = self.rect.triangulate_rectified(p.left, p.right);
+        // triangulatePoints minimises differently when the rows differ; compare on the
+        // common row so the check tests the geometry, not the noise.
+        let v = 0.5 * (p.left.1 + p.right.1);
+        let cv = self
+            .rect
+            .triangulate_opencv((p.left.0, v), (p.right.0, v))?;
+        let diff = (cv - rect).norm();
+        if diff.is_nan() || diff > self.cfg.cross_check_m {
+            return Err(StereoError::CrossCheck { diff_m: diff });
+        }
+        let f = self.rect.focal_px();
+        let (cx, cy) = self.rect.principal_point();
+        let z = rect.z;
+        let dz_dul = -z / d;
+        let dz_dur = z / d;
+        let mut jac = Matrix3x4::zeros(); // columns ul, vl, ur, vr
+        jac[(2, 0)] = dz_dul;
+        jac[(2, 2)] = dz_dur;
+        jac[(0, 0)] = z / f + (p.left.0 - cx) / f * dz_dul;
+        jac[(0, 2)] = (p.left.0 - cx) / f * dz_dur;
+        jac[(1, 0)] = (v - cy) / f * dz_dul;
+        jac[(1, 2)] = (v - cy) / f * dz_dur;
+        jac[(1, 1)] = z / (2.0 * f);
+        jac[(1, 3)] = z / (2.0 * f);
+        let mut sigma = Matrix4::zeros();
+        sigma.fixed_view_mut::<2, 2>(0, 0).copy_from(&p.cov_left);
+        sigma.fixed_view_mut::<2, 2>(2, 2).copy_from(&p.cov_right);
+        let cov_rect = jac * sigma * jac.transpose();
+        let r1 = self.rect.r1();
+        Ok(PointEstimate {
+            position_m: self.rect.to_camera(&rect),
+            cov_m2: r1.transpose() * cov_rect * r1,
+            epipolar_px: dv,
+            disparity_px: d,
+        })
+    }
+
+    /// Measures from one frame.
+    pub fn measure_frame(&self, frame: &StereoFrame) -> Result<Measurement> {
+        self.measure(std::slice::from_ref(frame))
+    }
+
+    /// Measures from N still frames: detections averaged in rectified pixels, then
+    /// triangulated. The covariance is the scatter of the per-frame points over N when
+    /// there are 5 frames or more, else the detections' own propagated covariance over N.
+    pub fn measure(&self, frames: &[StereoFrame]) -> Result<Measurement> {
+        if frames.is_empty() {
+            return Err(StereoError::NoFrame("no frames to measure".into()));
+        }
+        let dets: Vec<FrameDetections> = frames
+            .iter()
+            .map(|f| self.detect(f))
+            .collect::<Result<_>>()?;
+        self.measure_detections(&dets)
+    }
+
+    /// Grabs `discard` frames and throws them away (stale buffers after motion), then
+    /// measures over `n` frames.
+    pub fn measure_from(
+        &self,
+        source: &mut dyn FrameSource,
+        n: usize,
+        discard: usize,
+    ) -> Result<Measurement> {
+        for _ in 0..discard {
+            source.grab()?;
+        }
+        let frames: Vec<StereoFrame> = (0..n.max(1))
+            .map(|_| source.grab())
+            .collect::<Result<_>>()?;
+        self.measure(&frames)
+    }
+
+    /// Averages detections and triangulates (the second half of [`Self::measure`]).
+    pub fn measure_detections(&self, dets: &[FrameDetections]) -> Result<Measurement> {
+        let n = dets.len();
+        if n == 0 {
+            return Err(StereoError::NoFrame("no detections".into()));
+        }
+        let mean = |pick: fn(&FrameDetections) -> &StereoPoint| {
+            let mut m = StereoPoint {
+                left: (0.0, 0.0),
+                right: (0.0, 0.0),
+                cov_left: Matrix2::zeros(),
+                cov_right: Matrix2::zeros(),
+            };
+            let k = n as f64;
+            for d in dets {
+                let p = pick(d);
+                m.left.0 += p.left.0 / k;
+                m.left.1 += p.left.1 / k;
+                m.right.0 += p.right.0 / k;
+                m.right.1 += p.right.1 / k;
+                m.cov_left += p.cov_left / (k * k);
+                m.cov_right += p.cov_right / (k * k);
+            }
+            m
+        };
+        let mut target = self.triangulate(Feature::Target, &mean(|d| &d.target))?;
+        let mut tip = self.triangulate(Feature::Tip, &mean(|d| &d.tip))?;
+        if n >= 5 {
+            let per: Vec<(Vector3<f64>, Vector3<f64>)> = dets
+                .iter()
+                .map(|d| {
+                    Ok((
+                        self.triangulate(Feature::Target, &d.target)?.position_m,
+                        self.triangulate(Feature::Tip, &d.tip)?.position_m,
+                    ))
+                })
+                .collect::<Result<_>>()?;
+            target.cov_m2 = scatter(per.iter().map(|p| p.0), &target.position_m) / n as f64;
+            tip.cov_m2 = scatter(per.iter().map(|p| p.1), &tip.position_m) / n as f64;
+        }
+        Ok(Measurement {
+            delta_camera_m: target.position_m - tip.position_m,
+            delta_cov_camera_m2: target.cov_m2 + tip.cov_m2,
+            target,
+            tip,
+            frames: n,
+        })
+    }
+}
+
+fn scatter(points: impl Iterator<Item = Vector3<f64>>, mean: &Vector3<f64>) -> Matrix3<f64> {
+    let mut cov = Matrix3::zeros();
+    let mut k = 0usize;
+    for p in points {
+        let d = p - mean;
+        cov += d * d.transpose();
+        k += 1;
+    }
+    cov / (k.max(2) - 1) as f64
+}
+
+/// Both eyes must see a feature; one eye only means it is outside the common field.
+fn both<T>(feature: Feature, l: Result<T>, r: Result<T>) -> Result<(T, T)> {
+    match (l, r) {
+        (Ok(a), Ok(b)) => Ok((a, b)),
+        (Ok(_), Err(StereoError::NotSeen { .. })) => Err(StereoError::OutsideOverlap {
+            feature,
+            detail: "seen by the left camera only".into(),
+        }),
+        (Err(StereoError::NotSeen { .. }), Ok(_)) => Err(StereoError::OutsideOverlap {
+            feature,
+            detail: "seen by the right camera only".into(),
+        }),
+        (Err(e), _) | (_, Err(e)) => Err(e),
+    }
+}
