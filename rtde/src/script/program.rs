@@ -379,7 +379,7 @@ mod tests {
     fn program_framing_and_instructions() {
         let mut p = Program::def("hp_step").unwrap();
         p.movej(
-            MoveJ::new([0.0, -1.5708, 1.0, -0.5, 0.25, 3.0])
+            MoveJ::new([0.0, -1.25, 1.0, -0.5, 0.25, 3.0])
                 .unwrap()
                 .a(1.2)
                 .unwrap()
@@ -407,7 +407,7 @@ mod tests {
         assert_eq!(
             p.to_script(),
             "def hp_step():\n\
-             \x20 movej([0.0, -1.5708, 1.0, -0.5, 0.25, 3.0], a=1.2, v=0.5)\n\
+             \x20 movej([0.0, -1.25, 1.0, -0.5, 0.25, 3.0], a=1.2, v=0.5)\n\
              \x20 movej([0.0, 0.0, 0.0, 0.0, 0.0, 0.0], a=1.4, v=1.05, t=2.0, r=0.01)\n\
              \x20 sync()\n\
              \x20 sleep(0.5)\n\
