@@ -239,6 +239,10 @@ pub enum Error {
     #[error("kinematics: {0}")]
     Arm(#[from] hp_arm::ArmError),
 
+    /// An error kept by a background task and reported to every caller.
+    #[error(transparent)]
+    Shared(std::sync::Arc<Error>),
+
     /// Any of the above, with where it happened.
     #[error("{host}:{port} during {step}: {source}")]
     At {
@@ -258,7 +262,7 @@ impl Error {
     /// Adds host, port and step, unless already present.
     pub fn at(self, host: &str, port: u16, step: &'static str) -> Error {
         match self {
-            e @ Error::At { .. } => e,
+            e @ (Error::At { .. } | Error::Shared(_)) => e,
             e => Error::At {
                 host: host.to_string(),
                 port,
@@ -272,6 +276,7 @@ impl Error {
     pub fn kind(&self) -> &Error {
         match self {
             Error::At { source, .. } => source.kind(),
+            Error::Shared(e) => e.kind(),
             e => e,
         }
     }

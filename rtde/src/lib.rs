@@ -22,9 +22,17 @@
 //!   by default via [`script::Register`]); only finite numbers and validated names are written;
 //!   [`script::ScriptText`] checks a hand-written program's framing.
 //! - [`modes`]: robot mode, safety mode and program state shared by the three protocols.
+//! - [`connection`]: [`connection::PackageReader`] splits a socket's byte stream by the
+//!   protocol's length field (used by the clients and by the mock's servers); TCP_NODELAY.
+//! - [`client`]: async tokio clients. [`client::RtdeSession`] = one connection and the named
+//!   handshake steps; [`client::RtdeClient`] = streaming into a `watch` (newest wins, skipped
+//!   counter), inputs, 2.5 s read timeout, reconnect with full re-initialisation;
+//!   [`client::PrimaryClient`] = VERSION on connect, `run_program` (started / ended / failed
+//!   with line and column, timeout), KINEMATICS_INFO; [`client::DashboardClient`].
 //! - [`Error`]: the one error type; clients add host, port and step via [`Error::at`].
 //!
-//! The codec modules know bytes only; no sockets, no runtime.
+//! The codec modules (`rtde`, `primary`, `dashboard`, `script`, `modes`) know bytes only; only
+//! `connection` and `client` touch sockets.
 //!
 //! # Example
 //! ```
@@ -46,6 +54,8 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod client;
+pub mod connection;
 pub mod dashboard;
 mod error;
 pub mod modes;
