@@ -58,6 +58,8 @@ pub mod client;
 pub mod connection;
 pub mod dashboard;
 mod error;
+#[doc(hidden)]
+pub mod fuzz_entry;
 pub mod modes;
 pub mod primary;
 pub mod rtde;

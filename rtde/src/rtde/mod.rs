@@ -12,6 +12,7 @@ mod setup_outputs;
 mod start_pause;
 mod text_message;
 mod types;
+mod ur_rtde_recipe;
 mod urcontrol_version;
 
 /// The RTDE port of a UR controller.
@@ -28,6 +29,7 @@ pub use setup_outputs::{SetupOutputs, SetupOutputsReply};
 pub use start_pause::{Pause, PauseReply, Start, StartReply};
 pub use text_message::{MessageLevel, TextMessage};
 pub use types::{FieldStatus, RtdeType, Value};
+pub use ur_rtde_recipe::UR_RTDE_RECEIVE_RECIPE;
 pub use urcontrol_version::{
     GetUrControlVersion, UrControlVersion, CB3_MAX_FREQUENCY, URE_MAX_FREQUENCY,
 };
