@@ -7,7 +7,6 @@
 use super::field_table::FIELDS;
 use super::types::{FieldStatus, RtdeType, Value};
 use crate::error::{Error, Result};
-use crate::wire::Reader;
 
 /// The name list of a setup request may be at most this long (UR manual, RTDE page).
 pub const MAX_NAME_LIST_BYTES: usize = 2048;
@@ -158,9 +157,12 @@ impl Recipe {
                 actual: out.len(),
             });
         }
-        let mut r = Reader::new(values);
+        // The total length is checked above, so every field's slice is in bounds.
+        let mut pos = 0;
         for (f, slot) in self.fields.iter().zip(out.iter_mut()) {
-            *slot = f.ty.read(&mut r)?;
+            let n = f.ty.size();
+            *slot = f.ty.decode_exact(&values[pos..pos + n]);
+            pos += n;
         }
         Ok(())
     }

@@ -1,7 +1,7 @@
 //! RTDE data types, the type strings of setup replies, and values.
 
 use crate::error::{Error, Result};
-use crate::wire::{put_f64, put_i32, put_u32, put_u64, Reader};
+use crate::wire::{put_f64, put_i32, put_u32, put_u64};
 
 /// An RTDE data type as named in setup replies ([PY] `serialize.py`, URCL `bin_parser.h`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -91,45 +91,52 @@ impl RtdeType {
         }
     }
 
-    /// Reads one value of this type.
-    pub(crate) fn read(self, r: &mut Reader<'_>) -> Result<Value> {
-        const W: &str = "RTDE value";
-        Ok(match self {
-            Self::Bool => Value::Bool(r.bool(W)?),
-            Self::Uint8 => Value::Uint8(r.u8(W)?),
-            Self::Uint32 => Value::Uint32(r.u32(W)?),
-            Self::Uint64 => Value::Uint64(r.u64(W)?),
-            Self::Int32 => Value::Int32(r.i32(W)?),
-            Self::Double => Value::Double(r.f64(W)?),
-            Self::Vector3d => {
-                let mut v = [0.0; 3];
-                for x in &mut v {
-                    *x = r.f64(W)?;
-                }
-                Value::Vector3d(v)
+    /// Decodes one value from exactly `self.size()` bytes (the caller checked the length).
+    #[inline(always)]
+    pub(crate) fn decode_exact(self, b: &[u8]) -> Value {
+        #[inline(always)]
+        fn a4(b: &[u8]) -> [u8; 4] {
+            let mut a = [0u8; 4];
+            a.copy_from_slice(&b[..4]);
+            a
+        }
+        #[inline(always)]
+        fn a8(b: &[u8]) -> [u8; 8] {
+            let mut a = [0u8; 8];
+            a.copy_from_slice(&b[..8]);
+            a
+        }
+        fn f64s<const N: usize>(b: &[u8]) -> [f64; N] {
+            let mut v = [0.0; N];
+            for (x, c) in v.iter_mut().zip(b.chunks_exact(8)) {
+                *x = f64::from_be_bytes(a8(c));
             }
-            Self::Vector6d => {
-                let mut v = [0.0; 6];
-                for x in &mut v {
-                    *x = r.f64(W)?;
-                }
-                Value::Vector6d(v)
-            }
+            v
+        }
+        match self {
+            Self::Bool => Value::Bool(b[0] != 0),
+            Self::Uint8 => Value::Uint8(b[0]),
+            Self::Uint32 => Value::Uint32(u32::from_be_bytes(a4(b))),
+            Self::Uint64 => Value::Uint64(u64::from_be_bytes(a8(b))),
+            Self::Int32 => Value::Int32(i32::from_be_bytes(a4(b))),
+            Self::Double => Value::Double(f64::from_be_bytes(a8(b))),
+            Self::Vector3d => Value::Vector3d(f64s::<3>(b)),
+            Self::Vector6d => Value::Vector6d(f64s::<6>(b)),
             Self::Vector6Int32 => {
                 let mut v = [0; 6];
-                for x in &mut v {
-                    *x = r.i32(W)?;
+                for (x, c) in v.iter_mut().zip(b.chunks_exact(4)) {
+                    *x = i32::from_be_bytes(a4(c));
                 }
                 Value::Vector6Int32(v)
             }
             Self::Vector6Uint32 => {
                 let mut v = [0; 6];
-                for x in &mut v {
-                    *x = r.u32(W)?;
+                for (x, c) in v.iter_mut().zip(b.chunks_exact(4)) {
+                    *x = u32::from_be_bytes(a4(c));
                 }
                 Value::Vector6Uint32(v)
             }
-        })
+        }
     }
 }
 
