@@ -239,7 +239,7 @@ impl Snapshot {
         let m = match self.robot_mode {
             RobotMode::Running => 253,
             RobotMode::Idle => 252,
-            RobotMode::PowerOff => 239,
+            _ => 239,
         };
         [m; 6]
     }
@@ -603,9 +603,7 @@ impl Controller {
                 level: ReportLevel::Violation,
                 text: format!(
                     "Cannot start program {}: robot mode {}, safety mode {}",
-                    program.name,
-                    r.robot_mode.word(),
-                    r.safety_mode.word()
+                    program.name, r.robot_mode, r.safety_mode
                 ),
             });
             return;
@@ -873,8 +871,7 @@ impl ScriptHost for Robot {
         if self.robot_mode != RobotMode::Running || self.safety_mode != SafetyMode::Normal {
             return Err(format!(
                 "robot not ready (robot mode {}, safety mode {})",
-                self.robot_mode.word(),
-                self.safety_mode.word()
+                self.robot_mode, self.safety_mode
             ));
         }
         if q.iter().any(|v| !v.is_finite()) {
