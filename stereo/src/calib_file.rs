@@ -75,12 +75,15 @@ pub struct StereoSection {
 pub struct HandEyeMethodResult {
     /// Method name (tsai, park, horaud, andreff, daniilidis).
     pub method: String,
-    /// Camera pose in the flange frame by this method.
-    pub flange_from_camera: RigidTransform,
+    /// Camera pose in the flange frame by this method (none when it failed).
+    pub flange_from_camera: Option<RigidTransform>,
     /// Rotation difference to the chosen method (deg).
-    pub rotation_diff_deg: f64,
+    pub rotation_diff_deg: Option<f64>,
     /// Translation difference to the chosen method (mm).
-    pub translation_diff_mm: f64,
+    pub translation_diff_mm: Option<f64>,
+    /// Why the method failed, if it did (OpenCV 4.6's Andreff returns NaN on some sets).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
 }
 
 /// The hand-eye transform: the left camera's pose in the flange frame.

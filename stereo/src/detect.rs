@@ -37,7 +37,7 @@ impl Default for DetectorConfig {
         DetectorConfig {
             bright_contrast_dn: 40.0,
             dark_contrast_dn: 30.0,
-            downsample: 2,
+            downsample: 4,
             min_target_area_px: 300,
             min_needle_length_px: 40.0,
             border_margin_px: 6.0,
@@ -452,6 +452,83 @@ pub fn detect_tip(
     refine_tip(img, tip, dir, width, eye)
 }
 
+/// Raw sums of one profile across the needle: Σv, Σt·v, Σt, count over the inner
+/// samples, and the mean of the three outermost samples each side (local background).
+#[inline]
+fn profile_sums(img: &GrayView, c: (f64, f64), n: (f64, f64), half: i32) -> Option<[f64; 5]> {
+    let mut vals = [0.0f64; 160];
+    let len = (2 * half + 1) as usize;
+    if len > vals.len() || len < 9 {
+        return None;
+    }
+    for (k, t) in (-half..=half).enumerate() {
+        let t = t as f64;
+        vals[k] = img.sample(c.0 + t * n.0, c.1 + t * n.1)?;
+    }
+    let bg = (vals[..3].iter().sum::<f64>() + vals[len - 3..].iter().sum::<f64>()) / 6.0;
+    let mut out = [0.0, 0.0, 0.0, 0.0, bg];
+    for (k, v) in vals[3..len - 3].iter().enumerate() {
+        let t = (k as i32 + 3 - half) as f64;
+        out[0] += v;
+        out[1] += t * v;
+        out[2] += t;
+        out[3] += 1.0;
+    }
+    Some(out)
+}
+
+/// One sample along the needle: position along the axis, centroid point, mass.
+#[derive(Debug, Clone, Copy)]
+struct AxisSample {
+    s: f64,
+    point: (f64, f64),
+    mass: f64,
+}
+
+/// Profiles along `dir` from `tip`, with the background smoothed over neighbouring
+/// profiles (it varies slowly, and its noise times the window width dominates the mass).
+fn axis_samples(
+    img: &GrayView,
+    tip: (f64, f64),
+    dir: (f64, f64),
+    half: i32,
+    back: f64,
+    ahead: f64,
+) -> Vec<AxisSample> {
+    let n = (-dir.1, dir.0);
+    let mut raw: Vec<(f64, (f64, f64), [f64; 5])> = Vec::new();
+    let mut s = -back;
+    while s <= ahead {
+        let c = (tip.0 + s * dir.0, tip.1 + s * dir.1);
+        match profile_sums(img, c, n, half) {
+            Some(p) => raw.push((s, c, p)),
+            None if s > 0.0 => break,
+            None => {}
+        }
+        s += 0.5;
+    }
+    let k = 10usize;
+    (0..raw.len())
+        .map(|i| {
+            let lo = i.saturating_sub(k);
+            let hi = (i + k + 1).min(raw.len());
+            let bg = raw[lo..hi].iter().map(|r| r.2[4]).sum::<f64>() / (hi - lo) as f64;
+            let (s, c, p) = raw[i];
+            let mass = p[3] * bg - p[0];
+            let t = if mass.abs() > 1e-9 {
+                (bg * p[2] - p[1]) / mass
+            } else {
+                0.0
+            };
+            AxisSample {
+                s,
+                point: (c.0 + t * n.0, c.1 + t * n.1),
+                mass,
+            }
+        })
+        .collect()
+}
+
 fn refine_tip(
     img: &GrayView,
     tip0: (f64, f64),
@@ -460,64 +537,57 @@ fn refine_tip(
     eye: Eye,
 ) -> Result<TipDetection> {
     let f = Feature::Tip;
-    let half = (width + 6.0).clamp(6.0, 60.0) as i32;
-    let back = (12.0 * width).clamp(40.0, 200.0);
+    let mut half = (width + 6.0).clamp(8.0, 60.0) as i32;
     let mut tip = tip0;
     let mut dir = dir0;
     let mut result = None;
-    for _pass in 0..3 {
-        let n = (-dir.1, dir.0);
-        // Profiles from `back` px behind the tip estimate to well beyond it.
-        let ahead = 2.0 * half as f64 + 8.0;
-        let mut s = -back;
-        let mut prof: Vec<(f64, (f64, f64), f64)> = Vec::new(); // (s, point, mass)
-        while s <= ahead {
-            let c = (tip.0 + s * dir.0, tip.1 + s * dir.1);
-            if let Some((t, m)) = profile(img, c, n, half) {
-                prof.push((s, (c.0 + t * n.0, c.1 + t * n.1), m));
-            } else if s > 0.0 {
-                break;
-            }
-            s += 0.5;
-        }
-        if prof.len() < 20 {
+    for pass in 0..4 {
+        let back = 60.0;
+        let ahead = half as f64 + 10.0;
+        let prof = axis_samples(img, tip, dir, half, back, ahead);
+        if prof.len() < 40 {
             return Err(err(f, eye, "needle profiles leave the image"));
         }
-        // Shaft mass: median over the back half.
-        let mut back_masses: Vec<f64> = prof
+        // Shaft mass just behind the point: the median of 20 px of shaft, starting
+        // 40 px behind the current tip estimate (perspective makes it grow farther back).
+        let mut near: Vec<f64> = prof
             .iter()
-            .filter(|p| p.0 < -back / 2.0)
-            .map(|p| p.2)
+            .filter(|p| p.s > -back && p.s < -back + 20.0)
+            .map(|p| p.mass)
             .collect();
-        back_masses.sort_by(f64::total_cmp);
-        let a0 = *back_masses
-            .get(back_masses.len() / 2)
+        near.sort_by(f64::total_cmp);
+        let a0 = *near
+            .get(near.len() / 2)
             .ok_or_else(|| err(f, eye, "no shaft behind the tip"))?;
         if a0 <= 0.0 {
             return Err(err(f, eye, "no dark shaft"));
         }
-        // Axis: centroids of profiles with most of the shaft's mass.
+        // Axis: centroids of the shaft part.
         let axis_pts: Vec<(f64, f64)> = prof
             .iter()
-            .filter(|p| p.2 > 0.6 * a0 && p.2 < 1.4 * a0)
-            .map(|p| p.1)
+            .filter(|p| p.s < -back + 40.0 && p.mass > 0.7 * a0)
+            .map(|p| p.point)
             .collect();
         let axis = LineFit::fit(&axis_pts).ok_or_else(|| err(f, eye, "no axis"))?;
         let mut adir = axis.dir;
         if adir.0 * dir.0 + adir.1 * dir.1 < 0.0 {
             adir = (-adir.0, -adir.1);
         }
-        // The taper: mass falls linearly to zero at the apex. Use its middle part, away
-        // from the kinks at the cone's base and at the apex, and only the first descent.
-        let first_low = prof
+        // The taper: the first descent below half the shaft mass, and the samples
+        // between 20 % and 80 % of it around that point.
+        let mid = prof
             .iter()
-            .position(|p| p.0 > -back / 2.0 && p.2 < 0.15 * a0)
-            .unwrap_or(prof.len());
-        let taper: Vec<(f64, f64)> = prof[..first_low]
-            .iter()
-            .filter(|p| p.0 > -back / 2.0 && p.2 > 0.25 * a0 && p.2 < 0.75 * a0)
-            .map(|p| (p.0, p.2))
-            .collect();
+            .position(|p| p.s > -back + 20.0 && p.mass < 0.5 * a0)
+            .ok_or_else(|| err(f, eye, "the shaft does not end"))?;
+        let mut lo = mid;
+        while lo > 0 && prof[lo - 1].mass < 0.8 * a0 {
+            lo -= 1;
+        }
+        let mut hi = mid;
+        while hi + 1 < prof.len() && prof[hi + 1].mass > 0.2 * a0 {
+            hi += 1;
+        }
+        let taper: Vec<(f64, f64)> = prof[lo..=hi].iter().map(|p| (p.s, p.mass)).collect();
         if taper.len() < 5 {
             return Err(err(f, eye, format!("taper of {} samples", taper.len())));
         }
@@ -526,30 +596,44 @@ fn refine_tip(
             return Err(err(f, eye, "mass does not fall toward the tip"));
         }
         let s_apex = -icept / slope;
-        // Apex: on the axis at s_apex.
         let along0 = (tip.0 + s_apex * dir.0, tip.1 + s_apex * dir.1);
         let d = axis.distance(along0);
         let nn = axis.normal();
         let apex = (along0.0 - d * nn.0, along0.1 - d * nn.1);
         let moved = ((apex.0 - tip.0).powi(2) + (apex.1 - tip.1).powi(2)).sqrt();
         let m = taper.len() as f64;
-        let span = taper.last().map(|t| t.0).unwrap_or(0.0) - taper[0].0;
-        // σ of a zero crossing extrapolated from a line fit over `span`.
+        let span = (taper[taper.len() - 1].0 - taper[0].0).max(1e-6);
+        let centre = 0.5 * (taper[0].0 + taper[taper.len() - 1].0);
+        // Samples 0.5 px apart through bilinear interpolation are correlated: count
+        // one independent sample per pixel.
+        let m_eff = (m / 2.0).max(2.0);
         let sigma_along = rms / slope.abs()
-            * (1.0 / m
-                + 12.0 / (m * span * span).max(1e-9)
-                    * (s_apex - 0.5 * (taper[0].0 + taper[taper.len() - 1].0)).powi(2))
-            .sqrt();
-        let sigma_across = axis.rms / (axis.n as f64).sqrt();
+            * (1.0 / m_eff + 12.0 * (s_apex - centre).powi(2) / (m_eff * span * span)).sqrt();
+        let sigma_across = axis.rms / (axis.n as f64 / 2.0).max(1.0).sqrt();
         result = Some(TipDetection {
             tip: apex,
             axis: adir,
             sigma_along_px: sigma_along,
             sigma_across_px: sigma_across,
         });
+        // Narrow the window to the needle near the tip: mass / peak darkness ≈ width.
+        let probe = (tip.0 - 50.0 * adir.0, tip.1 - 50.0 * adir.1);
+        let on_axis = (
+            probe.0 - axis.distance(probe) * nn.0,
+            probe.1 - axis.distance(probe) * nn.1,
+        );
+        let side = |k: f64| img.sample(on_axis.0 + k * nn.0, on_axis.1 + k * nn.1);
+        if let (Some(c), Some(a), Some(b)) = (side(0.0), side(half as f64), side(-(half as f64))) {
+            let peak = 0.5 * (a + b) - c;
+            if peak > 5.0 {
+                let w = a0 / peak;
+                half = (0.5 * w + 7.0).ceil() as i32;
+            }
+        }
+        half = half.clamp(8, 60);
         tip = apex;
         dir = adir;
-        if moved < 1e-3 {
+        if pass >= 1 && moved < 1e-3 {
             break;
         }
     }

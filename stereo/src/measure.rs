@@ -220,13 +220,70 @@ impl StereoMeasurer {
         let mut target = target;
         (target.left, target.cov_left) = self.rectified_cross(Eye::Left, &cl.lines)?;
         (target.right, target.cov_right) = self.rectified_cross(Eye::Right, &cr.lines)?;
-        let tip = StereoPoint {
-            left: self.rectified_tip(Eye::Left, &tl)?.0,
-            cov_left: self.rectified_tip(Eye::Left, &tl)?.1,
-            right: self.rectified_tip(Eye::Right, &tr)?.0,
-            cov_right: self.rectified_tip(Eye::Right, &tr)?.1,
-        };
+        let tip = self.tip_point(&tl, &tr)?;
         Ok(FrameDetections { target, tip })
+    }
+
+    fn tip_point(
+        &self,
+        tl: &crate::detect::TipDetection,
+        tr: &crate::detect::TipDetection,
+    ) -> Result<StereoPoint> {
+        let (left, cov_left) = self.rectified_tip(Eye::Left, tl)?;
+        let (right, cov_right) = self.rectified_tip(Eye::Right, tr)?;
+        Ok(StereoPoint {
+            left,
+            right,
+            cov_left,
+            cov_right,
+        })
+    }
+
+    /// Detects the needle tip alone in both eyes (no target needed): for tip calibration.
+    pub fn detect_tip(&self, frame: &StereoFrame) -> Result<StereoPoint> {
+        let views = self.views(frame)?;
+        let d = &self.cfg.detector;
+        let tl = detect_tip(&views[0], &Coarse::new(&views[0], d), Eye::Left, d);
+        let tr = detect_tip(&views[1], &Coarse::new(&views[1], d), Eye::Right, d);
+        let (tl, tr) = both(Feature::Tip, tl, tr)?;
+        self.tip_point(&tl, &tr)
+    }
+
+    /// The needle tip in the camera frame from N frames, each triangulated; returns the
+    /// mean, the per-frame points (for residuals) and the mean's covariance.
+    pub fn measure_tip(
+        &self,
+        frames: &[StereoFrame],
+    ) -> Result<(PointEstimate, Vec<Vector3<f64>>)> {
+        if frames.is_empty() {
+            return Err(StereoError::NoFrame("no frames to measure".into()));
+        }
+        let per: Vec<PointEstimate> = frames
+            .iter()
+            .map(|f| self.triangulate(Feature::Tip, &self.detect_tip(f)?))
+            .collect::<Result<_>>()?;
+        let n = per.len() as f64;
+        let mean = per
+            .iter()
+            .fold(Vector3::zeros(), |a, p| a + p.position_m / n);
+        let pts: Vec<Vector3<f64>> = per.iter().map(|p| p.position_m).collect();
+        let cov = if per.len() >= 5 {
+            scatter(pts.iter().copied(), &mean) / n
+        } else {
+            per.iter().fold(Matrix3::zeros(), |a, p| a + p.cov_m2) / (n * n)
+        };
+        Ok((
+            PointEstimate {
+                position_m: mean,
+                cov_m2: cov,
+                epipolar_px: per
+                    .iter()
+                    .map(|p| p.epipolar_px)
+                    .fold(0.0, |a: f64, b| a.max(b.abs())),
+                disparity_px: per.iter().map(|p| p.disparity_px).sum::<f64>() / n,
+            },
+            pts,
+        ))
     }
 
     fn rectified_cross(
@@ -290,12 +347,24 @@ impl StereoMeasurer {
 
     /// Triangulates one stereo point: equations 2–3, checked against `triangulatePoints`.
     pub fn triangulate(&self, feature: Feature, p: &StereoPoint) -> Result<PointEstimate> {
+        self.triangulate_checked(feature, p, true)
+    }
+
+    fn triangulate_checked(
+        &self,
+        feature: Feature,
+        p: &StereoPoint,
+        epipolar: bool,
+    ) -> Result<PointEstimate> {
         let dv = p.left.1 - p.right.1;
-        if dv.abs() > self.cfg.max_epipolar_px {
+        // The limit grows with the detections' own row uncertainty (4 σ).
+        let sigma_dv = (p.cov_left[(1, 1)] + p.cov_right[(1, 1)]).max(0.0).sqrt();
+        let limit = self.cfg.max_epipolar_px.max(4.0 * sigma_dv);
+        if epipolar && dv.abs() > limit {
             return Err(StereoError::Epipolar {
                 feature,
                 dv_px: dv,
-                limit_px: self.cfg.max_epipolar_px,
+                limit_px: limit,
             });
         }
         let d = p.left.0 - p.right.0;
@@ -411,8 +480,10 @@ impl StereoMeasurer {
                 .iter()
                 .map(|d| {
                     Ok((
-                        self.triangulate(Feature::Target, &d.target)?.position_m,
-                        self.triangulate(Feature::Tip, &d.tip)?.position_m,
+                        self.triangulate_checked(Feature::Target, &d.target, false)?
+                            .position_m,
+                        self.triangulate_checked(Feature::Tip, &d.tip, false)?
+                            .position_m,
                     ))
                 })
                 .collect::<Result<_>>()?;

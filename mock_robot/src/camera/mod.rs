@@ -33,3 +33,6 @@ pub use scene::{
     DEFAULT_NEEDLE_TIP_LENGTH_M,
 };
 pub use server::{serve, RenderCache};
+
+#[cfg(test)]
+mod tests;

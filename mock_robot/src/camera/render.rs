@@ -26,7 +26,8 @@ pub fn phi(x: f64) -> f64 {
     let t = 1.0 / (1.0 + 0.327_591_1 * z);
     let poly = t
         * (0.254_829_592
-            + t * (-0.284_496_736 + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+            + t * (-0.284_496_736
+                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
     let erf = 1.0 - poly * (-z * z).exp();
     if x >= 0.0 {
         0.5 + 0.5 * erf
@@ -79,7 +80,7 @@ impl Renderer {
             }
             v
         };
-        let mut rng = ChaCha8Rng::seed_from_u64(0x5eed_0f_ca3e7a);
+        let mut rng = ChaCha8Rng::seed_from_u64(0x5eed_0fca_3e7a);
         let noise = (0..1usize << NOISE_BITS)
             .map(|_| {
                 // Box–Muller.
@@ -107,9 +108,9 @@ impl Renderer {
         let cam_from_base = scene.base_from_camera.inverse();
         let right_from_left = Isometry3::from_parts(
             self.rig.translation().into(),
-            nalgebra::UnitQuaternion::from_rotation_matrix(
-                &nalgebra::Rotation3::from_matrix(&self.rig.rotation_matrix()),
-            ),
+            nalgebra::UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix(
+                &self.rig.rotation_matrix(),
+            )),
         );
         let mut out = Vec::with_capacity(2);
         for (i, k) in [&self.rig.left, &self.rig.right].into_iter().enumerate() {
@@ -130,7 +131,8 @@ impl Renderer {
             // Painter's order: far objects first.
             let mut items: Vec<(f64, Item)> = Vec::new();
             if let Some(b) = &scene.board {
-                let c = eye.from_base * b.base_from_board * nalgebra::Point3::from(b.centre_board_m());
+                let c =
+                    eye.from_base * b.base_from_board * nalgebra::Point3::from(b.centre_board_m());
                 items.push((c.z, Item::Board(b)));
             }
             for blk in &scene.blocks {
@@ -359,7 +361,11 @@ fn draw_board(eye: &Eye, b: &Checkerboard, optics: &Optics, img: &mut [f32]) {
         let k = q.floor();
         let frac = q - k;
         let d = frac.min(1.0 - frac) * sq * s;
-        let sign = if (k as i64).rem_euclid(2) == 0 { 1.0 } else { -1.0 };
+        let sign = if (k as i64).rem_euclid(2) == 0 {
+            1.0
+        } else {
+            -1.0
+        };
         sign * (2.0 * phi(d) - 1.0)
     };
     for y in roi.y0..roi.y1 {
@@ -397,7 +403,8 @@ fn draw_needle(eye: &Eye, n: &Needle, optics: &Optics, img: &mut [f32]) {
         .map(|k| tip + axis * (n.length_m * k as f64 / steps as f64))
         .filter(|p| p.z > 0.005)
         .collect();
-    let margin = n.radius_m * eye.k.fx / pts.iter().map(|p| p.z).fold(f64::MAX, f64::min).max(0.005)
+    let margin = n.radius_m * eye.k.fx
+        / pts.iter().map(|p| p.z).fold(f64::MAX, f64::min).max(0.005)
         + 4.0 * sigma
         + 2.0;
     let Some(roi) = eye.roi(&pts, margin.min(200.0)) else {

@@ -56,7 +56,9 @@ impl Needle {
     pub fn axial(flange_from_camera: &Isometry3<f64>, length_m: f64) -> Needle {
         let camera_from_flange = flange_from_camera.inverse();
         Needle {
-            tip_camera_m: camera_from_flange.transform_point(&[0.0, 0.0, length_m].into()).coords,
+            tip_camera_m: camera_from_flange
+                .transform_point(&[0.0, 0.0, length_m].into())
+                .coords,
             axis_camera: camera_from_flange.rotation * Vector3::new(0.0, 0.0, -1.0),
             length_m,
             radius_m: DEFAULT_NEEDLE_RADIUS_M,
@@ -108,8 +110,9 @@ impl TargetBlock {
     pub fn facing(mut self, camera_base_m: &Vector3<f64>, spin_rad: f64) -> TargetBlock {
         let c = self.base_from_face.translation.vector;
         let normal = (camera_base_m - c).normalize();
-        let look = UnitQuaternion::rotation_between(&Vector3::z(), &normal)
-            .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
+        let look = UnitQuaternion::rotation_between(&Vector3::z(), &normal).unwrap_or_else(|| {
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+        });
         let spin = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), spin_rad);
         self.base_from_face = Isometry3::from_parts(Translation3::from(c), look * spin);
         self
@@ -165,9 +168,7 @@ impl Checkerboard {
     pub fn corner_points(&self) -> Vec<Vector3<f64>> {
         let (cx, cy) = self.inner_corners();
         (1..=cy)
-            .flat_map(|j| {
-                (1..=cx).map(move |i| Vector3::new(i as f64, j as f64, 0.0))
-            })
+            .flat_map(|j| (1..=cx).map(move |i| Vector3::new(i as f64, j as f64, 0.0)))
             .map(|p| p * self.square_m)
             .collect()
     }
@@ -260,28 +261,30 @@ impl Scene {
     /// the camera at the base origin (handy for tests that think in the camera frame).
     pub fn camera_only() -> Scene {
         let he = default_hand_eye();
-        Scene::from_flange(
-            StereoRig::zed_mini_hd720(),
-            &he.inverse(),
-            &he,
-            0.0848,
-        )
+        Scene::from_flange(StereoRig::zed_mini_hd720(), &he.inverse(), &he, 0.0848)
     }
 
     /// The true needle tip in the base frame (m).
     pub fn tip_base_m(&self) -> Option<Vector3<f64>> {
-        self.needle
-            .map(|n| self.base_from_camera.transform_point(&n.tip_camera_m.into()).coords)
+        self.needle.map(|n| {
+            self.base_from_camera
+                .transform_point(&n.tip_camera_m.into())
+                .coords
+        })
     }
 
     /// A base-frame point in the left camera frame (m).
     pub fn to_camera(&self, p_base: &Vector3<f64>) -> Vector3<f64> {
-        self.base_from_camera.inverse_transform_point(&(*p_base).into()).coords
+        self.base_from_camera
+            .inverse_transform_point(&(*p_base).into())
+            .coords
     }
 
     /// A left-camera-frame point in the base frame (m).
     pub fn to_base(&self, p_cam: &Vector3<f64>) -> Vector3<f64> {
-        self.base_from_camera.transform_point(&(*p_cam).into()).coords
+        self.base_from_camera
+            .transform_point(&(*p_cam).into())
+            .coords
     }
 }
 
@@ -299,6 +302,9 @@ mod tests {
         assert!((scene.to_camera(&tip) - n.tip_camera_m).norm() < 1e-12);
         // The tip is inside both images with margin.
         let (l, r) = scene.rig.project_both(&n.tip_camera_m).unwrap();
-        assert!(scene.rig.inside(&l, 100.0) && scene.rig.inside(&r, 100.0), "{l} {r}");
+        assert!(
+            scene.rig.inside(&l, 100.0) && scene.rig.inside(&r, 100.0),
+            "{l} {r}"
+        );
     }
 }

@@ -122,7 +122,10 @@ where
         };
         let mut s = scene();
         let n = counter.fetch_add(1, Ordering::Relaxed);
-        s.noise_seed = s.noise_seed.wrapping_mul(0x9e37_79b9_7f4a_7c15).wrapping_add(n);
+        s.noise_seed = s
+            .noise_seed
+            .wrapping_mul(0x9e37_79b9_7f4a_7c15)
+            .wrapping_add(n);
         let cache = cache.clone();
         let format = req.format.unwrap_or(PixelFormat::Gray8);
         let rendered = tokio::task::spawn_blocking(move || {

@@ -1,0 +1,251 @@
+//! Tests of the simulated camera: sub-pixel accuracy of the rendering, the stereo
+//! pipeline on rendered frames, and the frame server over a real socket.
+
+use std::time::Duration;
+
+use hp_stereo::detect::{detect_cross, Coarse, DetectorConfig};
+use hp_stereo::image::GrayView;
+use hp_stereo::{
+    Eye, FrameSource, MeasureConfig, MockCameraSource, StereoError, StereoMeasurer, StereoRig,
+};
+use nalgebra::{Isometry3, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::*;
+
+/// A camera-frame scene (base = left camera) with one block at `centre_cam`.
+fn scene_with_block(rig: StereoRig, centre_cam: Vector3<f64>, spin: f64) -> Scene {
+    let mut scene = Scene::from_flange(rig, &Isometry3::identity(), &Isometry3::identity(), 0.0);
+    // Face-on to the left camera: the face normal is −z of the camera.
+    let mut block = TargetBlock::at(centre_cam);
+    block.base_from_face = Isometry3::from_parts(
+        centre_cam.into(),
+        nalgebra::UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+            * nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), spin),
+    );
+    scene.blocks.push(block);
+    scene
+}
+
+#[test]
+fn rendered_cross_centroid_is_where_the_pinhole_puts_it() {
+    // No distortion, fronto-parallel face: the projection is a scaling, so the darkness
+    // centroid of the cross must sit on the projected centre.
+    let mut rig = StereoRig::zed_mini_hd720();
+    rig.left.dist = [0.0; 5];
+    rig.right.dist = [0.0; 5];
+    let renderer = Renderer::new(&rig);
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let mut worst: f64 = 0.0;
+    for _ in 0..8 {
+        let c = Vector3::new(rng.gen_range(-0.02..0.05), rng.gen_range(-0.03..0.03), 0.15);
+        let mut scene = scene_with_block(rig, c, rng.gen_range(0.0..1.5));
+        scene.optics.noise_dn = 0.0;
+        let frame = renderer.render(&scene);
+        let truth = rig.left.project(&c).unwrap();
+        // Darkness relative to the face, inside a window that holds the whole cross.
+        let half = (0.0075 * rig.left.fx / c.z) as i64 + 4;
+        let face = scene.blocks[0].face_gray;
+        let (mut m0, mut mx, mut my) = (0.0, 0.0, 0.0);
+        for y in (truth.y as i64 - half)..=(truth.y as i64 + half) {
+            for x in (truth.x as i64 - half)..=(truth.x as i64 + half) {
+                // A disc inside the (rotated) square face.
+                let (dx, dy) = (x as f64 - truth.x, y as f64 - truth.y);
+                if dx * dx + dy * dy > (half * half) as f64 {
+                    continue;
+                }
+                let v = frame.left[y as usize * 1280 + x as usize] as f64;
+                let d = face - v;
+                m0 += d;
+                mx += d * x as f64;
+                my += d * y as f64;
+            }
+        }
+        let err = ((mx / m0 - truth.x).powi(2) + (my / m0 - truth.y).powi(2)).sqrt();
+        worst = worst.max(err);
+    }
+    eprintln!("worst centroid error {worst:.4} px");
+    // 8-bit quantisation is the only error left.
+    assert!(worst < 0.01, "centroid off by {worst} px");
+}
+
+#[test]
+fn detector_finds_the_cross_through_lens_distortion() {
+    let mut rig = StereoRig::zed_mini_hd720();
+    rig.left.dist = [-0.17, 0.027, 0.0004, -0.0003, 0.0];
+    let renderer = Renderer::new(&rig);
+    let measurer = StereoMeasurer::new(&rig, MeasureConfig::default()).unwrap();
+    let cfg = DetectorConfig::default();
+    let mut worst: f64 = 0.0;
+    for (k, c) in [
+        Vector3::new(0.0315, 0.0, 0.16),
+        Vector3::new(0.06, 0.035, 0.14),
+        Vector3::new(-0.02, -0.03, 0.18),
+    ]
+    .iter()
+    .enumerate()
+    {
+        let mut scene = scene_with_block(rig, *c, 0.2 + k as f64);
+        scene.noise_seed = k as u64 + 3;
+        let frame = renderer.render(&scene);
+        let img = GrayView::new(1280, 720, &frame.left).unwrap();
+        let det = detect_cross(&img, &Coarse::new(&img, &cfg), Eye::Left, &cfg).unwrap();
+        // Compare in rectified coordinates, where the lines are straight.
+        let truth = rig.left.project(c).unwrap();
+        let t = measurer
+            .rectifier()
+            .rectify_points(Eye::Left, &[(truth.x, truth.y)])
+            .unwrap()[0];
+        let a = measurer
+            .rectifier()
+            .rectify_points(Eye::Left, &det.lines[0])
+            .unwrap();
+        let b = measurer
+            .rectifier()
+            .rectify_points(Eye::Left, &det.lines[1])
+            .unwrap();
+        let p = hp_stereo::detect::LineFit::fit(&a)
+            .unwrap()
+            .intersect(&hp_stereo::detect::LineFit::fit(&b).unwrap())
+            .unwrap();
+        worst = worst.max(((p.0 - t.0).powi(2) + (p.1 - t.1).powi(2)).sqrt());
+    }
+    eprintln!("worst cross-centre error {worst:.4} px");
+    assert!(worst < 0.05, "cross centre off by {worst} px");
+}
+
+/// The default cell with a target `range_m` beyond the tip along the needle.
+fn reach_scene(range_m: f64) -> (Scene, Vector3<f64>) {
+    let mut scene = Scene::camera_only();
+    let needle = scene.needle.unwrap();
+    let target_cam = needle.tip_camera_m - needle.axis_camera * range_m;
+    let target_base = scene.to_base(&target_cam);
+    let cam = scene.base_from_camera.translation.vector;
+    scene
+        .blocks
+        .push(TargetBlock::at(target_base).facing(&cam, 0.3));
+    (scene, target_cam - needle.tip_camera_m)
+}
+
+#[test]
+fn target_tip_vector_is_measured_to_hundredths_of_a_millimetre() {
+    let (mut scene, truth) = reach_scene(0.1);
+    let renderer = Renderer::new(&scene.rig);
+    let measurer = StereoMeasurer::new(&scene.rig, MeasureConfig::default()).unwrap();
+    let frames: Vec<_> = (0..10)
+        .map(|k| {
+            scene.noise_seed = 1000 + k;
+            renderer.render(&scene)
+        })
+        .collect();
+    let m = measurer.measure(&frames).unwrap();
+    let err = (m.delta_camera_m - truth).norm();
+    eprintln!(
+        "target-tip error {:.4} mm, sigma {:.4} mm",
+        err * 1e3,
+        m.sigma_m() * 1e3
+    );
+    assert!(err < 50e-6, "error {err} m");
+    // The stated uncertainty is honest: the error is within 4 σ, and σ is small.
+    assert!(
+        err < 4.0 * m.sigma_m().max(5e-6),
+        "error {err} vs σ {}",
+        m.sigma_m()
+    );
+    assert!(m.sigma_m() < 50e-6, "σ {}", m.sigma_m());
+    // Base frame: rotated by the true hand-eye and flange pose, same length.
+    let he = default_hand_eye();
+    let flange = scene.base_from_camera * he.inverse();
+    let base = m.in_base(&flange, &he, 0.0);
+    let truth_base = scene.base_from_camera.rotation * truth;
+    assert!((base.delta_m - truth_base).norm() < 50e-6);
+}
+
+#[test]
+fn missing_or_one_eyed_features_are_clear_errors() {
+    let (mut scene, _) = reach_scene(0.1);
+    let renderer = Renderer::new(&scene.rig);
+    let measurer = StereoMeasurer::new(&scene.rig, MeasureConfig::default()).unwrap();
+    // No target.
+    let blocks = std::mem::take(&mut scene.blocks);
+    let err = measurer
+        .measure_frame(&renderer.render(&scene))
+        .unwrap_err();
+    assert!(matches!(err, StereoError::NotSeen { .. }), "{err}");
+    // Two targets.
+    scene.blocks = blocks.clone();
+    let mut second = blocks[0];
+    second.base_from_face.translation.vector +=
+        scene.base_from_camera.rotation * Vector3::new(-0.03, 0.0, 0.0);
+    scene.blocks.push(second);
+    let err = measurer
+        .measure_frame(&renderer.render(&scene))
+        .unwrap_err();
+    assert!(
+        matches!(err, StereoError::Ambiguous { count: 2, .. }),
+        "{err}"
+    );
+    // A target seen by the left camera only (far to the right, near).
+    let c = Vector3::new(0.085, -0.02, 0.11);
+    let mut only_left = blocks[0];
+    only_left.base_from_face.translation.vector = scene.to_base(&c);
+    scene.blocks = vec![only_left.facing(&scene.base_from_camera.translation.vector, 0.3)];
+    let err = measurer
+        .measure_frame(&renderer.render(&scene))
+        .unwrap_err();
+    assert!(matches!(err, StereoError::OutsideOverlap { .. }), "{err}");
+    // No needle.
+    scene.blocks = blocks;
+    scene.needle = None;
+    let err = measurer
+        .measure_frame(&renderer.render(&scene))
+        .unwrap_err();
+    assert!(matches!(err, StereoError::NotSeen { .. }), "{err}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn server_renders_on_request_and_reports_garbage() {
+    let (scene, _) = reach_scene(0.1);
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let s2 = scene.clone();
+    let server = tokio::spawn(serve(listener, move || s2.clone(), async {
+        let _ = stop_rx.await;
+    }));
+    let grabbed = tokio::task::spawn_blocking(move || {
+        let mut cam = MockCameraSource::connect(addr, Duration::from_secs(20)).unwrap();
+        (cam.grab().unwrap(), cam.grab().unwrap())
+    })
+    .await
+    .unwrap();
+    // The first frame is the scene rendered with the first mixed seed.
+    let renderer = Renderer::new(&scene.rig);
+    let mut expect = scene.clone();
+    expect.noise_seed = scene.noise_seed.wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    let direct = renderer.render(&expect);
+    assert_eq!(grabbed.0.left, direct.left);
+    assert_eq!(grabbed.0.right, direct.right);
+    assert_ne!(
+        grabbed.0.left, grabbed.1.left,
+        "noise must change between frames"
+    );
+    // Garbage gets an error reply, then the connection closes.
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut raw = tokio::net::TcpStream::connect(addr).await.unwrap();
+    raw.write_all(b"GET / HTTP/1.0\r\n\r\n").await.unwrap();
+    let mut buf = Vec::new();
+    tokio::time::timeout(Duration::from_secs(10), raw.read_to_end(&mut buf))
+        .await
+        .unwrap()
+        .unwrap();
+    let (reply, _) = hp_stereo::wire::FrameReply::decode(&buf).unwrap().unwrap();
+    assert!(matches!(reply, hp_stereo::wire::FrameReply::Error { .. }));
+    stop_tx.send(()).unwrap();
+    tokio::time::timeout(Duration::from_secs(10), server)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+}
