@@ -10,7 +10,8 @@
 //! - [`world`]: blocks with target marks and a calibration board (TOML), the default world.
 //! - [`MockUr3`]: binds the ports and runs the controller clock and the servers: RTDE
 //!   (30004), primary (30001) and secondary (30002), dashboard (29999), all on the rtde
-//!   crate's codec, and the mock-only control port.
+//!   crate's codec, the mock-only control port, and the camera's frame server, which renders
+//!   the true scene (true flange pose, needle, blocks, board) whenever a frame is asked for.
 //!
 //! # The control port (JSON lines, loopback)
 //! One JSON object per line in, one per line out (`"ok": true|false`, `"error"` on failure):
@@ -45,6 +46,7 @@
 #![deny(missing_docs)]
 
 pub mod camera;
+mod camera_link;
 mod control;
 mod dashboard;
 mod error;
@@ -59,5 +61,6 @@ pub use dashboard::{polyscope_version, SERIAL_NUMBER};
 pub use error::MockError;
 pub use primary::{FramingError, ScriptFramer};
 pub use server::{
-    urcontrol_version, ClockStats, MockConfig, MockUr3, PortMode, Ports, DEFAULT_CONTROL_PORT,
+    urcontrol_version, ClockStats, MockConfig, MockUr3, PortMode, Ports, DEFAULT_CAMERA_PORT,
+    DEFAULT_CONTROL_PORT,
 };

@@ -34,6 +34,9 @@ pub enum PortMode {
 /// The control port's default number (mock-only; no UR service uses it).
 pub const DEFAULT_CONTROL_PORT: u16 = 30020;
 
+/// The camera frame server's default number (mock-only).
+pub const DEFAULT_CAMERA_PORT: u16 = 30030;
+
 /// Connections per service at most; more are accepted and closed at once.
 pub const MAX_CONNECTIONS_PER_SERVICE: usize = 128;
 
@@ -83,6 +86,8 @@ pub struct Ports {
     pub dashboard: u16,
     /// The mock-only control port.
     pub control: u16,
+    /// The simulated ZED Mini's frame server.
+    pub camera: u16,
 }
 
 /// RTDE fault injection, shared by the RTDE connections.
@@ -231,6 +236,7 @@ impl MockUr3 {
         let secondary_l = bind(config.listen, pick(30002), "secondary").await?;
         let dashboard_l = bind(config.listen, pick(29999), "dashboard").await?;
         let control_l = bind(config.listen, pick(DEFAULT_CONTROL_PORT), "control").await?;
+        let camera_l = bind(config.listen, pick(DEFAULT_CAMERA_PORT), "camera").await?;
         let port = |l: &TcpListener| l.local_addr().map(|a| a.port()).unwrap_or(0);
         let ports = Ports {
             rtde: port(&rtde_l),
@@ -238,6 +244,7 @@ impl MockUr3 {
             secondary: port(&secondary_l),
             dashboard: port(&dashboard_l),
             control: port(&control_l),
+            camera: port(&camera_l),
         };
 
         let (state_tx, state_rx) = watch::channel(controller.snapshot());
@@ -334,6 +341,7 @@ impl MockUr3 {
             shutdown.clone(),
             |s, sh, sd| Box::pin(crate::control::serve(s, sh, sd)),
         );
+        spawn_camera(camera_l, shared.clone(), shutdown.clone());
         let extra = Vec::new();
         drop(shutdown);
         tracing::info!(?ports, %model, "mock-ur3 ready");
@@ -405,6 +413,23 @@ impl Drop for MockUr3 {
         let _ = self.stop.send(true);
         self.stop_clock();
     }
+}
+
+/// The camera frame server renders the true scene of the moment it is asked for a frame.
+fn spawn_camera(listener: TcpListener, shared: Arc<Shared>, mut shutdown: Shutdown) {
+    let scene = move || {
+        let (flange, tick) = {
+            let c = shared.controller();
+            (c.truth().flange, c.snapshot().tick)
+        };
+        crate::camera_link::scene(&shared.world(), &flange, tick)
+    };
+    tokio::spawn(async move {
+        let stop = async move { shutdown.requested().await };
+        if let Err(e) = crate::camera::serve(listener, scene, stop).await {
+            tracing::error!(error = %e, "camera server stopped");
+        }
+    });
 }
 
 type ConnFuture = std::pin::Pin<Box<dyn std::future::Future<Output = ()> + Send>>;

@@ -710,3 +710,41 @@ async fn bad_input_on_every_port_leaves_the_mock_serving() {
     );
     mock.shutdown().await;
 }
+
+#[tokio::test]
+async fn the_camera_port_serves_a_rendered_stereo_frame() {
+    use hp_stereo::wire::{FrameReply, GrabRequest};
+    let mock = start(RobotModel::Ur3e).await;
+    let ports = mock.ports();
+    assert!(mock.ready_json().contains("\"camera\""));
+    let mut s = connect(ports.camera).await;
+    let req = GrabRequest {
+        sequence: 7,
+        format: None,
+    };
+    s.write_all(&req.encode()).await.unwrap();
+    let mut buf = Vec::new();
+    let mut chunk = vec![0u8; 1 << 16];
+    let reply = loop {
+        if let Some((reply, _)) = FrameReply::decode(&buf).unwrap() {
+            break reply;
+        }
+        let n = timeout(Duration::from_secs(60), s.read(&mut chunk))
+            .await
+            .expect("no frame within the deadline")
+            .unwrap();
+        assert!(n > 0, "camera server closed the connection");
+        buf.extend_from_slice(&chunk[..n]);
+    };
+    match reply {
+        FrameReply::Frame(f) => {
+            assert_eq!((f.width, f.height, f.sequence), (2560, 720, 7));
+            // Not a blank image: the scene's objects are drawn.
+            let min = f.payload.iter().min().copied().unwrap_or(0);
+            let max = f.payload.iter().max().copied().unwrap_or(0);
+            assert!(max > min + 50, "flat frame {min}..{max}");
+        }
+        other => panic!("{other:?}"),
+    }
+    mock.shutdown().await;
+}
