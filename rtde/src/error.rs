@@ -243,8 +243,9 @@ pub enum Error {
     #[error(transparent)]
     Shared(std::sync::Arc<Error>),
 
-    /// Any of the above, with where it happened.
-    #[error("{host}:{port} during {step}: {source}")]
+    /// Any of the above, with where it happened. The inner error is part of the message
+    /// (not a separate `source()`), so a one-line chain printer shows it once.
+    #[error("{host}:{port} during {step}: {error}")]
     At {
         /// Controller host.
         host: String,
@@ -253,8 +254,7 @@ pub enum Error {
         /// The handshake or protocol step, e.g. "setup outputs".
         step: &'static str,
         /// What went wrong.
-        #[source]
-        source: Box<Error>,
+        error: Box<Error>,
     },
 }
 
@@ -267,7 +267,7 @@ impl Error {
                 host: host.to_string(),
                 port,
                 step,
-                source: Box::new(e),
+                error: Box::new(e),
             },
         }
     }
@@ -275,7 +275,7 @@ impl Error {
     /// The innermost error, without the location wrapper.
     pub fn kind(&self) -> &Error {
         match self {
-            Error::At { source, .. } => source.kind(),
+            Error::At { error, .. } => error.kind(),
             Error::Shared(e) => e.kind(),
             e => e,
         }
