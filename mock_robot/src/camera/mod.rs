@@ -26,6 +26,7 @@
 mod render;
 mod scene;
 mod server;
+mod views;
 
 pub use render::{phi, Renderer};
 pub use scene::{
@@ -33,6 +34,7 @@ pub use scene::{
     DEFAULT_NEEDLE_TIP_LENGTH_M,
 };
 pub use server::{serve, RenderCache};
+pub use views::{hand_eye_scenes, look_at, reach_scene, stereo_calibration_scenes};
 
 #[cfg(test)]
 mod tests;
