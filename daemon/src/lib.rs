@@ -1,5 +1,37 @@
 //! hpd, the daemon that owns the robot and the camera, and the pieces hpctl shares with it.
 //!
-//! The daemon itself is built by its own issue; today this crate carries hpctl's
-//! offline commands (`hpctl kin`).
+//! # Layout
+//! - [`Config`]: the TOML configuration, validated with errors that name the key.
+//! - [`safety`]: the safety gate; the robot executes only an [`safety::ApprovedMove`].
+//! - [`controller`]: the reach loop (coarse approach, fine loop) over the [`robot`] seams:
+//!   [`robot::Robot`], [`robot::StepSource`] (hp-learner over iceoryx2), [`robot::Measure`]
+//!   (stereo or blind).
+//! - [`Daemon`]: one motion at a time, stop at any time, status always.
+//! - [`protocol`] + [`server`]: the control socket (JSON lines over a Unix socket).
+//! - [`journal`]: the append-only, fsynced reach journal.
+//! - [`shutdown`], [`notify`]: one shutdown path (stop the arm first), systemd notify.
 #![deny(missing_docs)]
+
+mod config;
+pub mod controller;
+mod daemon;
+mod error;
+pub mod journal;
+pub mod notify;
+pub mod protocol;
+pub mod robot;
+pub mod safety;
+pub mod server;
+pub mod shutdown;
+#[cfg(test)]
+mod tests;
+#[cfg(test)]
+mod testutil;
+pub mod ur;
+
+pub use config::{
+    Config, ControlConfig, IpcConfig, JournalConfig, MotionConfig, ReachConfig, RobotConfig,
+    DEFAULT_CONFIG_PATH, DEFAULT_JOURNAL, DEFAULT_SOCKET,
+};
+pub use daemon::Daemon;
+pub use error::DaemonError;

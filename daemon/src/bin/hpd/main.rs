@@ -1,0 +1,283 @@
+//! hpd: the hpreach cell daemon. Owns the robot (RTDE, URScript, dashboard), publishes its
+//! state over iceoryx2, asks hp-learner for reach steps, and serves hpctl on a Unix socket.
+//!
+//! Glue only: parse flags, load and validate the config, build the parts, run until
+//! SIGTERM/Ctrl-C, stop the arm, exit.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use hp_daemon::journal::Journal;
+use hp_daemon::robot::StepSource;
+use hp_daemon::shutdown::Shutdown;
+use hp_daemon::ur::{SharedUr, UrRobot};
+use hp_daemon::{notify, server, Config, Daemon};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "hpd",
+    version,
+    about = "The hpreach cell daemon (robot, camera, reach loop, control socket)"
+)]
+struct Args {
+    /// Configuration file (TOML). Default: /etc/hpreach/hpd.toml if it exists, else the
+    /// built-in defaults (the mock UR3 on localhost).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Control socket path (overrides control.socket).
+    #[arg(long)]
+    socket: Option<PathBuf>,
+    /// Reach journal path (overrides journal.path).
+    #[arg(long)]
+    journal: Option<PathBuf>,
+    /// Robot host (overrides robot.host).
+    #[arg(long)]
+    robot_host: Option<String>,
+    /// RTDE port (overrides robot.rtde_port).
+    #[arg(long)]
+    rtde_port: Option<u16>,
+    /// URScript port (overrides robot.script_port).
+    #[arg(long)]
+    script_port: Option<u16>,
+    /// Dashboard port (overrides robot.dashboard_port).
+    #[arg(long)]
+    dashboard_port: Option<u16>,
+    /// iceoryx2 service prefix (overrides ipc.prefix).
+    #[arg(long)]
+    ipc_prefix: Option<String>,
+    /// iceoryx2 root directory (overrides ipc.root_dir).
+    #[arg(long)]
+    ipc_root: Option<PathBuf>,
+    /// Check the configuration, print it and exit.
+    #[arg(long)]
+    check_config: bool,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    init_tracing();
+    match run(args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+            tracing::error!("{}", chain.join(": "));
+            eprintln!("hpd: {}", chain.join(": "));
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// Logs to the journal under systemd, to stderr otherwise (`RUST_LOG` filters).
+fn init_tracing() {
+    use tracing_subscriber::prelude::*;
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let under_systemd =
+        std::env::var_os("JOURNAL_STREAM").is_some() || std::env::var_os("NOTIFY_SOCKET").is_some();
+    if under_systemd {
+        if let Ok(journald) = tracing_journald::layer() {
+            let _ = tracing_subscriber::registry()
+                .with(filter)
+                .with(journald)
+                .try_init();
+            return;
+        }
+    }
+    let _ = tracing_subscriber::registry()
+        .with(filter)
+        .with(tracing_subscriber::fmt::layer().with_writer(std::io::stderr))
+        .try_init();
+}
+
+fn apply_overrides(mut config: Config, args: &Args) -> Result<Config> {
+    if let Some(s) = &args.socket {
+        config.control.socket = std::path::absolute(s).context("--socket")?;
+    }
+    if let Some(j) = &args.journal {
+        config.journal.path = std::path::absolute(j).context("--journal")?;
+    }
+    if let Some(h) = &args.robot_host {
+        config.robot.host = h.clone();
+    }
+    for (flag, v, slot) in [
+        ("--rtde-port", args.rtde_port, &mut config.robot.rtde_port),
+        (
+            "--script-port",
+            args.script_port,
+            &mut config.robot.script_port,
+        ),
+        (
+            "--dashboard-port",
+            args.dashboard_port,
+            &mut config.robot.dashboard_port,
+        ),
+    ] {
+        if let Some(p) = v {
+            anyhow::ensure!(p != 0, "{flag} must be a port in 1..=65535");
+            *slot = p;
+        }
+    }
+    if let Some(p) = &args.ipc_prefix {
+        hp_ipc::Domain::new(p).context("--ipc-prefix")?;
+        config.ipc.prefix = p.clone();
+    }
+    if let Some(r) = &args.ipc_root {
+        config.ipc.root_dir = Some(std::path::absolute(r).context("--ipc-root")?);
+    }
+    Ok(config)
+}
+
+fn run(args: Args) -> Result<()> {
+    let (config, path) = Config::load(args.config.as_deref()).context("configuration")?;
+    let config = apply_overrides(config, &args)?;
+    if args.check_config {
+        println!("{config:#?}");
+        return Ok(());
+    }
+    match &path {
+        Some(p) => tracing::info!("configuration {}", p.display()),
+        None => tracing::info!("no configuration file: built-in defaults (mock UR3 on localhost)"),
+    }
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("start the tokio runtime")?;
+    runtime.block_on(serve(config))
+}
+
+async fn serve(config: Config) -> Result<()> {
+    let shutdown = Shutdown::new();
+    let domain = config.domain().context("iceoryx2 domain")?;
+    let learner = hp_ipc::AsyncStepClient::spawn(&domain).context("open reach/step")?;
+    let state_pub = hp_ipc::StatePublisher::new(&domain).context("open robot/state")?;
+    let journal = Journal::open(&config.journal.path).context("reach journal")?;
+    let listener = server::bind(&config.control.socket).context("control socket")?;
+
+    let ur = UrRobot::new(config.robot.clone());
+    let connect = {
+        let ur = Arc::clone(&ur);
+        let token = shutdown.token();
+        tokio::spawn(async move { ur.connect_rtde(token).await })
+    };
+    if config.robot.startup_sequence {
+        let (host, port) = (config.robot.host.clone(), config.robot.dashboard_port);
+        tokio::spawn(async move {
+            if let Err(e) = startup_sequence(&host, port).await {
+                tracing::error!("dashboard start-up sequence failed: {e}");
+            }
+        });
+    }
+    let daemon = Arc::new(Daemon::new(
+        config.clone(),
+        Arc::new(SharedUr(Arc::clone(&ur))),
+        Arc::new(learner.clone()) as Arc<dyn StepSource>,
+        None,
+        journal,
+        shutdown.token(),
+    ));
+    tokio::spawn(publish_state(Arc::clone(&ur), state_pub, shutdown.guard()));
+    tokio::spawn(watchdog(Arc::clone(&daemon), shutdown.guard()));
+    let server_task = tokio::spawn(server::run(listener, Arc::clone(&daemon), shutdown.guard()));
+    tracing::info!(socket = %config.control.socket.display(), prefix = %config.ipc.prefix, "hpd ready");
+    notify::ready("ready");
+
+    let why = hp_daemon::shutdown::signal()
+        .await
+        .context("install signal handlers")?;
+    tracing::info!("{why}: stopping the arm and shutting down");
+    notify::stopping();
+    // The one shutdown path: stop the arm first, then the tasks.
+    if let Err(e) = daemon.stop().await {
+        tracing::warn!("stop on shutdown: {e}");
+    }
+    shutdown.trigger();
+    let _ = tokio::time::timeout(Duration::from_secs(5), server_task).await;
+    let _ = connect.await;
+    drop(daemon);
+    let _ = tokio::time::timeout(Duration::from_secs(5), shutdown.complete()).await;
+    let _ = std::fs::remove_file(&config.control.socket);
+    tracing::info!("hpd stopped");
+    Ok(())
+}
+
+async fn startup_sequence(host: &str, port: u16) -> Result<()> {
+    let mut d =
+        hp_rtde::client::DashboardClient::connect(host, port, Duration::from_secs(3)).await?;
+    d.power_on().await?;
+    d.brake_release().await?;
+    tracing::info!("dashboard: powered on, brakes released");
+    Ok(())
+}
+
+/// Mirrors every RTDE sample onto iceoryx2 `robot/state` (latest-wins for readers).
+async fn publish_state(
+    ur: Arc<UrRobot>,
+    publisher: hp_ipc::StatePublisher,
+    guard: hp_daemon::shutdown::ShutdownGuard,
+) {
+    let mut rx = loop {
+        if let Some(rx) = ur.subscribe() {
+            break rx;
+        }
+        tokio::select! {
+            _ = tokio::time::sleep(Duration::from_millis(100)) => {}
+            _ = guard.triggered() => return,
+        }
+    };
+    loop {
+        tokio::select! {
+            r = rx.changed() => if r.is_err() { return },
+            _ = guard.triggered() => return,
+        }
+        let Some(s) = ur.state() else { continue };
+        let msg = hp_ipc::RobotState {
+            seq: s.seq,
+            stamp_ns: hp_ipc::now_ns(),
+            controller_time_s: s.timestamp_s,
+            q: s.live.q,
+            qd: s.qd,
+            target_q: s.target_q,
+            tcp_pose: s.tcp_pose,
+            robot_mode: s.live.robot_mode,
+            safety_mode: s.live.safety_mode,
+            runtime_state: s.live.runtime_state,
+            flags: hp_ipc::RobotState::FLAG_CONNECTED,
+        };
+        if let Err(e) = publisher.publish(&msg) {
+            tracing::debug!("robot/state: {e}");
+        }
+    }
+}
+
+/// sd_notify WATCHDOG pings (only while the runtime is responsive) and a STATUS line.
+async fn watchdog(daemon: Arc<Daemon>, guard: hp_daemon::shutdown::ShutdownGuard) {
+    let period = notify::watchdog_interval().unwrap_or(Duration::from_secs(5));
+    let mut last = String::new();
+    loop {
+        tokio::select! {
+            _ = tokio::time::sleep(period) => {}
+            _ = guard.triggered() => return,
+        }
+        notify::watchdog();
+        let s = daemon.status();
+        let line = format!(
+            "{}; robot {}; learner {}",
+            s.activity,
+            if s.robot_connected {
+                "connected"
+            } else {
+                "not connected"
+            },
+            s.learner
+        );
+        if line != last {
+            notify::status(&line);
+            last = line;
+        }
+    }
+}

@@ -1,0 +1,345 @@
+//! The reach controller: coarse approach, then the fine loop of SPEC.md.
+//!
+//! Fine loop: measure Δp = target − tip → ask the learner for Δq → quantize q + Δq → safety
+//! gate → move → measure again, until the measured residual is below the threshold or the
+//! iteration budget is spent. Every iteration is journaled and reported as it happens.
+
+use std::time::{Duration, Instant};
+
+use hp_arm::{joints_add, joints_to_deg, Arm, JointLimits, Joints, Resolution, Vector3};
+use hp_ipc::{StepRequest, StepStatus, Strategy};
+use nalgebra::Matrix3;
+use serde_json::json;
+use tokio::sync::mpsc;
+use tokio_util::sync::CancellationToken;
+
+use crate::config::{MotionConfig, ReachConfig};
+use crate::journal::Journal;
+use crate::protocol::{IterationReport, ReachRequest, ReachResult, Reply};
+use crate::robot::{Measure, Robot, StepSource};
+use crate::safety::SafetyGate;
+use crate::DaemonError;
+
+/// The largest continuous-IK residual a target may have to count as reachable (m).
+pub const REACHABLE_TOLERANCE_M: f64 = 0.5e-3;
+
+/// A joint configuration in the working ranges whose model tip is nearest `target`
+/// (damped least squares from several seeds). `None` when the best is farther than
+/// [`REACHABLE_TOLERANCE_M`].
+pub fn inverse_kinematics(
+    arm: &Arm,
+    target: &Vector3<f64>,
+    seeds: &[Joints],
+) -> Option<(Joints, f64)> {
+    let limits = JointLimits::working_range();
+    let mid: Joints = std::array::from_fn(|i| 0.5 * (limits.lower()[i] + limits.upper()[i]));
+    let mut best: Option<(Joints, f64)> = None;
+    for seed in seeds.iter().chain(std::iter::once(&mid)) {
+        let mut q = limits.clamp(seed);
+        for _ in 0..200 {
+            let e = target - arm.tip_position(&q);
+            if e.norm() < 1e-7 {
+                break;
+            }
+            let j = arm.position_jacobian(&q);
+            let jjt: Matrix3<f64> = j * j.transpose() + Matrix3::identity() * 1e-4;
+            let Some(inv) = jjt.try_inverse() else { break };
+            let dq = j.transpose() * (inv * e);
+            let step: Joints = std::array::from_fn(|i| dq[i].clamp(-0.2, 0.2));
+            q = limits.clamp(&joints_add(&q, &step));
+        }
+        let r = (target - arm.tip_position(&q)).norm();
+        if best.is_none_or(|(_, b)| r < b) {
+            best = Some((q, r));
+        }
+    }
+    best.filter(|(_, r)| *r <= REACHABLE_TOLERANCE_M)
+}
+
+/// Everything one reach needs, borrowed from the daemon.
+pub struct ReachContext<'a> {
+    /// The robot.
+    pub robot: &'a dyn Robot,
+    /// The learner.
+    pub learner: &'a dyn StepSource,
+    /// The measurement (stereo or blind).
+    pub measure: &'a dyn Measure,
+    /// The nominal model (coarse approach).
+    pub arm: Arm,
+    /// The gate.
+    pub gate: &'a SafetyGate,
+    /// Motion settings.
+    pub motion: &'a MotionConfig,
+    /// Reach settings.
+    pub reach: &'a ReachConfig,
+    /// The journal.
+    pub journal: &'a tokio::sync::Mutex<Journal>,
+    /// Where progress goes (the client's connection).
+    pub progress: Option<mpsc::Sender<Reply>>,
+    /// Stop, shutdown, or a lost client.
+    pub cancel: CancellationToken,
+}
+
+impl std::fmt::Debug for ReachContext<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ReachContext").finish_non_exhaustive()
+    }
+}
+
+/// Moves through gated grid segments to `target`; refused before any motion if the first
+/// segment is refused.
+pub async fn move_to(
+    ctx: &ReachContext<'_>,
+    gate: &SafetyGate,
+    target: &Joints,
+) -> Result<Joints, DaemonError> {
+    let live = ctx.robot.live().ok_or_else(|| {
+        DaemonError::Safety(crate::safety::SafetyError {
+            rule: crate::safety::Rule::FreshState,
+            detail: "no robot state received yet".into(),
+        })
+    })?;
+    let mut at = live.q;
+    for waypoint in gate.segments(&live.q, target) {
+        if ctx.cancel.is_cancelled() {
+            return Err(DaemonError::Stopped("the motion was stopped".into()));
+        }
+        let live = ctx.robot.live();
+        let mv = gate.check(
+            live.as_ref(),
+            &waypoint,
+            ctx.motion.speed_rad_s,
+            ctx.motion.acceleration_rad_s2,
+            Instant::now(),
+        )?;
+        let timeout = Duration::from_secs_f64(ctx.motion.motion_timeout_s);
+        at = tokio::select! {
+            r = ctx.robot.move_joints(mv, timeout) => r?,
+            _ = ctx.cancel.cancelled() => {
+                ctx.robot.stop().await?;
+                return Err(DaemonError::Stopped("the motion was stopped".into()));
+            }
+        };
+    }
+    Ok(at)
+}
+
+async fn journal(ctx: &ReachContext<'_>, record: serde_json::Value) -> Result<(), DaemonError> {
+    ctx.journal.lock().await.append(&record)
+}
+
+/// Runs one reach. Refusals (unreachable target, no learner, gate) come before any motion.
+pub async fn reach(
+    ctx: &ReachContext<'_>,
+    reach_id: u64,
+    req: &ReachRequest,
+) -> Result<ReachResult, DaemonError> {
+    let start = Instant::now();
+    let resolution: Resolution = req.resolution.unwrap_or(ctx.motion.resolution);
+    let threshold_m = req
+        .threshold_m
+        .unwrap_or_else(|| resolution.min_displacement_m(ctx.reach.lever_m));
+    let max_iterations = req.max_iterations.unwrap_or(ctx.reach.max_iterations);
+    let gate = ctx.gate.with_resolution(resolution);
+    let target = Vector3::new(req.target_m[0], req.target_m[1], req.target_m[2]);
+
+    // Refusals first: nothing has moved yet.
+    if !ctx.learner.alive()? {
+        return Err(DaemonError::Learner(hp_ipc::IpcError::PeerMissing {
+            peer: "hp-learner",
+            node: "reach/step server".into(),
+        }));
+    }
+    let live = ctx.robot.live();
+    let seeds: Vec<Joints> = live
+        .iter()
+        .map(|l| l.q)
+        .chain(std::iter::once(ctx.motion.home_rad))
+        .collect();
+    let (q_goal, _) = inverse_kinematics(&ctx.arm, &target, &seeds).ok_or_else(|| {
+        DaemonError::Unreachable(format!(
+            "no configuration inside the working ranges puts the tip at ({:.1}, {:.1}, {:.1}) mm",
+            target.x * 1e3,
+            target.y * 1e3,
+            target.z * 1e3
+        ))
+    })?;
+    let q_goal = resolution.quantize_within(&q_goal, &gate.working);
+    // The first segment passes the gate or nothing moves.
+    let first = gate.segments(&live.map(|l| l.q).unwrap_or(q_goal), &q_goal)[0];
+    gate.check(
+        live.as_ref(),
+        &first,
+        ctx.motion.speed_rad_s,
+        ctx.motion.acceleration_rad_s2,
+        Instant::now(),
+    )?;
+
+    journal(
+        ctx,
+        json!({"type": "reach", "reach_id": reach_id, "target_mm": req.target_m.map(|v| v * 1e3),
+               "resolution_deg": resolution.step_deg(), "threshold_mm": threshold_m * 1e3,
+               "mode": ctx.measure.mode(), "max_iterations": max_iterations, "stamp_ns": hp_ipc::now_ns()}),
+    )
+    .await?;
+
+    let outcome = fine_loop(
+        ctx,
+        reach_id,
+        &gate,
+        &target,
+        &q_goal,
+        resolution,
+        threshold_m,
+        max_iterations,
+    )
+    .await;
+    let elapsed_s = start.elapsed().as_secs_f64();
+    match outcome {
+        Ok((per_iteration, residual)) => {
+            let iterations = per_iteration.iter().filter(|r| r.dq_deg.is_some()).count() as u32;
+            let result = ReachResult {
+                ok: residual < threshold_m,
+                reach_id,
+                iterations,
+                measured_residual_mm: residual * 1e3,
+                threshold_mm: threshold_m * 1e3,
+                elapsed_s,
+                mode: ctx.measure.mode().to_string(),
+                per_iteration,
+            };
+            journal(
+                ctx,
+                json!({"type": "reach_end", "reach_id": reach_id, "ok": result.ok, "iterations": iterations,
+                       "measured_residual_mm": result.measured_residual_mm, "elapsed_s": elapsed_s}),
+            )
+            .await?;
+            Ok(result)
+        }
+        Err(e) => {
+            // Whatever happened, the arm is stopped before the journal line is written.
+            let stop = ctx.robot.stop().await;
+            journal(
+                ctx,
+                json!({"type": "reach_end", "reach_id": reach_id, "ok": false, "error": e.to_string(),
+                       "code": e.code(), "arm_stopped": stop.is_ok(), "elapsed_s": elapsed_s}),
+            )
+            .await?;
+            Err(e)
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+async fn fine_loop(
+    ctx: &ReachContext<'_>,
+    reach_id: u64,
+    gate: &SafetyGate,
+    target: &Vector3<f64>,
+    q_goal: &Joints,
+    resolution: Resolution,
+    threshold_m: f64,
+    max_iterations: u32,
+) -> Result<(Vec<IterationReport>, f64), DaemonError> {
+    // Coarse approach.
+    let mut q = move_to(ctx, gate, q_goal).await?;
+    let mut reports = Vec::new();
+    for iteration in 0..=max_iterations {
+        if ctx.cancel.is_cancelled() {
+            return Err(DaemonError::Stopped(format!(
+                "reach {reach_id} was stopped"
+            )));
+        }
+        let dp = ctx.measure.relative(target, &q).await?;
+        let residual = dp.norm();
+        let mut report = IterationReport {
+            iteration,
+            measured_residual_mm: residual * 1e3,
+            predicted_residual_mm: None,
+            strategy: None,
+            dq_deg: None,
+            compute_s: None,
+        };
+        if let Some(tx) = &ctx.progress {
+            let _ = tx.try_send(Reply::Progress(report.clone()));
+        }
+        if residual < threshold_m || iteration == max_iterations {
+            record(ctx, reach_id, &report).await?;
+            reports.push(report);
+            return Ok((reports, residual));
+        }
+        let request = StepRequest {
+            reach_id,
+            iteration: iteration + 1,
+            strategy: ctx.reach.strategy.code(),
+            q,
+            dp: [dp.x, dp.y, dp.z],
+            resolution_rad: resolution.step_rad(),
+            threshold_m,
+            time_budget_s: ctx.reach.step_time_budget_s,
+        };
+        let timeout = Duration::from_secs_f64(ctx.reach.step_time_budget_s * 2.0 + 1.0);
+        let response = tokio::select! {
+            r = ctx.learner.step(request, timeout) => r?,
+            _ = ctx.cancel.cancelled() => return Err(DaemonError::Stopped(format!("reach {reach_id} was stopped"))),
+        };
+        let status = response.status();
+        if !status.is_some_and(StepStatus::has_motion) {
+            return Err(DaemonError::Learner(hp_ipc::IpcError::Iceoryx {
+                what: format!("step {} of reach {reach_id}", iteration + 1),
+                detail: format!("the learner answered status {:?}", status),
+            }));
+        }
+        let target_q = resolution.quantize(&joints_add(&q, &response.dq));
+        let no_motion = target_q
+            .iter()
+            .zip(resolution.quantize(&q).iter())
+            .all(|(a, b)| (a - b).abs() < SafetyGate::GRID_TOLERANCE_RAD);
+        report.predicted_residual_mm = Some(response.predicted_residual_m * 1e3);
+        report.strategy = Some(
+            response
+                .strategy_used()
+                .map(Strategy::name)
+                .unwrap_or("unknown")
+                .to_string(),
+        );
+        report.dq_deg = Some(joints_to_deg(&response.dq));
+        report.compute_s = Some(response.compute_s);
+        record(ctx, reach_id, &report).await?;
+        reports.push(report);
+        if no_motion {
+            // The learner sees no better grid point: more iterations would repeat this one.
+            return Ok((reports, residual));
+        }
+        let live = ctx.robot.live();
+        let mv = gate.check(
+            live.as_ref(),
+            &target_q,
+            ctx.motion.speed_rad_s,
+            ctx.motion.acceleration_rad_s2,
+            Instant::now(),
+        )?;
+        let timeout = Duration::from_secs_f64(ctx.motion.motion_timeout_s);
+        q = tokio::select! {
+            r = ctx.robot.move_joints(mv, timeout) => r?,
+            _ = ctx.cancel.cancelled() => return Err(DaemonError::Stopped(format!("reach {reach_id} was stopped"))),
+        };
+    }
+    // The loop returns at iteration == max_iterations; this is never reached.
+    Err(DaemonError::Stopped(format!(
+        "reach {reach_id} ran out of iterations"
+    )))
+}
+
+async fn record(
+    ctx: &ReachContext<'_>,
+    reach_id: u64,
+    report: &IterationReport,
+) -> Result<(), DaemonError> {
+    let mut rec = serde_json::to_value(report).unwrap_or_default();
+    if let Some(obj) = rec.as_object_mut() {
+        obj.insert("type".into(), json!("iteration"));
+        obj.insert("reach_id".into(), json!(reach_id));
+    }
+    journal(ctx, rec).await
+}

@@ -1,0 +1,134 @@
+//! The reach journal: append-only JSON lines, one per reach start, per iteration and per
+//! reach end, each fsynced before the call returns, so a crash loses at most the line being
+//! written (a torn last line is skipped by readers).
+
+use std::fs::{File, OpenOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::DaemonError;
+
+/// An open journal file.
+#[derive(Debug)]
+pub struct Journal {
+    path: PathBuf,
+    file: File,
+}
+
+impl Journal {
+    /// Opens (creating if needed, with its directory) `path` for appending.
+    pub fn open(path: &Path) -> Result<Self, DaemonError> {
+        if let Some(dir) = path.parent() {
+            std::fs::create_dir_all(dir).map_err(|e| {
+                DaemonError::io(format!("create journal directory {}", dir.display()), e)
+            })?;
+        }
+        let file = OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(|e| DaemonError::io(format!("open journal {}", path.display()), e))?;
+        let mut journal = Journal {
+            path: path.to_path_buf(),
+            file,
+        };
+        journal.terminate_torn_line()?;
+        Ok(journal)
+    }
+
+    /// A crash mid-write can leave a last line without its newline; end it so that the next
+    /// record starts on a line of its own.
+    fn terminate_torn_line(&mut self) -> Result<(), DaemonError> {
+        use std::io::{Read, Seek, SeekFrom};
+        let mut f = File::open(&self.path)
+            .map_err(|e| DaemonError::io(format!("read journal {}", self.path.display()), e))?;
+        let len = f
+            .seek(SeekFrom::End(0))
+            .map_err(|e| DaemonError::io("seek journal", e))?;
+        if len == 0 {
+            return Ok(());
+        }
+        f.seek(SeekFrom::End(-1))
+            .map_err(|e| DaemonError::io("seek journal", e))?;
+        let mut last = [0u8; 1];
+        f.read_exact(&mut last)
+            .map_err(|e| DaemonError::io("read journal", e))?;
+        if last[0] != b'\n' {
+            self.write_line(b"")?;
+        }
+        Ok(())
+    }
+
+    /// The journal's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Appends one record as one line and fsyncs it.
+    pub fn append<T: Serialize>(&mut self, record: &T) -> Result<(), DaemonError> {
+        let line = serde_json::to_vec(record).map_err(|e| DaemonError::Io {
+            what: "encode journal record".into(),
+            detail: e.to_string(),
+        })?;
+        self.write_line(&line)
+    }
+
+    fn write_line(&mut self, line: &[u8]) -> Result<(), DaemonError> {
+        let mut buf = Vec::with_capacity(line.len() + 1);
+        buf.extend_from_slice(line);
+        buf.push(b'\n');
+        // One write(2) of the whole line: O_APPEND keeps concurrent lines whole.
+        self.file.write_all(&buf).map_err(|e| {
+            DaemonError::io(format!("append to journal {}", self.path.display()), e)
+        })?;
+        self.file
+            .sync_data()
+            .map_err(|e| DaemonError::io(format!("fsync journal {}", self.path.display()), e))
+    }
+}
+
+/// Reads every whole record of a journal (torn or garbled lines are skipped).
+pub fn read_records(path: &Path) -> Result<Vec<serde_json::Value>, DaemonError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| DaemonError::io(format!("read journal {}", path.display()), e))?;
+    Ok(text
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn records_are_appended_one_per_line_across_reopens() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("sub/journal.jsonl");
+        let mut j = Journal::open(&path).unwrap();
+        j.append(&json!({"type": "reach", "id": 1})).unwrap();
+        j.append(&json!({"type": "iteration", "id": 1, "i": 1}))
+            .unwrap();
+        drop(j);
+        let mut j = Journal::open(&path).unwrap();
+        j.append(&json!({"type": "reach_end", "id": 1})).unwrap();
+        let recs = read_records(&path).unwrap();
+        assert_eq!(recs.len(), 3);
+        assert_eq!(recs[2]["type"], "reach_end");
+    }
+
+    #[test]
+    fn a_torn_last_line_is_terminated_and_skipped() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("journal.jsonl");
+        std::fs::write(&path, "{\"type\":\"reach\",\"id\":1}\n{\"type\":\"itera").unwrap();
+        let mut j = Journal::open(&path).unwrap();
+        j.append(&json!({"type": "reach", "id": 2})).unwrap();
+        let recs = read_records(&path).unwrap();
+        assert_eq!(recs.len(), 2);
+        assert_eq!(recs[1]["id"], 2);
+    }
+}

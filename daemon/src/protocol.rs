@@ -1,0 +1,412 @@
+//! The control socket's wire format: JSON lines over a Unix stream socket.
+//!
+//! # Format
+//! One request per line, an object with a `"cmd"`:
+//! ```text
+//! {"cmd":"status"}
+//! {"cmd":"stop"}
+//! {"cmd":"home"}
+//! {"cmd":"move_joints","q_deg":[q1,q2,q3,q4,q5,q6]}
+//! {"cmd":"reach","target_mm":[x,y,z],"resolution_deg":1.0,"threshold_mm":2.9,"blind":false}
+//! ```
+//! Replies are lines with an `"event"`: `progress` (zero or more, during a reach), then
+//! exactly one of `done` or `error` (`{"event":"error","code":"busy","message":"…"}`), or
+//! `status`. A malformed line gets an `error` with code `bad_request`; the connection stays
+//! open. Both sides share these types, so the format exists once.
+
+use serde::{Deserialize, Serialize};
+
+use crate::DaemonError;
+
+/// The longest request line accepted (bytes).
+pub const MAX_LINE: usize = 16 * 1024;
+
+/// A request as it arrives (not yet validated: see [`Request::validate`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "cmd", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Request {
+    /// Robot, learner and daemon state.
+    Status,
+    /// Cancel any motion or reach at once (stopj).
+    Stop,
+    /// Move to the configured home position.
+    Home,
+    /// Move to joint positions (degrees, base first).
+    MoveJoints {
+        /// Joint targets (°).
+        q_deg: Vec<f64>,
+    },
+    /// Put the needle tip on a target.
+    Reach {
+        /// Target in the base frame (mm).
+        target_mm: Vec<f64>,
+        /// Joint resolution (°); default: the configured one.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        resolution_deg: Option<f64>,
+        /// Success threshold (mm); default: the minimum displacement of the resolution.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        threshold_mm: Option<f64>,
+        /// Blind mode: the model kinematics close the loop, not the camera.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        blind: Option<bool>,
+        /// Iteration budget; default: the configured one.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        max_iterations: Option<u32>,
+    },
+}
+
+/// A validated reach request, SI units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReachRequest {
+    /// Target in the base frame (m).
+    pub target_m: [f64; 3],
+    /// Resolution override.
+    pub resolution: Option<hp_arm::Resolution>,
+    /// Threshold override (m).
+    pub threshold_m: Option<f64>,
+    /// Blind-mode override.
+    pub blind: Option<bool>,
+    /// Iteration-budget override.
+    pub max_iterations: Option<u32>,
+}
+
+/// A validated request.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Command {
+    /// See [`Request::Status`].
+    Status,
+    /// See [`Request::Stop`].
+    Stop,
+    /// See [`Request::Home`].
+    Home,
+    /// Joint targets (rad).
+    MoveJoints([f64; 6]),
+    /// See [`ReachRequest`].
+    Reach(ReachRequest),
+}
+
+/// The farthest a reach target may be from the base origin (m): a UR3 reaches 500 mm, plus
+/// the needle.
+pub const MAX_TARGET_DISTANCE_M: f64 = 0.65;
+
+fn finite(what: &str, values: &[f64]) -> Result<(), DaemonError> {
+    if let Some(v) = values.iter().find(|v| !v.is_finite()) {
+        return Err(DaemonError::BadRequest(format!(
+            "{what} must be finite numbers, got {v}"
+        )));
+    }
+    Ok(())
+}
+
+impl Request {
+    /// Parses one line (bad JSON is a [`DaemonError::BadRequest`] with serde's words).
+    pub fn parse(line: &str) -> Result<Request, DaemonError> {
+        serde_json::from_str(line.trim()).map_err(|e| DaemonError::BadRequest(format!("{e}")))
+    }
+
+    /// Checks every number before anything else sees it.
+    pub fn validate(self) -> Result<Command, DaemonError> {
+        match self {
+            Request::Status => Ok(Command::Status),
+            Request::Stop => Ok(Command::Stop),
+            Request::Home => Ok(Command::Home),
+            Request::MoveJoints { q_deg } => {
+                let q: [f64; 6] = q_deg.as_slice().try_into().map_err(|_| {
+                    DaemonError::BadRequest(format!(
+                        "q_deg needs 6 joint angles, got {}",
+                        q_deg.len()
+                    ))
+                })?;
+                finite("q_deg", &q)?;
+                Ok(Command::MoveJoints(hp_arm::joints_from_deg(&q)))
+            }
+            Request::Reach {
+                target_mm,
+                resolution_deg,
+                threshold_mm,
+                blind,
+                max_iterations,
+            } => {
+                let t: [f64; 3] = target_mm.as_slice().try_into().map_err(|_| {
+                    DaemonError::BadRequest(format!(
+                        "target_mm needs 3 coordinates, got {}",
+                        target_mm.len()
+                    ))
+                })?;
+                finite("target_mm", &t)?;
+                let target_m = t.map(|v| v / 1e3);
+                let dist = target_m.iter().map(|v| v * v).sum::<f64>().sqrt();
+                if dist > MAX_TARGET_DISTANCE_M {
+                    return Err(DaemonError::Unreachable(format!(
+                        "target ({:.1}, {:.1}, {:.1}) mm is {:.1} mm from the base, beyond the arm's {:.0} mm",
+                        t[0], t[1], t[2], dist * 1e3, MAX_TARGET_DISTANCE_M * 1e3
+                    )));
+                }
+                let resolution = resolution_deg
+                    .map(|d| {
+                        hp_arm::Resolution::from_deg(d)
+                            .map_err(|e| DaemonError::BadRequest(e.to_string()))
+                    })
+                    .transpose()?;
+                let threshold_m = threshold_mm
+                    .map(|t| {
+                        if t.is_finite() && t > 0.0 && t <= 100.0 {
+                            Ok(t / 1e3)
+                        } else {
+                            Err(DaemonError::BadRequest(format!(
+                                "threshold_mm must be in (0, 100], got {t}"
+                            )))
+                        }
+                    })
+                    .transpose()?;
+                if let Some(n) = max_iterations {
+                    if n == 0 || n > 1000 {
+                        return Err(DaemonError::BadRequest(format!(
+                            "max_iterations must be in 1..=1000, got {n}"
+                        )));
+                    }
+                }
+                Ok(Command::Reach(ReachRequest {
+                    target_m,
+                    resolution,
+                    threshold_m,
+                    blind,
+                    max_iterations,
+                }))
+            }
+        }
+    }
+}
+
+/// One iteration of a reach, as reported and journaled.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct IterationReport {
+    /// Iteration number, from 1 (0 = the measurement after the coarse approach).
+    pub iteration: u32,
+    /// Measured residual before this iteration's move (mm).
+    pub measured_residual_mm: f64,
+    /// The learner's predicted residual after the move (mm), if a move was made.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub predicted_residual_mm: Option<f64>,
+    /// Strategy that produced the move.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub strategy: Option<String>,
+    /// Joint move (°).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dq_deg: Option<[f64; 6]>,
+    /// Learner compute time (s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub compute_s: Option<f64>,
+}
+
+/// The result of a reach: what `hpctl reach --json` prints.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReachResult {
+    /// Whether the measured residual fell below the threshold.
+    pub ok: bool,
+    /// Reach id (unique per hpd run).
+    pub reach_id: u64,
+    /// Fine-loop iterations with a move.
+    pub iterations: u32,
+    /// The last measured residual (mm).
+    pub measured_residual_mm: f64,
+    /// The threshold (mm).
+    pub threshold_mm: f64,
+    /// Wall-clock time of the reach (s).
+    pub elapsed_s: f64,
+    /// Blind or stereo.
+    pub mode: String,
+    /// Every iteration.
+    pub per_iteration: Vec<IterationReport>,
+}
+
+/// A reply line.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum Reply {
+    /// A reach's progress.
+    Progress(IterationReport),
+    /// A reach ended (met the threshold or not).
+    Reach(ReachResult),
+    /// A motion command ended.
+    Done {
+        /// What was done.
+        what: String,
+        /// Final joint positions (°), if known.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        q_deg: Option<[f64; 6]>,
+    },
+    /// The request failed or was refused.
+    Error {
+        /// Machine-readable kind (`refused`, `busy`, `bad_request`, `learner`, …).
+        code: String,
+        /// One line for people.
+        message: String,
+        /// Whether nothing moved because of it (hpctl exit code 2).
+        refused: bool,
+    },
+    /// Daemon state.
+    Status(StatusReport),
+}
+
+impl Reply {
+    /// The error reply of `err`.
+    pub fn error(err: &DaemonError) -> Reply {
+        Reply::Error {
+            code: err.code().to_string(),
+            message: err.to_string(),
+            refused: err.is_refusal(),
+        }
+    }
+
+    /// One line, newline included.
+    pub fn to_line(&self) -> String {
+        let mut s = serde_json::to_string(self).unwrap_or_else(|e| {
+            format!("{{\"event\":\"error\",\"code\":\"internal\",\"message\":\"encode: {e}\",\"refused\":false}}")
+        });
+        s.push('\n');
+        s
+    }
+}
+
+/// What `hpctl status` shows.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StatusReport {
+    /// Whether the RTDE stream delivers state.
+    pub robot_connected: bool,
+    /// Joint positions (°).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub q_deg: Option<[f64; 6]>,
+    /// RTDE robot_mode.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot_mode: Option<i32>,
+    /// RTDE safety_mode.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub safety_mode: Option<i32>,
+    /// `alive`, `dead` or `missing`.
+    pub learner: String,
+    /// What hpd is doing: `idle`, `reach <id>`, `moving`.
+    pub activity: String,
+    /// Reaches since start.
+    pub reaches: u64,
+    /// Configured resolution (°).
+    pub resolution_deg: f64,
+    /// Default threshold (mm).
+    pub threshold_mm: f64,
+    /// Whether reaches default to blind mode.
+    pub blind_default: bool,
+    /// hpd's version.
+    pub version: String,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn err(line: &str) -> DaemonError {
+        Request::parse(line)
+            .and_then(Request::validate)
+            .unwrap_err()
+    }
+
+    #[test]
+    fn good_requests_parse_and_validate() {
+        let c =
+            Request::parse(r#"{"cmd":"reach","target_mm":[-300,-100,150],"resolution_deg":0.1}"#)
+                .unwrap()
+                .validate()
+                .unwrap();
+        let Command::Reach(r) = c else {
+            panic!("{c:?}")
+        };
+        assert_eq!(r.target_m, [-0.3, -0.1, 0.15]);
+        assert!((r.resolution.unwrap().step_deg() - 0.1).abs() < 1e-12);
+        assert_eq!(
+            Request::parse(r#"{"cmd":"status"}"#).unwrap(),
+            Request::Status
+        );
+        let c = Request::parse(r#"{"cmd":"move_joints","q_deg":[0,-90,0,-90,90,90]}"#)
+            .unwrap()
+            .validate()
+            .unwrap();
+        assert!(matches!(c, Command::MoveJoints(_)));
+    }
+
+    #[test]
+    fn garbage_is_a_bad_request() {
+        for line in [
+            "",
+            "garbage",
+            "{",
+            "[]",
+            r#"{"cmd":"dance"}"#,
+            r#"{"cmd":"reach"}"#,
+            r#"{"cmd":"reach","target_mm":[1,2,3],"extra":1}"#,
+            r#"{"cmd":"reach","target_mm":"x"}"#,
+        ] {
+            assert_eq!(err(line).code(), "bad_request", "{line:?}");
+        }
+    }
+
+    #[test]
+    fn non_finite_and_huge_numbers_are_refused() {
+        // JSON has no NaN; a NaN or 1e999 arrives as garbage or as infinity.
+        assert_eq!(
+            err(r#"{"cmd":"reach","target_mm":[NaN,0,0]}"#).code(),
+            "bad_request"
+        );
+        assert_eq!(
+            err(r#"{"cmd":"reach","target_mm":[1e999,0,0]}"#).code(),
+            "bad_request"
+        );
+        assert_eq!(
+            err(r#"{"cmd":"reach","target_mm":[1e308,0,0]}"#).code(),
+            "unreachable"
+        );
+        assert_eq!(
+            err(r#"{"cmd":"reach","target_mm":[1,2]}"#).code(),
+            "bad_request"
+        );
+        assert_eq!(
+            err(r#"{"cmd":"reach","target_mm":[100,0,0],"resolution_deg":0}"#).code(),
+            "bad_request"
+        );
+        assert_eq!(
+            err(r#"{"cmd":"reach","target_mm":[100,0,0],"threshold_mm":-1}"#).code(),
+            "bad_request"
+        );
+        assert_eq!(
+            err(r#"{"cmd":"reach","target_mm":[100,0,0],"max_iterations":0}"#).code(),
+            "bad_request"
+        );
+        assert_eq!(
+            err(r#"{"cmd":"move_joints","q_deg":[0,0,0,0,0]}"#).code(),
+            "bad_request"
+        );
+        assert_eq!(
+            err(r#"{"cmd":"move_joints","q_deg":[0,0,0,0,0,1e999]}"#).code(),
+            "bad_request"
+        );
+        assert!(err(r#"{"cmd":"reach","target_mm":[900,0,0]}"#).is_refusal());
+    }
+
+    #[test]
+    fn replies_round_trip() {
+        let r = Reply::Progress(IterationReport {
+            iteration: 2,
+            measured_residual_mm: 1.5,
+            predicted_residual_mm: Some(0.2),
+            strategy: Some("lattice".into()),
+            dq_deg: None,
+            compute_s: Some(0.1),
+        });
+        let line = r.to_line();
+        assert!(
+            line.ends_with('\n') && line.contains("\"event\":\"progress\""),
+            "{line}"
+        );
+        assert_eq!(serde_json::from_str::<Reply>(&line).unwrap(), r);
+        let e = Reply::error(&DaemonError::Busy("reach 3 is running".into()));
+        assert!(e.to_line().contains("\"code\":\"busy\""));
+    }
+}

@@ -1,0 +1,513 @@
+//! The safety gate: every motion passes [`SafetyGate::check`] before a byte goes to the
+//! robot. The executor takes only an [`ApprovedMove`], which only the gate can make, so an
+//! unchecked motion does not compile.
+//!
+//! A refusal is a [`SafetyError`] naming the [`Rule`]; nothing moves.
+
+use std::time::{Duration, Instant};
+
+use hp_arm::{Joint, JointLimits, Joints, Resolution};
+
+/// RTDE safety mode NORMAL: the only mode in which hpd moves the arm.
+pub const SAFETY_MODE_NORMAL: i32 = 1;
+/// RTDE robot mode RUNNING (powered, brakes released).
+pub const ROBOT_MODE_RUNNING: i32 = 7;
+
+/// The rules of the gate, in the order they are checked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Rule {
+    /// There is a recent robot state.
+    FreshState,
+    /// The robot is powered and running.
+    RobotRunning,
+    /// Safety mode is NORMAL.
+    SafetyNormal,
+    /// The program state is one of the known values.
+    ProgramStateKnown,
+    /// Every target value is a finite number.
+    FiniteTarget,
+    /// The target is inside the hardware limits (±360°).
+    HardwareLimits,
+    /// The target is inside the working ranges of Table I.
+    WorkingRange,
+    /// No joint moves more than the step limit (10°) in one motion.
+    StepLimit,
+    /// Speed within its limit.
+    SpeedLimit,
+    /// Acceleration within its limit.
+    AccelerationLimit,
+    /// The target lies on the resolution grid.
+    OnGrid,
+}
+
+impl Rule {
+    /// A stable name, for logs, the journal and hpctl.
+    pub fn name(self) -> &'static str {
+        match self {
+            Rule::FreshState => "fresh-state",
+            Rule::RobotRunning => "robot-running",
+            Rule::SafetyNormal => "safety-mode-normal",
+            Rule::ProgramStateKnown => "program-state-known",
+            Rule::FiniteTarget => "finite-target",
+            Rule::HardwareLimits => "hardware-limits",
+            Rule::WorkingRange => "working-range",
+            Rule::StepLimit => "step-limit",
+            Rule::SpeedLimit => "speed-limit",
+            Rule::AccelerationLimit => "acceleration-limit",
+            Rule::OnGrid => "on-grid",
+        }
+    }
+}
+
+/// A refused motion: the rule and what broke it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("rule {}: {detail}", rule.name())]
+pub struct SafetyError {
+    /// The rule broken.
+    pub rule: Rule,
+    /// The values, in words.
+    pub detail: String,
+}
+
+fn refuse(rule: Rule, detail: impl Into<String>) -> SafetyError {
+    SafetyError {
+        rule,
+        detail: detail.into(),
+    }
+}
+
+/// What the gate knows of the robot right now (from the RTDE stream).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LiveState {
+    /// Actual joint positions (rad).
+    pub q: Joints,
+    /// RTDE robot_mode.
+    pub robot_mode: i32,
+    /// RTDE safety_mode.
+    pub safety_mode: i32,
+    /// RTDE runtime_state (0 STOPPING … 5 RESUMING).
+    pub runtime_state: i32,
+    /// When the sample arrived.
+    pub received: Instant,
+}
+
+/// A motion the gate approved: joint target, speed and acceleration. Only
+/// [`SafetyGate::check`] makes one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ApprovedMove {
+    from: Joints,
+    target: Joints,
+    speed_rad_s: f64,
+    acceleration_rad_s2: f64,
+}
+
+impl ApprovedMove {
+    /// Where the arm was when the move was approved (rad).
+    pub fn from(&self) -> &Joints {
+        &self.from
+    }
+
+    /// The joint target (rad), on the grid.
+    pub fn target(&self) -> &Joints {
+        &self.target
+    }
+
+    /// Joint speed (rad/s).
+    pub fn speed_rad_s(&self) -> f64 {
+        self.speed_rad_s
+    }
+
+    /// Joint acceleration (rad/s²).
+    pub fn acceleration_rad_s2(&self) -> f64 {
+        self.acceleration_rad_s2
+    }
+}
+
+/// The limits the gate enforces.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SafetyGate {
+    /// Table I working ranges.
+    pub working: JointLimits,
+    /// Hardware limits.
+    pub hardware: JointLimits,
+    /// Largest per-joint move of one motion (rad).
+    pub max_step_rad: f64,
+    /// Highest joint speed (rad/s).
+    pub max_speed_rad_s: f64,
+    /// Highest joint acceleration (rad/s²).
+    pub max_acceleration_rad_s2: f64,
+    /// The grid targets must lie on.
+    pub resolution: Resolution,
+    /// How old a state may be.
+    pub max_state_age: Duration,
+}
+
+impl SafetyGate {
+    /// Tolerance of the grid check (rad): far below the finest step, above float noise.
+    pub const GRID_TOLERANCE_RAD: f64 = 1e-9;
+    /// Tolerance of the step check (rad), for float noise in q + Δq.
+    pub const STEP_TOLERANCE_RAD: f64 = 1e-9;
+
+    /// The gate of a configuration.
+    pub fn from_config(m: &crate::config::MotionConfig) -> Self {
+        SafetyGate {
+            working: JointLimits::working_range(),
+            hardware: JointLimits::hardware(),
+            max_step_rad: m.max_step_rad.min(10f64.to_radians()),
+            max_speed_rad_s: m.max_speed_rad_s,
+            max_acceleration_rad_s2: m.max_acceleration_rad_s2,
+            resolution: m.resolution,
+            max_state_age: Duration::from_millis(500),
+        }
+    }
+
+    /// The same gate on another grid (a reach may ask for its own resolution).
+    pub fn with_resolution(&self, resolution: Resolution) -> Self {
+        SafetyGate {
+            resolution,
+            ..self.clone()
+        }
+    }
+
+    /// Checks one motion from the live state to `target`; every rule, in [`Rule`] order.
+    pub fn check(
+        &self,
+        live: Option<&LiveState>,
+        target: &Joints,
+        speed_rad_s: f64,
+        acceleration_rad_s2: f64,
+        now: Instant,
+    ) -> Result<ApprovedMove, SafetyError> {
+        let live = live.ok_or_else(|| refuse(Rule::FreshState, "no robot state received yet"))?;
+        let age = now.saturating_duration_since(live.received);
+        if age > self.max_state_age {
+            return Err(refuse(
+                Rule::FreshState,
+                format!(
+                    "the latest robot state is {:.3} s old (limit {:.3} s)",
+                    age.as_secs_f64(),
+                    self.max_state_age.as_secs_f64()
+                ),
+            ));
+        }
+        if live.robot_mode != ROBOT_MODE_RUNNING {
+            return Err(refuse(
+                Rule::RobotRunning,
+                format!(
+                    "robot mode is {} ({}), not 7 (RUNNING)",
+                    live.robot_mode,
+                    robot_mode_word(live.robot_mode)
+                ),
+            ));
+        }
+        if live.safety_mode != SAFETY_MODE_NORMAL {
+            return Err(refuse(
+                Rule::SafetyNormal,
+                format!(
+                    "safety mode is {} ({}), not 1 (NORMAL)",
+                    live.safety_mode,
+                    safety_mode_word(live.safety_mode)
+                ),
+            ));
+        }
+        if !(0..=5).contains(&live.runtime_state) {
+            return Err(refuse(
+                Rule::ProgramStateKnown,
+                format!(
+                    "runtime state {} is not a known program state",
+                    live.runtime_state
+                ),
+            ));
+        }
+        for j in Joint::ALL {
+            let v = target[j.index()];
+            if !v.is_finite() {
+                return Err(refuse(Rule::FiniteTarget, format!("{j} target is {v}")));
+            }
+        }
+        self.hardware
+            .check(target)
+            .map_err(|e| refuse(Rule::HardwareLimits, e.to_string()))?;
+        self.working
+            .check(target)
+            .map_err(|e| refuse(Rule::WorkingRange, e.to_string()))?;
+        for j in Joint::ALL {
+            let i = j.index();
+            let step = (target[i] - live.q[i]).abs();
+            if step > self.max_step_rad + Self::STEP_TOLERANCE_RAD {
+                return Err(refuse(
+                    Rule::StepLimit,
+                    format!(
+                        "{j} would move {:.4}° (limit {:.4}° per motion)",
+                        step.to_degrees(),
+                        self.max_step_rad.to_degrees()
+                    ),
+                ));
+            }
+        }
+        if !speed_rad_s.is_finite() || speed_rad_s <= 0.0 || speed_rad_s > self.max_speed_rad_s {
+            return Err(refuse(
+                Rule::SpeedLimit,
+                format!(
+                    "speed {:.4}°/s is outside (0, {:.4}]°/s",
+                    speed_rad_s.to_degrees(),
+                    self.max_speed_rad_s.to_degrees()
+                ),
+            ));
+        }
+        if !acceleration_rad_s2.is_finite()
+            || acceleration_rad_s2 <= 0.0
+            || acceleration_rad_s2 > self.max_acceleration_rad_s2
+        {
+            return Err(refuse(
+                Rule::AccelerationLimit,
+                format!(
+                    "acceleration {:.4}°/s² is outside (0, {:.4}]°/s²",
+                    acceleration_rad_s2.to_degrees(),
+                    self.max_acceleration_rad_s2.to_degrees()
+                ),
+            ));
+        }
+        for j in Joint::ALL {
+            let v = target[j.index()];
+            if (v - self.resolution.quantize_angle(v)).abs() > Self::GRID_TOLERANCE_RAD {
+                return Err(refuse(
+                    Rule::OnGrid,
+                    format!(
+                        "{j} target {:.6}° is not on the {} grid",
+                        v.to_degrees(),
+                        self.resolution
+                    ),
+                ));
+            }
+        }
+        Ok(ApprovedMove {
+            from: live.q,
+            target: *target,
+            speed_rad_s,
+            acceleration_rad_s2,
+        })
+    }
+
+    /// Waypoints from `from` to `to`, each joint moving at most the step limit per segment,
+    /// every waypoint on the grid (the last is `to`). For long moves (home, coarse approach),
+    /// each segment still passes [`SafetyGate::check`] on its own.
+    pub fn segments(&self, from: &Joints, to: &Joints) -> Vec<Joints> {
+        let largest = (0..6).map(|i| (to[i] - from[i]).abs()).fold(0.0, f64::max);
+        // Segment length a grid multiple that stays below the limit.
+        // Rounding each waypoint to the grid can add up to one grid step per segment.
+        let room = (self.max_step_rad - self.resolution.step_rad()).max(self.resolution.step_rad());
+        let n = ((largest / room) - 1e-12).ceil().max(1.0) as usize;
+        (1..=n)
+            .map(|k| {
+                if k == n {
+                    *to
+                } else {
+                    let t = k as f64 / n as f64;
+                    let q: Joints = std::array::from_fn(|i| from[i] + (to[i] - from[i]) * t);
+                    // Round towards `from` so that no segment exceeds the limit.
+                    std::array::from_fn(|i| {
+                        let s = self.resolution.step_rad();
+                        let k = q[i] / s;
+                        let k = if to[i] >= from[i] {
+                            k.floor()
+                        } else {
+                            k.ceil()
+                        };
+                        k * s
+                    })
+                }
+            })
+            .collect()
+    }
+}
+
+fn robot_mode_word(m: i32) -> &'static str {
+    match m {
+        -1 => "NO_CONTROLLER",
+        0 => "DISCONNECTED",
+        1 => "CONFIRM_SAFETY",
+        2 => "BOOTING",
+        3 => "POWER_OFF",
+        4 => "POWER_ON",
+        5 => "IDLE",
+        6 => "BACKDRIVE",
+        7 => "RUNNING",
+        8 => "UPDATING_FIRMWARE",
+        _ => "unknown",
+    }
+}
+
+fn safety_mode_word(m: i32) -> &'static str {
+    match m {
+        1 => "NORMAL",
+        2 => "REDUCED",
+        3 => "PROTECTIVE_STOP",
+        4 => "RECOVERY",
+        5 => "SAFEGUARD_STOP",
+        6 => "SYSTEM_EMERGENCY_STOP",
+        7 => "ROBOT_EMERGENCY_STOP",
+        8 => "VIOLATION",
+        9 => "FAULT",
+        _ => "unknown",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hp_arm::joints_from_deg;
+
+    fn gate() -> SafetyGate {
+        SafetyGate::from_config(&crate::Config::default().motion)
+    }
+
+    fn live(q_deg: Joints) -> LiveState {
+        LiveState {
+            q: joints_from_deg(&q_deg),
+            robot_mode: ROBOT_MODE_RUNNING,
+            safety_mode: SAFETY_MODE_NORMAL,
+            runtime_state: 1,
+            received: Instant::now(),
+        }
+    }
+
+    const HOME: Joints = [-45.0, -135.0, -45.0, -90.0, 90.0, 135.0];
+
+    fn check(l: Option<&LiveState>, target_deg: Joints) -> Result<ApprovedMove, SafetyError> {
+        gate().check(l, &joints_from_deg(&target_deg), 0.5, 1.0, Instant::now())
+    }
+
+    fn rule(r: Result<ApprovedMove, SafetyError>) -> Rule {
+        r.expect_err("the gate must refuse").rule
+    }
+
+    #[test]
+    fn a_small_move_on_the_grid_passes() {
+        let l = live(HOME);
+        let mut t = HOME;
+        t[0] += 3.0;
+        t[4] -= 10.0;
+        let m = check(Some(&l), t).unwrap();
+        assert_eq!(m.target(), &joints_from_deg(&t));
+    }
+
+    #[test]
+    fn no_state_or_a_stale_state_is_refused() {
+        assert_eq!(rule(check(None, HOME)), Rule::FreshState);
+        let mut l = live(HOME);
+        l.received = Instant::now() - Duration::from_secs(2);
+        assert_eq!(rule(check(Some(&l), HOME)), Rule::FreshState);
+    }
+
+    #[test]
+    fn robot_mode_safety_mode_and_program_state_are_checked() {
+        let mut l = live(HOME);
+        l.robot_mode = 5;
+        let e = check(Some(&l), HOME).unwrap_err();
+        assert_eq!(e.rule, Rule::RobotRunning);
+        assert!(e.to_string().contains("IDLE"), "{e}");
+        let mut l = live(HOME);
+        l.safety_mode = 3;
+        let e = check(Some(&l), HOME).unwrap_err();
+        assert_eq!(e.rule, Rule::SafetyNormal);
+        assert!(e.to_string().contains("PROTECTIVE_STOP"), "{e}");
+        let mut l = live(HOME);
+        l.runtime_state = 17;
+        assert_eq!(rule(check(Some(&l), HOME)), Rule::ProgramStateKnown);
+    }
+
+    #[test]
+    fn non_finite_targets_are_refused() {
+        let l = live(HOME);
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let mut t = joints_from_deg(&HOME);
+            t[2] = bad;
+            let e = gate()
+                .check(Some(&l), &t, 0.5, 1.0, Instant::now())
+                .unwrap_err();
+            assert_eq!(e.rule, Rule::FiniteTarget);
+            assert!(e.detail.contains("elbow"), "{e}");
+        }
+    }
+
+    #[test]
+    fn hardware_limits_then_working_ranges() {
+        let l = live(HOME);
+        let mut t = HOME;
+        t[0] = 400.0;
+        assert_eq!(rule(check(Some(&l), t)), Rule::HardwareLimits);
+        let mut t = HOME;
+        t[0] = 1e308;
+        assert_eq!(rule(check(Some(&l), t)), Rule::HardwareLimits);
+        // Inside ±360° but outside Table I (base [−90, 0]°).
+        let l = live([-85.0, -135.0, -45.0, -90.0, 90.0, 135.0]);
+        let mut t = HOME;
+        t[0] = -95.0;
+        let e = check(Some(&l), t).unwrap_err();
+        assert_eq!(e.rule, Rule::WorkingRange);
+        assert!(e.detail.contains("base"), "{e}");
+    }
+
+    #[test]
+    fn more_than_ten_degrees_per_joint_is_refused() {
+        let l = live(HOME);
+        let mut t = HOME;
+        t[3] += 11.0;
+        let e = check(Some(&l), t).unwrap_err();
+        assert_eq!(e.rule, Rule::StepLimit);
+        assert!(e.detail.contains("wrist 1"), "{e}");
+        let mut t = HOME;
+        t[3] += 10.0;
+        assert!(check(Some(&l), t).is_ok(), "exactly 10° is allowed");
+    }
+
+    #[test]
+    fn speed_and_acceleration_limits() {
+        let g = gate();
+        let l = live(HOME);
+        let t = joints_from_deg(&HOME);
+        for bad in [0.0, -1.0, f64::NAN, g.max_speed_rad_s * 1.01] {
+            let e = g.check(Some(&l), &t, bad, 1.0, Instant::now()).unwrap_err();
+            assert_eq!(e.rule, Rule::SpeedLimit);
+        }
+        for bad in [0.0, f64::INFINITY, g.max_acceleration_rad_s2 * 1.01] {
+            let e = g.check(Some(&l), &t, 0.5, bad, Instant::now()).unwrap_err();
+            assert_eq!(e.rule, Rule::AccelerationLimit);
+        }
+    }
+
+    #[test]
+    fn targets_off_the_grid_are_refused() {
+        let l = live(HOME);
+        let mut t = HOME;
+        t[5] += 0.5;
+        let e = check(Some(&l), t).unwrap_err();
+        assert_eq!(e.rule, Rule::OnGrid);
+        assert!(e.detail.contains("wrist 3"), "{e}");
+        // The same target passes on a 0.1° grid.
+        let fine = gate().with_resolution(Resolution::from_deg(0.1).unwrap());
+        assert!(fine
+            .check(Some(&l), &joints_from_deg(&t), 0.5, 1.0, Instant::now())
+            .is_ok());
+    }
+
+    #[test]
+    fn long_moves_split_into_gated_grid_segments() {
+        let g = gate();
+        let from = joints_from_deg(&[-10.0, -100.0, -10.0, -50.0, 50.0, 100.0]);
+        let to = joints_from_deg(&HOME);
+        let segs = g.segments(&from, &to);
+        assert_eq!(segs.last(), Some(&to));
+        let mut at = from;
+        for s in &segs {
+            let l = LiveState {
+                q: at,
+                ..live(HOME)
+            };
+            g.check(Some(&l), s, 0.5, 1.0, Instant::now()).unwrap();
+            at = *s;
+        }
+        assert!(segs.len() >= 4, "{} segments", segs.len());
+    }
+}

@@ -1,0 +1,296 @@
+//! The reach loop, the daemon and the control socket over the in-crate doubles.
+
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::Duration;
+
+use hp_arm::joints_from_deg;
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::net::UnixStream;
+use tokio_util::sync::CancellationToken;
+
+use crate::controller::{self, ReachContext};
+use crate::journal::{read_records, Journal};
+use crate::protocol::{Command, ReachRequest, Reply};
+use crate::robot::StepSource;
+use crate::safety::SafetyGate;
+use crate::testutil::{JacobianLearner, SimRobot, TrueCamera};
+use crate::{Config, Daemon, DaemonError};
+
+fn target_of(robot: &SimRobot, q_deg: [f64; 6]) -> [f64; 3] {
+    let p = robot.truth.tip_position(&joints_from_deg(&q_deg));
+    [p.x, p.y, p.z]
+}
+
+async fn run_reach(
+    robot: &SimRobot,
+    learner: &JacobianLearner,
+    blind: bool,
+    res_deg: f64,
+) -> (
+    Result<crate::protocol::ReachResult, DaemonError>,
+    tempfile::TempDir,
+) {
+    let dir = tempfile::tempdir().unwrap();
+    let config = Config::default();
+    let gate = SafetyGate::from_config(&config.motion);
+    let journal = tokio::sync::Mutex::new(Journal::open(&dir.path().join("j.jsonl")).unwrap());
+    let camera = TrueCamera(robot);
+    let blind_m = crate::robot::BlindMeasure {
+        arm: hp_arm::Arm::default(),
+    };
+    let ctx = ReachContext {
+        robot,
+        learner,
+        measure: if blind { &blind_m } else { &camera },
+        arm: hp_arm::Arm::default(),
+        gate: &gate,
+        motion: &config.motion,
+        reach: &config.reach,
+        journal: &journal,
+        progress: None,
+        cancel: CancellationToken::new(),
+    };
+    let req = ReachRequest {
+        target_m: target_of(robot, [-40.0, -120.3, -60.0, -85.0, 95.0, 130.0]),
+        resolution: Some(hp_arm::Resolution::from_deg(res_deg).unwrap()),
+        threshold_m: None,
+        blind: Some(blind),
+        max_iterations: None,
+    };
+    (controller::reach(&ctx, 1, &req).await, dir)
+}
+
+#[tokio::test]
+async fn a_reach_with_a_true_camera_ends_below_the_minimum_displacement() {
+    for res in [1.0, 0.5] {
+        let robot = SimRobot::new();
+        let learner = JacobianLearner::new();
+        let (r, dir) = run_reach(&robot, &learner, false, res).await;
+        let r = r.unwrap();
+        assert!(r.ok, "{res}°: {r:?}");
+        assert!(r.measured_residual_mm < res * 2.91, "{r:?}");
+        let recs = read_records(&dir.path().join("j.jsonl")).unwrap();
+        assert_eq!(recs.first().unwrap()["type"], "reach");
+        assert_eq!(recs.last().unwrap()["type"], "reach_end");
+        let iterations = recs.iter().filter(|r| r["type"] == "iteration").count();
+        assert_eq!(iterations, r.per_iteration.len());
+    }
+}
+
+#[tokio::test]
+async fn blind_mode_trusts_the_model() {
+    let robot = SimRobot::new();
+    let learner = JacobianLearner::new();
+    let (r, _dir) = run_reach(&robot, &learner, true, 1.0).await;
+    let r = r.unwrap();
+    assert_eq!(r.mode, "blind");
+    assert!(r.ok, "{r:?}");
+}
+
+#[tokio::test]
+async fn no_learner_unreachable_targets_and_a_protective_stop_move_nothing() {
+    let robot = SimRobot::new();
+    let learner = JacobianLearner::new();
+    learner.alive.store(false, Ordering::SeqCst);
+    let (r, _d) = run_reach(&robot, &learner, false, 1.0).await;
+    assert!(matches!(r, Err(DaemonError::Learner(_))), "{r:?}");
+    assert_eq!(robot.moves.load(Ordering::SeqCst), 0);
+
+    let learner = JacobianLearner::new();
+    *robot.safety_mode.lock().unwrap() = 3;
+    let (r, _d) = run_reach(&robot, &learner, false, 1.0).await;
+    let Err(DaemonError::Safety(e)) = r else {
+        panic!("{r:?}")
+    };
+    assert_eq!(e.rule, crate::safety::Rule::SafetyNormal);
+    assert_eq!(robot.moves.load(Ordering::SeqCst), 0);
+}
+
+#[tokio::test]
+async fn an_unreachable_target_is_refused_before_motion() {
+    let robot = SimRobot::new();
+    let learner = JacobianLearner::new();
+    let config = Config::default();
+    let gate = SafetyGate::from_config(&config.motion);
+    let dir = tempfile::tempdir().unwrap();
+    let journal = tokio::sync::Mutex::new(Journal::open(&dir.path().join("j.jsonl")).unwrap());
+    let camera = TrueCamera(&robot);
+    let ctx = ReachContext {
+        robot: &robot,
+        learner: &learner,
+        measure: &camera,
+        arm: hp_arm::Arm::default(),
+        gate: &gate,
+        motion: &config.motion,
+        reach: &config.reach,
+        journal: &journal,
+        progress: None,
+        cancel: CancellationToken::new(),
+    };
+    // Inside the sphere of hpctl's check, outside what the working ranges allow.
+    let req = ReachRequest {
+        target_m: [0.3, 0.3, 0.4],
+        resolution: None,
+        threshold_m: None,
+        blind: None,
+        max_iterations: None,
+    };
+    let r = controller::reach(&ctx, 1, &req).await;
+    assert!(matches!(r, Err(DaemonError::Unreachable(_))), "{r:?}");
+    assert_eq!(robot.moves.load(Ordering::SeqCst), 0);
+    assert!(read_records(&dir.path().join("j.jsonl"))
+        .unwrap()
+        .is_empty());
+}
+
+struct Rig {
+    daemon: Arc<Daemon>,
+    robot: Arc<SimRobot>,
+    learner: Arc<JacobianLearner>,
+    socket: std::path::PathBuf,
+    shutdown: crate::shutdown::Shutdown,
+    _dir: tempfile::TempDir,
+}
+
+fn rig(move_time: Duration) -> Rig {
+    let dir = tempfile::tempdir().unwrap();
+    let mut robot = SimRobot::new();
+    robot.move_time = move_time;
+    let robot = Arc::new(robot);
+    let learner = Arc::new(JacobianLearner::new());
+    let shutdown = crate::shutdown::Shutdown::new();
+    let daemon = Arc::new(Daemon::new(
+        Config::default(),
+        robot.clone(),
+        learner.clone() as Arc<dyn StepSource>,
+        None,
+        Journal::open(&dir.path().join("j.jsonl")).unwrap(),
+        shutdown.token(),
+    ));
+    let socket = dir.path().join("hpd.sock");
+    let listener = crate::server::bind(&socket).unwrap();
+    tokio::spawn(crate::server::run(
+        listener,
+        daemon.clone(),
+        shutdown.guard(),
+    ));
+    Rig {
+        daemon,
+        robot,
+        learner,
+        socket,
+        shutdown,
+        _dir: dir,
+    }
+}
+
+async fn send(stream: &mut BufReader<UnixStream>, line: &str) -> Reply {
+    stream
+        .get_mut()
+        .write_all(format!("{line}\n").as_bytes())
+        .await
+        .unwrap();
+    next(stream).await
+}
+
+async fn next(stream: &mut BufReader<UnixStream>) -> Reply {
+    let mut l = String::new();
+    tokio::time::timeout(Duration::from_secs(10), stream.read_line(&mut l))
+        .await
+        .unwrap()
+        .unwrap();
+    serde_json::from_str(&l).unwrap_or_else(|e| panic!("{l:?}: {e}"))
+}
+
+#[tokio::test]
+async fn the_socket_answers_garbage_with_an_error_and_stays_open() {
+    let rig = rig(Duration::ZERO);
+    let mut c = BufReader::new(UnixStream::connect(&rig.socket).await.unwrap());
+    for bad in [
+        "garbage",
+        "{\"cmd\":\"reach\",\"target_mm\":[NaN,0,0]}",
+        "{\"cmd\":\"reach\",\"target_mm\":[1e308,0,0]}",
+        "{\"cmd\":\"move_joints\",\"q_deg\":[1e999,0,0,0,0,0]}",
+    ] {
+        let Reply::Error { refused, .. } = send(&mut c, bad).await else {
+            panic!("{bad}")
+        };
+        assert!(refused, "{bad}");
+    }
+    // Out of the working range: the gate names the rule.
+    let r = send(
+        &mut c,
+        r#"{"cmd":"move_joints","q_deg":[10,-130,-50,-90,90,135]}"#,
+    )
+    .await;
+    let Reply::Error { code, message, .. } = r else {
+        panic!("{r:?}")
+    };
+    assert_eq!(code, "refused");
+    assert!(message.contains("working-range"), "{message}");
+    let Reply::Status(s) = send(&mut c, r#"{"cmd":"status"}"#).await else {
+        panic!()
+    };
+    assert_eq!(s.learner, "alive");
+    assert_eq!(rig.robot.moves.load(Ordering::SeqCst), 0, "nothing moved");
+    drop(rig.daemon);
+    rig.shutdown.complete().await;
+}
+
+#[tokio::test]
+async fn a_second_client_during_a_reach_gets_busy_and_stop_cancels_it() {
+    let rig = rig(Duration::from_millis(5));
+    rig.learner.hang.store(true, Ordering::SeqCst);
+    let mut a = BufReader::new(UnixStream::connect(&rig.socket).await.unwrap());
+    let t = target_of(&rig.robot, [-40.0, -120.0, -60.0, -85.0, 95.0, 130.0]).map(|v| v * 1e3);
+    let line = format!(
+        "{{\"cmd\":\"reach\",\"target_mm\":[{},{},{}]}}\n",
+        t[0], t[1], t[2]
+    );
+    let line = line.replace("}\n", ",\"blind\":true}\n");
+    a.get_mut().write_all(line.as_bytes()).await.unwrap();
+    // Wait until the reach is in its fine loop (first progress line).
+    let Reply::Progress(p) = next(&mut a).await else {
+        panic!()
+    };
+    assert_eq!(p.iteration, 0);
+    let q_before = rig.robot.q();
+    let mut b = BufReader::new(UnixStream::connect(&rig.socket).await.unwrap());
+    let r = send(&mut b, r#"{"cmd":"home"}"#).await;
+    let Reply::Error {
+        code,
+        message,
+        refused,
+    } = r
+    else {
+        panic!("{r:?}")
+    };
+    assert_eq!(code, "busy");
+    assert!(refused && message.contains("reach 1"), "{message}");
+    assert_eq!(rig.robot.q(), q_before, "the busy refusal moved nothing");
+    let Reply::Done { what, .. } = send(&mut b, r#"{"cmd":"stop"}"#).await else {
+        panic!()
+    };
+    assert_eq!(what, "stop");
+    let r = next(&mut a).await;
+    let Reply::Error { code, .. } = r else {
+        panic!("{r:?}")
+    };
+    assert_eq!(code, "stopped");
+    assert!(rig.robot.stops.load(Ordering::SeqCst) >= 1);
+    let recs = read_records(&rig._dir.path().join("j.jsonl")).unwrap();
+    let end = recs.last().unwrap();
+    assert_eq!(
+        (
+            end["type"].as_str(),
+            end["ok"].as_bool(),
+            end["arm_stopped"].as_bool()
+        ),
+        (Some("reach_end"), Some(false), Some(true))
+    );
+    // After the stop the daemon takes new work.
+    rig.learner.hang.store(false, Ordering::SeqCst);
+    let r = rig.daemon.execute(Command::Home, None).await;
+    assert!(matches!(r, Reply::Done { .. }), "{r:?}");
+}
