@@ -113,6 +113,15 @@ async fn read_package(s: &mut TcpStream, buf: &mut Vec<u8>) -> Result<Controller
     }
 }
 
+async fn control(port: u16, request: &str) -> Result<serde_json::Value> {
+    let s = TcpStream::connect(("127.0.0.1", port)).await?;
+    let (rd, mut wr) = s.into_split();
+    wr.write_all(format!("{request}\n").as_bytes()).await?;
+    let mut line = String::new();
+    BufReader::new(rd).read_line(&mut line).await?;
+    Ok(serde_json::from_str(&line)?)
+}
+
 /// Runs the bench.
 pub async fn run(args: BenchArgs) -> Result<()> {
     let exe = std::env::current_exe().context("finding the mock-ur3 binary")?;
@@ -135,6 +144,7 @@ pub async fn run(args: BenchArgs) -> Result<()> {
     let ports: serde_json::Value =
         serde_json::from_str(&ready).context("parsing the ready line")?;
     let port = ports["rtde"].as_u64().context("rtde port")? as u16;
+    let control_port = ports["control"].as_u64().context("control port")? as u16;
 
     let mut s = TcpStream::connect(("127.0.0.1", port)).await?;
     s.set_nodelay(true)?;
@@ -177,6 +187,7 @@ pub async fn run(args: BenchArgs) -> Result<()> {
     while warmup.elapsed() < Duration::from_secs(1) {
         read_package(&mut s, &mut buf).await?;
     }
+    control(control_port, r#"{"cmd":"clock","record":true}"#).await?;
     let cpu0 = cpu_ticks(pid)?;
     let t0 = Instant::now();
     let period = 1.0 / frequency;
@@ -205,6 +216,7 @@ pub async fn run(args: BenchArgs) -> Result<()> {
     }
     let wall = t0.elapsed().as_secs_f64();
     let cpu1 = cpu_ticks(pid)?;
+    let clock = control(control_port, r#"{"cmd":"clock","record":false}"#).await?;
     // SAFETY: sysconf has no preconditions.
     let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
     let cpu_percent = (cpu1 - cpu0) as f64 / hz / wall * 100.0;
@@ -233,6 +245,9 @@ pub async fn run(args: BenchArgs) -> Result<()> {
         "interval_max_ms": sorted.last().copied().unwrap_or(0.0) * 1e3,
         "jitter_p99_ms": pct(&dev, 0.99) * 1e3,
         "mock_cpu_percent": cpu_percent,
+        "clock_interval_p50_us": clock["interval_p50_us"],
+        "clock_interval_p99_us": clock["interval_p99_us"],
+        "clock_interval_max_us": clock["interval_max_us"],
     });
     if args.json {
         println!("{result}");

@@ -177,6 +177,32 @@ fn apply_cmd(shared: &Shared, req: &Json) -> Result<Json, String> {
             shared.command(|c| c.set_remote_control(on));
             ok()
         }
+        "clock" => {
+            // Starts a recording window and returns the previous window's tick intervals.
+            let record = req.get("record").and_then(Json::as_bool).unwrap_or(true);
+            let stats = {
+                let mut c = shared.clock.lock().unwrap_or_else(|e| e.into_inner());
+                let out = c.clone();
+                c.record = record;
+                c.intervals_us.clear();
+                out
+            };
+            let mut v = stats.intervals_us.clone();
+            v.sort_unstable();
+            let pct = |p: f64| {
+                v.get(((v.len() as f64 - 1.0) * p) as usize)
+                    .copied()
+                    .unwrap_or(0)
+            };
+            Ok(json!({
+                "ok": true,
+                "ticks": stats.ticks,
+                "intervals": v.len(),
+                "interval_p50_us": pct(0.5),
+                "interval_p99_us": pct(0.99),
+                "interval_max_us": v.last().copied().unwrap_or(0),
+            }))
+        }
         "scripts" => Ok(json!({"ok": true, "scripts": shared.controller().script_log()})),
         other => Err(format!("unknown command {other:?}")),
     }

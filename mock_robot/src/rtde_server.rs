@@ -745,6 +745,9 @@ mod tests {
     #[test]
     fn every_standard_name_is_an_output_an_input_or_not_found() {
         let mut outputs = 0;
+        let s = crate::sim::Controller::new(&crate::sim::SimConfig::new(RobotModel::Ur3e))
+            .unwrap()
+            .snapshot();
         for (name, ty) in rtde::FIELDS {
             let out = output_source(name, *ty, RobotModel::Ur3e);
             let inp = input_source(name);
@@ -755,9 +758,6 @@ mod tests {
             if let Some(o) = out {
                 outputs += 1;
                 // The value has the field's type.
-                let s = crate::sim::Controller::new(&crate::sim::SimConfig::new(RobotModel::Ur3e))
-                    .unwrap()
-                    .snapshot();
                 assert_eq!(o.value(&s).rtde_type(), *ty, "{name}");
             }
         }
