@@ -167,6 +167,44 @@ impl Recipe {
         Ok(())
     }
 
+    /// Decodes the values of one data package field by field into a caller's own struct:
+    /// `f(index, field, value)` is called once per field, in order. No allocation.
+    ///
+    /// ```
+    /// use hp_rtde::rtde::{Recipe, Value};
+    /// struct State { t: f64, q: [f64; 6] }
+    /// let recipe = Recipe::from_names(&["timestamp", "actual_q"]).unwrap();
+    /// let mut bytes = Vec::new();
+    /// recipe.encode_values(&[Value::Double(40.0), Value::Vector6d([0.5; 6])], &mut bytes).unwrap();
+    /// let mut s = State { t: 0.0, q: [0.0; 6] };
+    /// recipe.decode_each(&bytes, |i, _, v| match (i, v) {
+    ///     (0, Value::Double(t)) => s.t = t,
+    ///     (1, Value::Vector6d(q)) => s.q = q,
+    ///     _ => {}
+    /// }).unwrap();
+    /// assert_eq!((s.t, s.q[5]), (40.0, 0.5));
+    /// ```
+    pub fn decode_each(
+        &self,
+        values: &[u8],
+        mut f: impl FnMut(usize, &RecipeField, Value),
+    ) -> Result<()> {
+        if values.len() != self.payload_len {
+            return Err(Error::RecipeSize {
+                recipe_id: None,
+                required: self.payload_len,
+                actual: values.len(),
+            });
+        }
+        let mut pos = 0;
+        for (i, field) in self.fields.iter().enumerate() {
+            let n = field.ty.size();
+            f(i, field, field.ty.decode_exact(&values[pos..pos + n]));
+            pos += n;
+        }
+        Ok(())
+    }
+
     /// Appends the wire bytes of `values` (one per field, types must match).
     pub fn encode_values(&self, values: &[Value], out: &mut Vec<u8>) -> Result<()> {
         if values.len() != self.fields.len() {
