@@ -1,4 +1,13 @@
-//! The inverse model: EMSSL pretraining, online iterative learning, forward simulation, strategies.
-//!
-//! Filled by its own issue; nothing here yet.
+//! The inverse model of hpreach.
 #![deny(missing_docs)]
+
+pub mod bench;
+pub mod encoding;
+mod error;
+pub mod lattice;
+pub mod mlp;
+pub mod model;
+pub mod pretrain;
+pub mod solver;
+
+pub use error::LearnError;

@@ -1,0 +1,544 @@
+//! One reach step: online iterative learning (Algorithm 2) on a per-target copy of the
+//! pretrained model, forward simulation (mental rollouts through the forward model), the
+//! paper's strategies, and lattice refinement.
+//!
+//! The daemon calls [`StepSolver::solve`] once per fine-loop iteration with the *measured*
+//! Δp; every call starts from a fresh replica of the pretrained weights (model replication),
+//! so the pretrained model never changes.
+
+use std::str::FromStr;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use hp_arm::{Arm, ForwardModel, JointLimits, Joints, KinematicForwardModel, Resolution, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::encoding::{INPUT_WIDTH, OUTPUT_WIDTH};
+use crate::lattice::{Lattice, LatticeSettings};
+use crate::mlp::{Adam, AdamSettings, Mlp, OneWorkspace};
+use crate::model::InverseModel;
+use crate::LearnError;
+
+/// How a step is computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+pub enum Strategy {
+    /// Iterate relative reaching with the pretrained model, no weight updates (Table V's
+    /// baseline), as mental rollouts through the forward model.
+    BaselineNoUpdate,
+    /// Online iterative learning only (Algorithm 2 at the start state).
+    Basic,
+    /// Loop (online iterative learning → forward simulation when the threshold is not met).
+    Strategy1,
+    /// Forward simulation first, then Strategy 1's loop.
+    Strategy2,
+    /// Strategies 1 and 2 on two threads; the first to meet the threshold wins.
+    Parallel,
+    /// Parallel, then lattice refinement around its solution.
+    ParallelLattice,
+}
+
+impl Strategy {
+    /// Every strategy, in the order of the benchmark table.
+    pub const ALL: [Strategy; 6] = [
+        Strategy::BaselineNoUpdate,
+        Strategy::Basic,
+        Strategy::Strategy1,
+        Strategy::Strategy2,
+        Strategy::Parallel,
+        Strategy::ParallelLattice,
+    ];
+
+    /// The name used on the command line, in JSON and on the wire.
+    pub fn name(self) -> &'static str {
+        match self {
+            Strategy::BaselineNoUpdate => "baseline-no-update",
+            Strategy::Basic => "basic",
+            Strategy::Strategy1 => "strategy1",
+            Strategy::Strategy2 => "strategy2",
+            Strategy::Parallel => "parallel",
+            Strategy::ParallelLattice => "parallel+lattice",
+        }
+    }
+
+    /// A small stable number for fixed-size wire formats.
+    pub fn code(self) -> u8 {
+        match self {
+            Strategy::BaselineNoUpdate => 0,
+            Strategy::Basic => 1,
+            Strategy::Strategy1 => 2,
+            Strategy::Strategy2 => 3,
+            Strategy::Parallel => 4,
+            Strategy::ParallelLattice => 5,
+        }
+    }
+
+    /// The strategy of [`Strategy::code`].
+    pub fn from_code(code: u8) -> Option<Strategy> {
+        Strategy::ALL.into_iter().find(|s| s.code() == code)
+    }
+}
+
+impl std::fmt::Display for Strategy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Strategy {
+    type Err = LearnError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Strategy::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| LearnError::Invalid {
+                what: "strategy",
+                value: s.to_string(),
+                rule: "one of baseline-no-update, basic, strategy1, strategy2, parallel, parallel+lattice",
+            })
+    }
+}
+
+/// The knobs of online learning (Algorithm 2) and forward simulation.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OnlineSettings {
+    /// Learning rate of online iterative learning (paper: 0.0001).
+    pub lr: f32,
+    /// Maximum number of iterations T per step, over all rounds (paper's T: 200).
+    pub iterations: usize,
+    /// Epochs E of training on each new embodied sample (paper: 10).
+    pub epochs: usize,
+    /// Index of the first layer online learning updates (0 = every layer, as the paper).
+    /// Default 2: the last three layers (23 % of the weights) learn online and the two
+    /// widest stay as pretrained, which makes a training step ~4× cheaper; the median
+    /// compute budget of 50 ms per target needs that on two cores.
+    pub first_trainable_layer: usize,
+    /// Algorithm 2 iterations in one round of Strategies 1 and 2 before a forward
+    /// simulation moves the mental state.
+    pub round_iterations: usize,
+    /// Mental steps of Strategy 2's initial forward simulation.
+    pub initial_simulation_steps: usize,
+    /// The lattice search of [`Strategy::ParallelLattice`].
+    pub lattice: LatticeSettings,
+    /// Limits every proposed configuration must respect.
+    pub limits: JointLimits,
+}
+
+impl Default for OnlineSettings {
+    fn default() -> Self {
+        OnlineSettings {
+            lr: 0.0001,
+            iterations: 200,
+            epochs: 10,
+            first_trainable_layer: 2,
+            round_iterations: 3,
+            initial_simulation_steps: 3,
+            lattice: LatticeSettings::default(),
+            limits: JointLimits::hardware(),
+        }
+    }
+}
+
+/// The answer to one step request.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepOutcome {
+    /// The move to command (rad); `q + dq` is on the grid, so it is exactly what will run.
+    pub dq: Joints,
+    /// ‖Δp_target − FM(q, dq)‖ with the model kinematics (m).
+    pub predicted_residual_m: f64,
+    /// The strategy whose candidate was returned (for parallel: the winning branch).
+    pub strategy_used: Strategy,
+    /// Iterations spent (Algorithm 2 iterations and forward-simulation steps).
+    pub iterations: usize,
+    /// Wall time of the call.
+    pub compute_time: Duration,
+    /// Whether the predicted residual is below the threshold.
+    pub met_threshold: bool,
+}
+
+/// A per-target copy of the pretrained network with its optimiser and buffers.
+struct Replica {
+    mlp: Mlp,
+    adam: Adam,
+    ws: OneWorkspace,
+}
+
+/// Computes reach steps. `Send + Sync`; share it behind an `Arc` and call
+/// [`StepSolver::solve`] from any thread.
+pub struct StepSolver {
+    model: Arc<InverseModel>,
+    arm: Arm,
+    settings: OnlineSettings,
+    pool: Mutex<Vec<Replica>>,
+}
+
+impl std::fmt::Debug for StepSolver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("StepSolver")
+            .field("settings", &self.settings)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Best candidate of one reach and its bookkeeping.
+struct Reach<'a> {
+    fm: KinematicForwardModel,
+    limits: &'a JointLimits,
+    target: Vector3<f64>,
+    threshold: f64,
+    best_q: Joints,
+    best_residual: f64,
+    iterations: usize,
+    max_iterations: usize,
+    deadline: Instant,
+    stop: &'a AtomicBool,
+    cancel: &'a AtomicBool,
+}
+
+impl Reach<'_> {
+    /// Scores the grid point the controller would execute for s + dq; returns it and its
+    /// residual.
+    fn consider(&mut self, s: &Joints, dq: &Joints) -> (Joints, f64) {
+        let q = self.fm.executed(s, dq);
+        let r = (self.target - self.fm.arm().tip_position(&q)).norm();
+        if r < self.best_residual && self.limits.contains(&q) {
+            self.best_residual = r;
+            self.best_q = q;
+        }
+        (q, r)
+    }
+
+    fn met(&self) -> bool {
+        self.best_residual < self.threshold
+    }
+
+    fn done(&self) -> bool {
+        self.met()
+            || self.iterations >= self.max_iterations
+            || self.stop.load(Ordering::Relaxed)
+            || self.cancel.load(Ordering::Relaxed)
+            || Instant::now() >= self.deadline
+    }
+}
+
+impl StepSolver {
+    /// A solver using `model` (kept unchanged), whose forward model is `arm`'s kinematics.
+    ///
+    /// # Errors
+    /// [`LearnError::Mismatch`] when the model was trained for other kinematics.
+    pub fn new(
+        model: Arc<InverseModel>,
+        arm: Arm,
+        settings: OnlineSettings,
+    ) -> Result<Self, LearnError> {
+        model.check_kinematics(&arm)?;
+        Ok(StepSolver {
+            model,
+            arm,
+            settings,
+            pool: Mutex::new(Vec::new()),
+        })
+    }
+
+    /// The settings.
+    pub fn settings(&self) -> &OnlineSettings {
+        &self.settings
+    }
+
+    /// The pretrained model.
+    pub fn model(&self) -> &InverseModel {
+        &self.model
+    }
+
+    fn take_replica(&self) -> Replica {
+        let reused = self.pool.lock().ok().and_then(|mut p| p.pop());
+        match reused {
+            Some(mut r) => {
+                r.mlp.copy_from(self.model.mlp());
+                r.adam.reset();
+                r.adam.settings = AdamSettings::with_lr(self.settings.lr);
+                r
+            }
+            None => {
+                let mlp = self.model.mlp().clone();
+                let adam = Adam::new(&mlp, AdamSettings::with_lr(self.settings.lr));
+                let ws = OneWorkspace::new(&mlp);
+                Replica { mlp, adam, ws }
+            }
+        }
+    }
+
+    fn give_back(&self, r: Replica) {
+        if let Ok(mut p) = self.pool.lock() {
+            if p.len() < 8 {
+                p.push(r);
+            }
+        }
+    }
+
+    /// Computes the move from `q` towards the relative target `dp_target` (target − tip,
+    /// base frame, m) on `resolution`'s grid.
+    ///
+    /// Returns as soon as the predicted residual is below `threshold_m`, or with the best
+    /// move found when the iteration budget or `time_budget` is spent or `cancel` is set.
+    /// Any finite q (also off the grid or outside the working range) and any finite Δp,
+    /// zero included, are accepted; `dq = 0` is always a candidate.
+    ///
+    /// # Errors
+    /// [`LearnError::NotFinite`] for NaN or infinite inputs, [`LearnError::Invalid`] for a
+    /// negative threshold.
+    #[allow(clippy::too_many_arguments)]
+    pub fn solve(
+        &self,
+        q: &Joints,
+        dp_target: &Vector3<f64>,
+        resolution: Resolution,
+        threshold_m: f64,
+        strategy: Strategy,
+        time_budget: Duration,
+        cancel: &AtomicBool,
+    ) -> Result<StepOutcome, LearnError> {
+        let started = Instant::now();
+        for v in q {
+            if !v.is_finite() {
+                return Err(LearnError::NotFinite {
+                    what: "joint position",
+                    value: *v,
+                });
+            }
+        }
+        for v in dp_target.iter() {
+            if !v.is_finite() {
+                return Err(LearnError::NotFinite {
+                    what: "relative position",
+                    value: *v,
+                });
+            }
+        }
+        if !threshold_m.is_finite() || threshold_m < 0.0 {
+            return Err(LearnError::Invalid {
+                what: "threshold (m)",
+                value: threshold_m.to_string(),
+                rule: "must be finite and non-negative",
+            });
+        }
+        let deadline = started
+            .checked_add(time_budget)
+            .unwrap_or(started + Duration::from_secs(3600));
+        let fm = KinematicForwardModel::new(self.arm, resolution);
+        let target = self.arm.tip_position(q) + dp_target;
+        let stop = AtomicBool::new(false);
+        let new_reach = |stop| {
+            let mut r = Reach {
+                fm,
+                limits: &self.settings.limits,
+                target,
+                threshold: threshold_m,
+                best_q: fm.executed(q, &[0.0; 6]),
+                best_residual: f64::INFINITY,
+                iterations: 0,
+                max_iterations: self.settings.iterations,
+                deadline,
+                stop,
+                cancel,
+            };
+            r.consider(q, &[0.0; 6]);
+            r
+        };
+        let (best_q, residual, used, iterations) = match strategy {
+            Strategy::Parallel | Strategy::ParallelLattice => {
+                let (bq, br, used, it) = self.parallel(q, &new_reach, &stop);
+                if strategy == Strategy::ParallelLattice {
+                    let lattice = Lattice {
+                        arm: &self.arm,
+                        resolution,
+                        limits: &self.settings.limits,
+                        target,
+                    };
+                    let mut rng = ChaCha8Rng::seed_from_u64(0x01a7_71ce);
+                    let goal = threshold_m * self.settings.lattice.goal_fraction;
+                    let refined = lattice.refine(
+                        &bq,
+                        &self.settings.lattice,
+                        goal,
+                        deadline,
+                        cancel,
+                        &mut rng,
+                    );
+                    if refined.residual_m < br {
+                        (
+                            refined.q,
+                            refined.residual_m,
+                            Strategy::ParallelLattice,
+                            it + 1,
+                        )
+                    } else {
+                        (bq, br, used, it + 1)
+                    }
+                } else {
+                    (bq, br, used, it)
+                }
+            }
+            single => {
+                let mut reach = new_reach(&stop);
+                let mut rep = self.take_replica();
+                self.run(single, q, &mut reach, &mut rep);
+                self.give_back(rep);
+                (reach.best_q, reach.best_residual, single, reach.iterations)
+            }
+        };
+        let dq: Joints = std::array::from_fn(|i| best_q[i] - q[i]);
+        Ok(StepOutcome {
+            dq,
+            predicted_residual_m: residual,
+            strategy_used: used,
+            iterations,
+            compute_time: started.elapsed(),
+            met_threshold: residual < threshold_m,
+        })
+    }
+
+    /// Strategies 1 and 2 on two threads with their own replicas; the first to meet the
+    /// threshold stops the other, else the better one is kept.
+    fn parallel<'a, F>(
+        &self,
+        q: &Joints,
+        new_reach: &F,
+        stop: &'a AtomicBool,
+    ) -> (Joints, f64, Strategy, usize)
+    where
+        F: Fn(&'a AtomicBool) -> Reach<'a> + Sync,
+    {
+        let branch = |s: Strategy| {
+            let mut reach = new_reach(stop);
+            let mut rep = self.take_replica();
+            self.run(s, q, &mut reach, &mut rep);
+            self.give_back(rep);
+            if reach.met() {
+                stop.store(true, Ordering::Relaxed);
+            }
+            (
+                reach.best_q,
+                reach.best_residual,
+                s,
+                reach.iterations,
+                reach.met(),
+            )
+        };
+        let (a, b) = std::thread::scope(|sc| {
+            let other = sc.spawn(|| branch(Strategy::Strategy2));
+            let a = branch(Strategy::Strategy1);
+            let b = other.join();
+            (a, b)
+        });
+        let b = match b {
+            Ok(b) => b,
+            // A panicking branch is a bug; the other branch's answer still stands.
+            Err(_) => return (a.0, a.1, a.2, a.3),
+        };
+        let iterations = a.3 + b.3;
+        let pick = match (a.4, b.4) {
+            (true, false) => a,
+            (false, true) => b,
+            _ if a.1 <= b.1 => a,
+            _ => b,
+        };
+        (pick.0, pick.1, pick.2, iterations)
+    }
+
+    fn run(&self, strategy: Strategy, q: &Joints, reach: &mut Reach, rep: &mut Replica) {
+        let mut state = *q;
+        match strategy {
+            Strategy::BaselineNoUpdate => {
+                while !reach.done() {
+                    if !self.simulate(&mut state, reach, rep) {
+                        break;
+                    }
+                }
+            }
+            Strategy::Basic => {
+                self.online(&state, reach, rep, usize::MAX);
+            }
+            Strategy::Strategy1 | Strategy::Strategy2 => {
+                if strategy == Strategy::Strategy2 {
+                    for _ in 0..self.settings.initial_simulation_steps {
+                        if reach.done() || !self.simulate(&mut state, reach, rep) {
+                            break;
+                        }
+                    }
+                }
+                while !reach.done() {
+                    self.online(&state, reach, rep, self.settings.round_iterations.max(1));
+                    if reach.done() {
+                        break;
+                    }
+                    self.simulate(&mut state, reach, rep);
+                }
+            }
+            Strategy::Parallel | Strategy::ParallelLattice => {}
+        }
+    }
+
+    fn encode(&self, s: &Joints, dp: &Vector3<f64>, x: &mut [f32; INPUT_WIDTH]) {
+        self.model.normalisation().encode_input(s, dp, x);
+    }
+
+    fn infer(&self, rep: &mut Replica, s: &Joints, dp: &Vector3<f64>) -> Joints {
+        let mut x = [0.0f32; INPUT_WIDTH];
+        let mut u = [0.0f32; OUTPUT_WIDTH];
+        self.encode(s, dp, &mut x);
+        rep.mlp.forward_one(&x, &mut u, &mut rep.ws);
+        self.model.normalisation().decode_output(&u)
+    }
+
+    /// One forward-simulation step: IM proposes a move from the mental state, the FM says
+    /// where it lands, and the mental state moves there. Returns false when the step did
+    /// not move (a fixed point).
+    fn simulate(&self, state: &mut Joints, reach: &mut Reach, rep: &mut Replica) -> bool {
+        let remaining = reach.target - reach.fm.arm().tip_position(state);
+        let dq = self.infer(rep, state, &remaining);
+        let (next, _) = reach.consider(state, &dq);
+        reach.iterations += 1;
+        if !reach.limits.contains(&next) {
+            return false;
+        }
+        let moved = next.iter().zip(state.iter()).any(|(a, b)| a != b);
+        *state = next;
+        moved
+    }
+
+    /// Algorithm 2 at mental state `s` for at most `rounds` iterations.
+    fn online(&self, s: &Joints, reach: &mut Reach, rep: &mut Replica, rounds: usize) {
+        let remaining = reach.target - reach.fm.arm().tip_position(s);
+        let norm = *self.model.normalisation();
+        let mut dq = self.infer(rep, s, &remaining);
+        let mut x = [0.0f32; INPUT_WIDTH];
+        let mut t = [0.0f32; OUTPUT_WIDTH];
+        let mut u = [0.0f32; OUTPUT_WIDTH];
+        for _ in 0..rounds {
+            if reach.done() {
+                break;
+            }
+            // The embodied sample: where dq really goes from s.
+            let reached = reach.fm.relative_motion(s, &dq);
+            norm.encode_input(s, &reached, &mut x);
+            norm.encode_target(&dq, &mut t);
+            for _ in 0..self.settings.epochs {
+                rep.mlp.train_one_from(
+                    &mut rep.adam,
+                    &x,
+                    &t,
+                    &mut rep.ws,
+                    self.settings.first_trainable_layer,
+                );
+            }
+            norm.encode_input(s, &remaining, &mut x);
+            rep.mlp.forward_one(&x, &mut u, &mut rep.ws);
+            dq = norm.decode_output(&u);
+            reach.consider(s, &dq);
+            reach.iterations += 1;
+        }
+    }
+}
