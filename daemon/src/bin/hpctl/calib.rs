@@ -1,0 +1,570 @@
+//! `hpctl calib stereo|handeye|tip`: calibrations from a folder of recorded data (offline),
+//! and `hpctl calib record-mock` to record such a folder from the simulated ZED Mini.
+//!
+//! Folder layout (see `hp_calib::Capture`): `capture.json` (board, frames, flange poses)
+//! beside side-by-side 8-bit PNG frames. Results go into one calibration file (JSON),
+//! written atomically, each section with its residuals. Driving the arm through the
+//! poses needs hpd and is not offered here yet: `--dir` is required.
+//!
+//! Exit codes: 0 done, 1 done but a residual is over its limit, 2 refused.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand, ValueEnum};
+use hp_calib::{
+    board_pose, calibrate_hand_eye, calibrate_stereo, pivot_calibration, tip_in_camera, BoardSpec,
+    Capture, HandEyeConfig, PoseObservation, METHODS,
+};
+use hp_stereo::{CalibrationFile, MeasureConfig, StereoMeasurer, StereoSection};
+use serde_json::json;
+
+/// `hpctl calib …`
+#[derive(Debug, Subcommand)]
+pub enum CalibCommand {
+    /// Stereo intrinsics and extrinsics from checkerboard pairs.
+    Stereo(StereoArgs),
+    /// The camera's pose on the flange from flange poses and board views.
+    Handeye(HandEyeArgs),
+    /// The needle tip: in the camera frame (stereo over the frames) and, from flange poses
+    /// about a fixed point, in the flange frame (pivot calibration).
+    Tip(TipArgs),
+    /// Record a capture folder from the simulated ZED Mini (for trying the calibrations).
+    RecordMock(RecordArgs),
+}
+
+/// Where the data and the result live.
+#[derive(Debug, Args)]
+pub struct Common {
+    /// Folder with capture.json and the frames.
+    #[arg(long)]
+    dir: Option<PathBuf>,
+    /// Calibration file to update (created if missing).
+    #[arg(long, default_value = "calibration.json")]
+    calib: PathBuf,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+impl Common {
+    fn capture(&self) -> Result<Capture> {
+        let Some(dir) = &self.dir else {
+            bail!("--dir is required: live calibration through hpd is not available yet");
+        };
+        Capture::load(dir).with_context(|| format!("reading the capture in {}", dir.display()))
+    }
+
+    fn load(&self) -> Result<CalibrationFile> {
+        CalibrationFile::load_or_default(&self.calib)
+            .with_context(|| format!("reading {}", self.calib.display()))
+    }
+
+    fn save(&self, file: &CalibrationFile) -> Result<()> {
+        file.save(&self.calib)
+            .with_context(|| format!("writing {}", self.calib.display()))
+    }
+}
+
+/// Arguments of `hpctl calib stereo`.
+#[derive(Debug, Args)]
+pub struct StereoArgs {
+    #[command(flatten)]
+    common: Common,
+    /// Inner corners of the board as COLSxROWS (default: the capture's, else 9x6).
+    #[arg(long)]
+    board: Option<String>,
+    /// Square size in millimetres (default: the capture's, else 8).
+    #[arg(long)]
+    square_mm: Option<f64>,
+    /// Largest acceptable RMS reprojection error (px); above it the exit code is 1.
+    #[arg(long, default_value_t = 0.3)]
+    max_rms_px: f64,
+}
+
+fn board_spec(
+    capture: &Capture,
+    board: &Option<String>,
+    square_mm: Option<f64>,
+) -> Result<BoardSpec> {
+    let mut spec = capture.board.unwrap_or_default();
+    if let Some(text) = board {
+        let (c, r) = text
+            .split_once(['x', 'X'])
+            .context("--board must look like 9x6 (inner corners)")?;
+        spec.inner_cols = c.trim().parse().context("--board columns")?;
+        spec.inner_rows = r.trim().parse().context("--board rows")?;
+    }
+    if let Some(mm) = square_mm {
+        if !mm.is_finite() || mm <= 0.0 || mm > 500.0 {
+            bail!("--square-mm {mm} must be between 0 and 500");
+        }
+        spec.square_m = mm * 1e-3;
+    }
+    if spec.inner_cols < 3 || spec.inner_rows < 3 {
+        bail!("the board needs at least 3x3 inner corners");
+    }
+    Ok(spec)
+}
+
+fn stereo(args: StereoArgs) -> Result<ExitCode> {
+    let capture = args.common.capture()?;
+    let spec = board_spec(&capture, &args.board, args.square_mm)?;
+    let frames: Vec<_> = capture
+        .entries()?
+        .into_iter()
+        .filter_map(|(f, _)| f)
+        .collect();
+    let cal = calibrate_stereo(&frames, &spec).context("stereo calibration")?;
+    let mut file = args.common.load()?;
+    file.stereo = Some(StereoSection {
+        rig: cal.rig,
+        rms_px: cal.rms_px,
+        views: cal.views_used,
+        source: "stereoCalibrate".into(),
+    });
+    args.common.save(&file)?;
+    let ok = cal.rms_px <= args.max_rms_px;
+    if args.common.json {
+        println!(
+            "{}",
+            json!({
+                "rms_px": cal.rms_px, "left_rms_px": cal.left_rms_px, "right_rms_px": cal.right_rms_px,
+                "views_used": cal.views_used, "views_offered": cal.views_offered,
+                "baseline_mm": cal.rig.baseline_m() * 1e3,
+                "left": cal.rig.left, "right": cal.rig.right, "ok": ok,
+                "file": args.common.calib.display().to_string(),
+            })
+        );
+    } else {
+        println!(
+            "stereo: {} of {} pairs, RMS {:.4} px (left {:.4}, right {:.4}), baseline {:.4} mm",
+            cal.views_used,
+            cal.views_offered,
+            cal.rms_px,
+            cal.left_rms_px,
+            cal.right_rms_px,
+            cal.rig.baseline_m() * 1e3
+        );
+        for (name, k) in [("left", cal.rig.left), ("right", cal.rig.right)] {
+            println!(
+                "  {name}: fx {:.3} fy {:.3} cx {:.3} cy {:.3} px, dist {:?}",
+                k.fx, k.fy, k.cx, k.cy, k.dist
+            );
+        }
+        println!("written to {}", args.common.calib.display());
+        if !ok {
+            eprintln!(
+                "hpctl: RMS {:.4} px is above --max-rms-px {}",
+                cal.rms_px, args.max_rms_px
+            );
+        }
+    }
+    Ok(if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}
+
+/// Hand-eye methods by name.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Method {
+    /// Park–Martin (default: the one that works on OpenCV 4.6 in every case).
+    Park,
+    /// Tsai–Lenz.
+    Tsai,
+    /// Horaud–Dornaika.
+    Horaud,
+    /// Andreff.
+    Andreff,
+    /// Daniilidis (dual quaternions).
+    Daniilidis,
+}
+
+/// Arguments of `hpctl calib handeye`.
+#[derive(Debug, Args)]
+pub struct HandEyeArgs {
+    #[command(flatten)]
+    common: Common,
+    /// The method whose result is kept; all five are run and compared.
+    #[arg(long, value_enum, default_value = "park")]
+    method: Method,
+    /// Poses closer than this in rotation to a kept pose are dropped (deg).
+    #[arg(long, default_value_t = 5.0)]
+    min_rotation_deg: f64,
+    /// Disagreement limit between methods (mm).
+    #[arg(long, default_value_t = 1.0)]
+    max_disagreement_mm: f64,
+    /// Disagreement limit between methods (deg).
+    #[arg(long, default_value_t = 0.1)]
+    max_disagreement_deg: f64,
+}
+
+fn handeye(args: HandEyeArgs) -> Result<ExitCode> {
+    for (name, v) in [
+        ("--min-rotation-deg", args.min_rotation_deg),
+        ("--max-disagreement-mm", args.max_disagreement_mm),
+        ("--max-disagreement-deg", args.max_disagreement_deg),
+    ] {
+        if !v.is_finite() || v < 0.0 {
+            bail!("{name} {v} must be a non-negative number");
+        }
+    }
+    let capture = args.common.capture()?;
+    let spec = board_spec(&capture, &None, None)?;
+    let mut file = args.common.load()?;
+    let rig =
+        file.stereo.as_ref().map(|s| s.rig).context(
+            "the calibration file has no stereo section: run `hpctl calib stereo` first",
+        )?;
+    let mut obs = Vec::new();
+    for (i, (frame, pose)) in capture.entries()?.into_iter().enumerate() {
+        let (Some(frame), Some(pose)) = (frame, pose) else {
+            continue;
+        };
+        match board_pose(&frame, &rig, &spec).with_context(|| format!("frame {i}"))? {
+            Some(b) => obs.push(PoseObservation {
+                base_from_flange: pose,
+                camera_from_board: b,
+            }),
+            None => eprintln!("hpctl: frame {i}: board not found, skipped"),
+        }
+    }
+    let method = match args.method {
+        Method::Park => "park",
+        Method::Tsai => "tsai",
+        Method::Horaud => "horaud",
+        Method::Andreff => "andreff",
+        Method::Daniilidis => "daniilidis",
+    };
+    let cfg = HandEyeConfig {
+        min_rotation_deg: args.min_rotation_deg,
+        max_disagreement_mm: args.max_disagreement_mm,
+        max_disagreement_deg: args.max_disagreement_deg,
+        method: METHODS.iter().position(|m| m.0 == method).unwrap_or(0),
+    };
+    let res = calibrate_hand_eye(&obs, &cfg).context("hand-eye calibration")?;
+    let x = res.flange_from_camera.to_isometry();
+    file.hand_eye = Some(res.clone());
+    args.common.save(&file)?;
+    if args.common.json {
+        println!("{}", serde_json::to_string(&res)?);
+    } else {
+        let t = x.translation.vector * 1e3;
+        let rv = x.rotation.scaled_axis();
+        println!(
+            "hand-eye ({}): camera in flange t = [{:.3}, {:.3}, {:.3}] mm, rotvec = [{:.5}, {:.5}, {:.5}] rad",
+            res.method, t.x, t.y, t.z, rv.x, rv.y, rv.z
+        );
+        println!(
+            "  {} of {} poses used; board-in-base spread {:.4} mm, {:.4} deg",
+            res.poses_used,
+            res.poses_offered,
+            res.residual_translation_mm,
+            res.residual_rotation_deg
+        );
+        for m in &res.methods {
+            match (&m.error, m.translation_diff_mm, m.rotation_diff_deg) {
+                (Some(e), _, _) => println!("  {:<10} failed: {e}", m.method),
+                (None, Some(dt), Some(dr)) => {
+                    println!(
+                        "  {:<10} {:.4} mm {:.4} deg from {}",
+                        m.method, dt, dr, res.method
+                    )
+                }
+                _ => {}
+            }
+        }
+        if res.disagreement {
+            eprintln!("hpctl: the methods disagree beyond the limits; check the poses");
+        }
+        println!("written to {}", args.common.calib.display());
+    }
+    Ok(if res.disagreement {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+/// Arguments of `hpctl calib tip`.
+#[derive(Debug, Args)]
+pub struct TipArgs {
+    #[command(flatten)]
+    common: Common,
+    /// Largest acceptable residual (mm); above it the exit code is 1.
+    #[arg(long, default_value_t = 0.2)]
+    max_residual_mm: f64,
+}
+
+fn tip(args: TipArgs) -> Result<ExitCode> {
+    let capture = args.common.capture()?;
+    let mut file = args.common.load()?;
+    let entries = capture.entries()?;
+    let frames: Vec<_> = entries.iter().filter_map(|e| e.0.clone()).collect();
+    let poses: Vec<_> = entries.iter().filter_map(|e| e.1).collect();
+    let mut section = file.tip.clone().unwrap_or_default();
+    let mut worst: f64 = 0.0;
+    let mut out = serde_json::Map::new();
+    if !frames.is_empty() {
+        let measurer = StereoMeasurer::from_calibration(&file, MeasureConfig::default())
+            .context("the stereo section is needed to triangulate the tip")?;
+        let t = tip_in_camera(&measurer, &frames).context("tip in the camera frame")?;
+        section.in_camera_m = Some(t.position_m.into());
+        section.camera_residual_m = Some(t.residual_m);
+        section.camera_frames = Some(t.frames);
+        worst = worst.max(t.residual_m);
+        out.insert(
+            "tip_in_camera_mm".into(),
+            json!((t.position_m * 1e3).as_slice()),
+        );
+        out.insert("camera_residual_mm".into(), json!(t.residual_m * 1e3));
+        if !args.common.json {
+            let p = t.position_m * 1e3;
+            println!(
+                "tip in camera: [{:.4}, {:.4}, {:.4}] mm over {} frames, residual {:.4} mm",
+                p.x,
+                p.y,
+                p.z,
+                t.frames,
+                t.residual_m * 1e3
+            );
+        }
+        if let Some(x) = file.flange_from_camera() {
+            let f = x.transform_point(&t.position_m.into()).coords * 1e3;
+            out.insert("tip_in_flange_by_camera_mm".into(), json!(f.as_slice()));
+            if !args.common.json {
+                println!(
+                    "  in the flange frame through the hand-eye: [{:.4}, {:.4}, {:.4}] mm",
+                    f.x, f.y, f.z
+                );
+            }
+        }
+    }
+    // Pivot calibration when the capture is poses about one point (no images).
+    if frames.is_empty() && !poses.is_empty() {
+        let p = pivot_calibration(&poses).context("pivot calibration")?;
+        section.in_flange_m = Some(p.tip_in_flange_m.into());
+        section.pivot_in_base_m = Some(p.pivot_in_base_m.into());
+        section.pivot_residual_m = Some(p.residual_m);
+        section.pivot_poses = Some(p.poses);
+        worst = worst.max(p.residual_m);
+        out.insert(
+            "tip_in_flange_mm".into(),
+            json!((p.tip_in_flange_m * 1e3).as_slice()),
+        );
+        out.insert("pivot_residual_mm".into(), json!(p.residual_m * 1e3));
+        if !args.common.json {
+            let t = p.tip_in_flange_m * 1e3;
+            println!(
+                "pivot: tip in flange [{:.4}, {:.4}, {:.4}] mm over {} poses, residual {:.4} mm",
+                t.x,
+                t.y,
+                t.z,
+                p.poses,
+                p.residual_m * 1e3
+            );
+        }
+    }
+    if frames.is_empty() && poses.is_empty() {
+        bail!("the capture has neither frames nor poses");
+    }
+    file.tip = Some(section);
+    args.common.save(&file)?;
+    let ok = worst * 1e3 <= args.max_residual_mm;
+    out.insert("ok".into(), json!(ok));
+    if args.common.json {
+        println!("{}", serde_json::Value::Object(out));
+    } else {
+        println!("written to {}", args.common.calib.display());
+    }
+    Ok(if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}
+
+/// What to record.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum RecordKind {
+    /// Checkerboard pairs for `calib stereo`.
+    Stereo,
+    /// Board views with flange poses for `calib handeye`.
+    Handeye,
+    /// Still frames of the needle for `calib tip`.
+    Tip,
+    /// Flange poses about a fixed tip for the pivot calibration of `calib tip`.
+    Pivot,
+}
+
+/// Arguments of `hpctl calib record-mock`.
+#[derive(Debug, Args)]
+pub struct RecordArgs {
+    /// What to record.
+    #[arg(value_enum)]
+    kind: RecordKind,
+    /// Folder to create or fill.
+    #[arg(long)]
+    dir: PathBuf,
+    /// Number of views, frames or poses.
+    #[arg(long, default_value_t = 10)]
+    views: usize,
+    /// Seed of the poses and the noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+fn record(args: RecordArgs) -> Result<ExitCode> {
+    use hp_mock_robot::camera::{
+        default_hand_eye, hand_eye_scenes, stereo_calibration_scenes, Renderer, Scene,
+    };
+    use hp_stereo::StereoRig;
+    if args.views == 0 || args.views > 500 {
+        bail!("--views {} must be between 1 and 500", args.views);
+    }
+    std::fs::create_dir_all(&args.dir)
+        .with_context(|| format!("creating {}", args.dir.display()))?;
+    let rig = StereoRig::zed_mini_hd720();
+    let he = default_hand_eye();
+    let mut capture = Capture::new(&args.dir, Some(BoardSpec::default()));
+    match args.kind {
+        RecordKind::Pivot => {
+            use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+            use rand::Rng;
+            use rand::SeedableRng;
+            // The tip in a divot at a fixed point while the flange turns about it; the
+            // reported poses carry ±0.02 mm of repeatability noise (e-Series datasheet).
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
+            let pivot = Vector3::new(0.3, 0.1, 0.02);
+            let tip = Vector3::new(0.0, 0.0, hp_arm::DEFAULT_NEEDLE_LENGTH_M);
+            for k in 0..args.views {
+                let a = k as f64 * 0.63 + args.seed as f64;
+                let rot = UnitQuaternion::from_euler_angles(0.5 * a.sin(), 0.4 * a.cos(), a)
+                    * UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0);
+                let noise = Vector3::from_fn(|_, _| rng.gen_range(-2e-5..2e-5));
+                let pose =
+                    Isometry3::from_parts(Translation3::from(pivot - rot * tip + noise), rot);
+                capture.push_frame(None, Some(&pose))?;
+            }
+        }
+        kind => {
+            let renderer = Renderer::new(&rig);
+            let scenes: Vec<(Option<nalgebra::Isometry3<f64>>, Scene)> = match kind {
+                RecordKind::Stereo => stereo_calibration_scenes(&rig, args.views, args.seed)
+                    .into_iter()
+                    .map(|s| (None, s))
+                    .collect(),
+                RecordKind::Handeye => hand_eye_scenes(&rig, &he, args.views, args.seed)
+                    .into_iter()
+                    .map(|(f, s)| (Some(f), s))
+                    .collect(),
+                _ => (0..args.views)
+                    .map(|k| {
+                        let mut s = Scene::from_flange(
+                            rig,
+                            &he.inverse(),
+                            &he,
+                            hp_arm::DEFAULT_NEEDLE_LENGTH_M,
+                        );
+                        s.noise_seed = args.seed * 1000 + k as u64;
+                        (None, s)
+                    })
+                    .collect(),
+            };
+            for (pose, scene) in &scenes {
+                capture.push_frame(Some(&renderer.render(scene)), pose.as_ref())?;
+            }
+        }
+    }
+    capture.save()?;
+    println!(
+        "recorded {} entries in {}",
+        capture.frames.len(),
+        args.dir.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Runs `hpctl calib …`.
+pub fn run(cmd: CalibCommand) -> Result<ExitCode> {
+    match cmd {
+        CalibCommand::Stereo(a) => stereo(a),
+        CalibCommand::Handeye(a) => handeye(a),
+        CalibCommand::Tip(a) => tip(a),
+        CalibCommand::RecordMock(a) => record(a),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn board_option_is_parsed_and_checked() {
+        let c = Capture::new(std::path::Path::new("."), None);
+        let b = board_spec(&c, &Some("7x5".into()), Some(10.0)).unwrap();
+        assert_eq!((b.inner_cols, b.inner_rows), (7, 5));
+        assert!((b.square_m - 0.01).abs() < 1e-12);
+        assert!(board_spec(&c, &Some("7-5".into()), None).is_err());
+        assert!(board_spec(&c, &Some("2x5".into()), None).is_err());
+        assert!(board_spec(&c, &None, Some(f64::NAN)).is_err());
+    }
+
+    #[test]
+    fn offline_stereo_and_pivot_from_recorded_folders() {
+        let dir = tempfile::tempdir().unwrap();
+        let calib = dir.path().join("calibration.json");
+        let common = |sub: &str| Common {
+            dir: Some(dir.path().join(sub)),
+            calib: calib.clone(),
+            json: true,
+        };
+        let rec = |kind, sub: &str, views| RecordArgs {
+            kind,
+            dir: dir.path().join(sub),
+            views,
+            seed: 3,
+        };
+        record(rec(RecordKind::Stereo, "st", 6)).unwrap();
+        let code = stereo(StereoArgs {
+            common: common("st"),
+            board: None,
+            square_mm: None,
+            max_rms_px: 0.1,
+        })
+        .unwrap();
+        assert_eq!(code, ExitCode::SUCCESS);
+        let file = CalibrationFile::load(&calib).unwrap();
+        let s = file.stereo.unwrap();
+        assert!(s.rms_px < 0.1 && (s.rig.baseline_m() - 0.063).abs() < 1e-4);
+        record(rec(RecordKind::Pivot, "pv", 8)).unwrap();
+        tip(TipArgs {
+            common: common("pv"),
+            max_residual_mm: 0.2,
+        })
+        .unwrap();
+        let t = CalibrationFile::load(&calib).unwrap().tip.unwrap();
+        let p = t.in_flange_m.unwrap();
+        assert!(
+            (p[2] - hp_arm::DEFAULT_NEEDLE_LENGTH_M).abs() < 1e-4,
+            "{p:?}"
+        );
+        assert!(t.pivot_residual_m.unwrap() > 0.0);
+        // No folder: refused, and the file is untouched.
+        let before = std::fs::read(&calib).unwrap();
+        let mut c = common("st");
+        c.dir = None;
+        assert!(handeye(HandEyeArgs {
+            common: c,
+            method: Method::Park,
+            min_rotation_deg: 5.0,
+            max_disagreement_mm: 1.0,
+            max_disagreement_deg: 0.1,
+        })
+        .is_err());
+        assert_eq!(std::fs::read(&calib).unwrap(), before);
+    }
+}
