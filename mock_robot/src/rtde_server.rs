@@ -449,7 +449,7 @@ fn handle_packages(
                     Ok(pkg) => handle(pkg, session, shared, out),
                     Err(e) => {
                         tracing::warn!(connection = session.id, error = %e, code, "bad RTDE package");
-                        refuse(code, session, out);
+                        refuse(code, session, shared, out);
                     }
                 }
             }
@@ -468,9 +468,12 @@ fn reply(p: ControllerPackage, version: ProtocolVersion, out: &mut Vec<u8>) {
 }
 
 /// The one reply to a request that could not be decoded.
-fn refuse(code: u8, session: &Session, out: &mut Vec<u8>) {
+fn refuse(code: u8, session: &Session, shared: &Shared, out: &mut Vec<u8>) {
     let v = session.version;
     let p = match rtde::PackageType::from_u8(code) {
+        Some(rtde::PackageType::GetUrControlVersion) => {
+            ControllerPackage::UrControlVersion(shared.version())
+        }
         Some(rtde::PackageType::RequestProtocolVersion) => {
             ControllerPackage::ProtocolVersionReply(RequestProtocolVersionReply { accepted: false })
         }

@@ -748,3 +748,28 @@ async fn the_camera_port_serves_a_rendered_stereo_frame() {
     }
     mock.shutdown().await;
 }
+
+#[tokio::test]
+async fn malformed_requests_still_get_exactly_one_reply() {
+    let mock = start(RobotModel::Ur3e).await;
+    let mut c = Rtde::connect(mock.ports().rtde).await;
+    // V with a 3-byte payload, v and S with stray payload bytes, an unknown type letter
+    // (no reply), then a good V: the replies come in order, one each.
+    let raw: &[u8] =
+        b"\x00\x06V\x00\x02\x00\x00\x04v\x01\x00\x05Z\x01\x02\x00\x04S\x09\x00\x05V\x00\x02";
+    c.s.write_all(raw).await.unwrap();
+    assert!(
+        matches!(c.read().await, Some(ControllerPackage::ProtocolVersionReply(r)) if !r.accepted)
+    );
+    assert!(matches!(c.read().await, Some(ControllerPackage::UrControlVersion(v)) if v.major == 5));
+    assert!(matches!(c.read().await, Some(ControllerPackage::StartReply(r)) if !r.accepted));
+    assert!(
+        matches!(c.read().await, Some(ControllerPackage::ProtocolVersionReply(r)) if r.accepted)
+    );
+    // The connection still works.
+    let names = ["timestamp"];
+    let out = recipe(&names, &c.outputs(500.0, &names).await);
+    assert!(c.start().await);
+    c.data(&out).await;
+    mock.shutdown().await;
+}

@@ -15,6 +15,28 @@ const BUDGET_PER_TICK: usize = 1000;
 /// Nesting depth of blocks at most, so no script can exhaust memory.
 const MAX_DEPTH: usize = 256;
 
+/// Lists nested at most this deep, and holding at most this many values in all, so no
+/// script can exhaust memory or the stack (`x = [x, x]` in a loop).
+const MAX_LIST_DEPTH: usize = 16;
+const MAX_LIST_VALUES: usize = 100_000;
+
+/// (nesting depth, number of values) of a value.
+fn shape(v: &Value) -> (usize, usize) {
+    match v {
+        Value::List(items) => {
+            let mut depth = 0;
+            let mut count = 1;
+            for item in items {
+                let (d, c) = shape(item);
+                depth = depth.max(d);
+                count += c;
+            }
+            (depth + 1, count)
+        }
+        _ => (0, 1),
+    }
+}
+
 /// A URScript value.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Value {
@@ -473,7 +495,18 @@ impl Interp {
                 for item in items {
                     out.push(self.eval(item, host)?);
                 }
-                Value::List(out)
+                let list = Value::List(out);
+                let (depth, count) = shape(&list);
+                if depth > MAX_LIST_DEPTH || count > MAX_LIST_VALUES {
+                    return Err(ScriptError::runtime(
+                        e.pos,
+                        format!(
+                            "list too large ({count} values, depth {depth}; at most \
+                             {MAX_LIST_VALUES} values, depth {MAX_LIST_DEPTH})"
+                        ),
+                    ));
+                }
+                list
             }
             ExprKind::Pose(items) => {
                 if items.len() != 6 {
@@ -1155,6 +1188,21 @@ mod tests {
         let src = "def p():\n  q = [0, 0, 0]\n  i = 0\n  while True:\n    i = i + 1\n    if i == 2:\n      continue\n    end\n    if i > 3:\n      break\n    end\n    q[i - 1] = i\n  end\n  textmsg(q)\n  halt\n  textmsg(\"never\")\nend\n";
         assert_eq!(run(src, &mut host, 10), StepOutcome::Finished);
         assert_eq!(host.messages, vec!["[1, 0, 3]"]);
+    }
+
+    #[test]
+    fn growing_lists_are_stopped_before_they_exhaust_memory() {
+        let mut host = TestHost::default();
+        let out = run(
+            "def p():\n  x = 1\n  while True:\n    x = [x, x]\n  end\nend\n",
+            &mut host,
+            100,
+        );
+        let StepOutcome::Error(e) = out else {
+            panic!("{out:?}")
+        };
+        assert_eq!(e.pos, Pos { line: 4, col: 9 });
+        assert!(e.message.contains("too large"), "{}", e.message);
     }
 
     #[test]

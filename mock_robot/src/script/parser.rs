@@ -165,7 +165,11 @@ pub struct Program {
 /// Parses a script into a program.
 pub fn parse(src: &str) -> Result<Program, ScriptError> {
     let tokens = tokenize(src)?;
-    let mut p = Parser { tokens, at: 0 };
+    let mut p = Parser {
+        tokens,
+        at: 0,
+        depth: 0,
+    };
     p.skip_newlines();
     let program = if let Tok::Kw(kw @ ("def" | "sec")) = p.peek().tok {
         p.bump();
@@ -196,9 +200,13 @@ pub fn parse(src: &str) -> Result<Program, ScriptError> {
     }
 }
 
+/// Expression and block nesting at most, so no script can overflow the parser's stack.
+pub const MAX_NESTING: usize = 64;
+
 struct Parser {
     tokens: Vec<Token>,
     at: usize,
+    depth: usize,
 }
 
 impl Parser {
@@ -305,6 +313,10 @@ impl Parser {
     }
 
     fn stmt(&mut self) -> Result<Stmt, ScriptError> {
+        self.nested(Self::stmt_inner)
+    }
+
+    fn stmt_inner(&mut self) -> Result<Stmt, ScriptError> {
         let pos = self.peek().pos;
         let kind = match self.peek().tok.clone() {
             Tok::Kw("if") => {
@@ -417,7 +429,24 @@ impl Parser {
     }
 
     fn expr(&mut self) -> Result<Expr, ScriptError> {
-        self.or()
+        self.nested(Self::or)
+    }
+
+    /// Runs `f` one nesting level deeper, refusing scripts nested beyond [`MAX_NESTING`].
+    fn nested<T>(
+        &mut self,
+        f: impl FnOnce(&mut Self) -> Result<T, ScriptError>,
+    ) -> Result<T, ScriptError> {
+        if self.depth >= MAX_NESTING {
+            return Err(ScriptError::syntax(
+                self.peek().pos,
+                format!("nested deeper than {MAX_NESTING} levels"),
+            ));
+        }
+        self.depth += 1;
+        let r = f(self);
+        self.depth -= 1;
+        r
     }
 
     fn or(&mut self) -> Result<Expr, ScriptError> {
@@ -443,7 +472,7 @@ impl Parser {
     fn not(&mut self) -> Result<Expr, ScriptError> {
         if self.is_kw("not") {
             let pos = self.bump().pos;
-            let inner = self.not()?;
+            let inner = self.nested(Self::not)?;
             return Ok(Expr {
                 kind: ExprKind::Not(Box::new(inner)),
                 pos,
@@ -500,7 +529,7 @@ impl Parser {
     fn unary(&mut self) -> Result<Expr, ScriptError> {
         if self.is_op("-") {
             let pos = self.bump().pos;
-            let inner = self.unary()?;
+            let inner = self.nested(Self::unary)?;
             return Ok(Expr {
                 kind: ExprKind::Neg(Box::new(inner)),
                 pos,
@@ -508,7 +537,7 @@ impl Parser {
         }
         if self.is_op("+") {
             self.bump();
-            return self.unary();
+            return self.nested(Self::unary);
         }
         self.postfix()
     }
@@ -699,6 +728,42 @@ mod tests {
             &p.body[1].kind,
             StmtKind::Assign { index: Some(_), .. }
         ));
+    }
+
+    #[test]
+    fn deep_nesting_is_an_error_not_a_stack_overflow() {
+        for src in [
+            "(".repeat(100_000),
+            "-".repeat(100_000) + "1",
+            "x = ".to_string() + &"[".repeat(50_000),
+            "not ".repeat(50_000) + "True",
+            "if True:\n".repeat(10_000),
+        ] {
+            let e = parse(&src).unwrap_err();
+            assert_eq!(e.kind, super::super::ScriptErrorKind::Syntax);
+        }
+        assert!(parse(&format!("x = {}1{}", "(".repeat(30), ")".repeat(30))).is_ok());
+    }
+
+    #[test]
+    fn random_token_soup_never_panics() {
+        use rand::{Rng, SeedableRng};
+        let words = [
+            "def", "sec", "end", "if", "elif", "else", "while", "(", ")", "[", "]", "p[", ",", ":",
+            "=", "==", "+", "-", "*", "/", "%", "1", "2.5", "x", "q", "movej", "sleep", "\"s\"",
+            "True", "not", "and", "\n", "\n  ", "#c\n", "break", "halt",
+        ];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..3000 {
+            let n = rng.gen_range(1..40);
+            let src: String = (0..n)
+                .map(|_| words[rng.gen_range(0..words.len())])
+                .collect::<Vec<_>>()
+                .join(" ");
+            let _ = parse(&src);
+            let bytes: Vec<u8> = (0..n).map(|_| rng.gen()).collect();
+            let _ = parse(&String::from_utf8_lossy(&bytes));
+        }
     }
 
     #[test]
