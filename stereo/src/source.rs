@@ -306,6 +306,12 @@ impl std::fmt::Debug for VideoFileSource {
 impl VideoFileSource {
     /// Opens a video file.
     pub fn open(path: &Path) -> Result<Self> {
+        if !path.is_file() {
+            return Err(StereoError::NoFrame(format!(
+                "no video file {}",
+                path.display()
+            )));
+        }
         let cap = videoio::VideoCapture::from_file(path.as_os_str(), videoio::CAP_ANY)?;
         if !cap.is_opened()? {
             return Err(StereoError::NoFrame(format!(
@@ -469,6 +475,34 @@ mod tests {
         assert_eq!(src.grab().unwrap().left, frame.left);
         assert_eq!(src.grab().unwrap().right, frame.right);
         assert!(matches!(src.grab(), Err(StereoError::NoFrame(_))));
+    }
+
+    #[test]
+    fn side_by_side_video_replays() {
+        use opencv::core::{Scalar, Size, CV_8UC3};
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("rec.avi");
+        let fourcc = videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
+        let mut w =
+            videoio::VideoWriter::new(path.as_os_str(), fourcc, 10.0, Size::new(128, 48), true)
+                .unwrap();
+        assert!(w.is_opened().unwrap(), "no video writer back-end");
+        for k in 0..3 {
+            let img =
+                Mat::new_rows_cols_with_default(48, 128, CV_8UC3, Scalar::all(40.0 * k as f64))
+                    .unwrap();
+            w.write(&img).unwrap();
+        }
+        w.release().unwrap();
+        let mut src = VideoFileSource::open(&path).unwrap();
+        for k in 0..3 {
+            let f = src.grab().unwrap();
+            assert_eq!((f.width, f.height), (64, 48));
+            let mean = f.left.iter().map(|&v| v as f64).sum::<f64>() / f.left.len() as f64;
+            assert!((mean - 40.0 * k as f64).abs() < 4.0, "frame {k}: {mean}");
+        }
+        assert!(matches!(src.grab(), Err(StereoError::NoFrame(_))));
+        assert!(VideoFileSource::open(&dir.path().join("none.avi")).is_err());
     }
 
     #[test]

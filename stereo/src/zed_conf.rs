@@ -326,6 +326,31 @@ RZ_HD=0.0013
     }
 
     #[test]
+    fn row_misalignment_tells_the_rotation_from_its_transpose() {
+        use crate::camera::StereoRig;
+        let conf = ZedConf::parse(NEW_STYLE, "SN1.conf").unwrap();
+        let truth = conf.rig(ZedResolution::Hd720, ZedRotation::AsIs).unwrap();
+        // Matched points as the true rig sees them.
+        let mut left = Vec::new();
+        let mut right = Vec::new();
+        for i in 0..5 {
+            for j in 0..4 {
+                let p = Vector3::new(-0.05 + 0.03 * i as f64, -0.04 + 0.025 * j as f64, 0.6);
+                let (l, r) = truth.project_both(&p).unwrap();
+                left.push((l.x, l.y));
+                right.push((r.x, r.y));
+            }
+        }
+        let good = row_misalignment_px(&truth, &left, &right).unwrap();
+        let wrong: StereoRig = conf
+            .rig(ZedResolution::Hd720, ZedRotation::Transposed)
+            .unwrap();
+        let bad = row_misalignment_px(&wrong, &left, &right).unwrap();
+        assert!(good < 1e-6, "{good}");
+        assert!(bad > 1.0, "{bad}");
+    }
+
+    #[test]
     fn side_by_side_sizes() {
         assert_eq!(
             ZedResolution::from_side_by_side(2560, 720),
