@@ -108,6 +108,22 @@ mod tests {
     use super::*;
 
     #[tokio::test]
+    async fn connect_sets_nodelay_and_times_out() {
+        let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let port = l.local_addr().unwrap().port();
+        let s = connect_tcp("127.0.0.1", port, Duration::from_secs(2))
+            .await
+            .unwrap();
+        assert!(s.nodelay().unwrap());
+        let r = with_timeout(
+            Duration::from_millis(10),
+            std::future::pending::<Result<()>>(),
+        )
+        .await;
+        assert!(matches!(r, Err(Error::Timeout { .. })));
+    }
+
+    #[tokio::test]
     async fn splits_packages_across_reads_and_reports_mid_package_close() {
         let (mut a, b) = tokio::io::duplex(64);
         let mut r = PackageReader::new(b, crate::rtde::check);

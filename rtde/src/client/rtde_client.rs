@@ -220,7 +220,10 @@ impl RtdeClient {
             Ok(Ok(())) => Ok(self.samples.borrow_and_update().clone()),
             Ok(Err(_)) => Err(self.stopped_error()),
             Err(_) => {
-                if let LinkState::Stopped(_) = &*self.link.borrow() {
+                if matches!(
+                    &*self.link.borrow(),
+                    LinkState::Stopped(Some(_)) | LinkState::Reconnecting { .. }
+                ) {
                     return Err(self.stopped_error());
                 }
                 Err(Error::Timeout { after: t }.at(&host, port, "stream"))

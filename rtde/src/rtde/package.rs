@@ -7,12 +7,13 @@
 
 use super::data_package::DataPackage;
 use super::header::{Frame, PackageType};
+use super::pause::{Pause, PauseReply};
 use super::protocol_version::{
     ProtocolVersion, RequestProtocolVersion, RequestProtocolVersionReply,
 };
 use super::setup_inputs::{SetupInputs, SetupInputsReply};
 use super::setup_outputs::{SetupOutputs, SetupOutputsReply};
-use super::start_pause::{Pause, PauseReply, Start, StartReply};
+use super::start::{Start, StartReply};
 use super::text_message::TextMessage;
 use super::urcontrol_version::{GetUrControlVersion, UrControlVersion};
 use crate::error::Result;

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
-use hp_rtde::client::{PrimaryClient, RtdeClient, RtdeConfig, WaitFor};
+use hp_rtde::client::{LinkState, PrimaryClient, RtdeClient, RtdeConfig, WaitFor};
 use hp_rtde::primary::PRIMARY_PORT;
 use hp_rtde::rtde::{field_type, Value, RTDE_PORT};
 use hp_rtde::script::ScriptText;
@@ -200,6 +200,14 @@ async fn watch(cfg: RtdeConfig, duration: Option<f64>) -> Result<ExitCode> {
         let s = match sample {
             Ok(s) => s,
             Err(e) => {
+                // The client re-runs the whole handshake after a drop; keep watching.
+                if matches!(
+                    *client.link_state().borrow(),
+                    LinkState::Reconnecting { .. }
+                ) {
+                    eprintln!("hpctl: reconnecting: {e}");
+                    continue;
+                }
                 stop_error = Some(e);
                 break;
             }
