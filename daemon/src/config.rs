@@ -349,14 +349,13 @@ impl Config {
         };
 
         let re = raw.reach;
-        let strategy_name = re.strategy.unwrap_or_else(|| "parallel".into());
+        let strategy_name = re.strategy.unwrap_or_else(|| "parallel+lattice".into());
         let strategy = Strategy::from_name(&strategy_name)
-            .filter(|s| *s != Strategy::Lattice)
             .ok_or_else(|| {
                 bad(
                     "reach.strategy",
                     &strategy_name,
-                    "must be parallel, online-learning, simulate-first or pretrained",
+                    "must be one of baseline-no-update, basic, strategy1, strategy2, parallel, parallel+lattice",
                 )
             })?;
         let max_iterations = re.max_iterations.unwrap_or(30);
@@ -483,7 +482,7 @@ mod tests {
             resolution_deg = 0.1
             speed_deg_s = 20
             [reach]
-            strategy = "simulate-first"
+            strategy = "strategy2"
             blind = true
             [ipc]
             prefix = "cell-2"
@@ -495,7 +494,7 @@ mod tests {
         .unwrap();
         assert_eq!(c.robot.model, RobotModel::Ur3e);
         assert!((c.motion.resolution.step_deg() - 0.1).abs() < 1e-12);
-        assert_eq!(c.reach.strategy, Strategy::SimulateFirst);
+        assert_eq!(c.reach.strategy, Strategy::Strategy2);
         assert!(c.reach.blind);
         assert_eq!(c.ipc.root_dir, Some(PathBuf::from("/run/hpreach-ipc")));
     }

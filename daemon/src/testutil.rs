@@ -136,7 +136,7 @@ impl JacobianLearner {
         StepResponse {
             dq: std::array::from_fn(|i| best[i] - r.q[i]),
             predicted_residual_m: predict(&best),
-            strategy_used: Strategy::Lattice.code(),
+            strategy_used: Strategy::ParallelLattice.code(),
             ..StepResponse::no_motion(r, StepStatus::Converged)
         }
     }

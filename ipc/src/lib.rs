@@ -43,6 +43,7 @@ mod domain;
 mod error;
 mod liveness;
 mod messages;
+mod signals;
 mod state;
 pub mod step;
 mod telemetry;
@@ -54,6 +55,7 @@ pub use liveness::{PeerState, PeerWatch};
 pub use messages::{
     now_ns, RequestFault, RobotState, StepRequest, StepResponse, StepStatus, Strategy, Telemetry,
 };
+pub use signals::{install_termination_handler, termination_flag};
 pub use state::{StatePublisher, StateSubscriber};
 pub use step::{CancelFlag, ServerStats, StepClient, StepHandler, StepServer};
 pub use telemetry::{TelemetryPublisher, TelemetrySubscriber};

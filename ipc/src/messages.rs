@@ -6,30 +6,34 @@
 
 use iceoryx2::prelude::*;
 
-/// How the learner should search for a step (the strategies of SPEC.md).
+/// How the learner should search for a step (the strategies of SPEC.md and the learning
+/// issue; codes and names are hp-learn's).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[repr(u32)]
 pub enum Strategy {
-    /// Both strategies on their own threads; the first to meet the threshold wins.
-    Parallel = 0,
+    /// Iterate with the pretrained model, no weight updates (the paper's Table V baseline).
+    BaselineNoUpdate = 0,
+    /// Online iterative learning only (Algorithm 2 at the start state).
+    Basic = 1,
     /// Strategy 1: online iterative learning, forward simulation when the threshold is not met.
-    OnlineLearning = 1,
+    Strategy1 = 2,
     /// Strategy 2: forward simulation first, then the strategy-1 loop.
-    SimulateFirst = 2,
-    /// The pretrained model's single answer, no online learning (the ablation row).
-    Pretrained = 3,
-    /// The lattice refinement on the joint grid won (only in responses).
-    Lattice = 4,
+    Strategy2 = 3,
+    /// Both strategies on their own threads; the first to meet the threshold wins.
+    Parallel = 4,
+    /// Parallel, then the lattice refinement on the joint grid (hpreach's default).
+    ParallelLattice = 5,
 }
 
 impl Strategy {
     /// All strategies, in code order.
-    pub const ALL: [Strategy; 5] = [
+    pub const ALL: [Strategy; 6] = [
+        Strategy::BaselineNoUpdate,
+        Strategy::Basic,
+        Strategy::Strategy1,
+        Strategy::Strategy2,
         Strategy::Parallel,
-        Strategy::OnlineLearning,
-        Strategy::SimulateFirst,
-        Strategy::Pretrained,
-        Strategy::Lattice,
+        Strategy::ParallelLattice,
     ];
 
     /// The wire code.
@@ -42,14 +46,15 @@ impl Strategy {
         Strategy::ALL.into_iter().find(|s| s.code() == code)
     }
 
-    /// Lower-case name, as configs and logs spell it.
+    /// The name configs, logs and hp-learner use.
     pub fn name(self) -> &'static str {
         match self {
+            Strategy::BaselineNoUpdate => "baseline-no-update",
+            Strategy::Basic => "basic",
+            Strategy::Strategy1 => "strategy1",
+            Strategy::Strategy2 => "strategy2",
             Strategy::Parallel => "parallel",
-            Strategy::OnlineLearning => "online-learning",
-            Strategy::SimulateFirst => "simulate-first",
-            Strategy::Pretrained => "pretrained",
-            Strategy::Lattice => "lattice",
+            Strategy::ParallelLattice => "parallel+lattice",
         }
     }
 

@@ -30,7 +30,7 @@ fn echo(r: &StepRequest, _: &CancelFlag) -> StepResponse {
     StepResponse {
         dq: [r.dp[0], r.dp[1], r.dp[2], 0.0, 0.0, r.q[5]],
         status: StepStatus::Converged.code(),
-        strategy_used: Strategy::OnlineLearning.code(),
+        strategy_used: Strategy::Strategy1.code(),
         predicted_residual_m: 1e-4,
         solver_iterations: 7,
         ..StepResponse::no_motion(r, StepStatus::Converged)
@@ -85,7 +85,7 @@ fn a_step_round_trips_with_its_data() {
         assert_eq!((resp.reach_id, resp.iteration), (3, i));
         assert_eq!(resp.dq, [0.01, -0.02, 0.003, 0.0, 0.0, 2.0]);
         assert_eq!(resp.status(), Some(StepStatus::Converged));
-        assert_eq!(resp.strategy_used(), Some(Strategy::OnlineLearning));
+        assert_eq!(resp.strategy_used(), Some(Strategy::Strategy1));
         assert_eq!(resp.solver_iterations, 7);
     }
     let stats = server.stop();
