@@ -279,6 +279,8 @@ async fn newest_sample_wins_and_pause_resume() {
         rx.changed().await.unwrap();
     }
     let newest = c.recv().await.unwrap();
+    let q = c.recv_with(|s| s.seq).await.unwrap();
+    assert!(q > newest.seq);
     assert!(
         newest.seq >= first.seq + 5,
         "{} vs {}",

@@ -210,6 +210,12 @@ impl RtdeClient {
     /// Waits for a sample newer than the last one this handle returned, at most the read
     /// timeout. Fails when the task stopped for good.
     pub async fn recv(&mut self) -> Result<Sample> {
+        self.recv_with(Sample::clone).await
+    }
+
+    /// Like [`RtdeClient::recv`], but lends the sample to `f` instead of cloning it, so a
+    /// 500 Hz reader can copy just what it needs without allocating.
+    pub async fn recv_with<R>(&mut self, f: impl FnOnce(&Sample) -> R) -> Result<R> {
         let (host, port, t) = (
             self.config.host.clone(),
             self.config.port,
@@ -217,7 +223,7 @@ impl RtdeClient {
         );
         let res = tokio::time::timeout(t, self.samples.changed()).await;
         match res {
-            Ok(Ok(())) => Ok(self.samples.borrow_and_update().clone()),
+            Ok(Ok(())) => Ok(f(&self.samples.borrow_and_update())),
             Ok(Err(_)) => Err(self.stopped_error()),
             Err(_) => {
                 if matches!(
