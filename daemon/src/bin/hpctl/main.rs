@@ -4,7 +4,12 @@
 //! exit code — 0 success, 1 "done but not good enough" (e.g. a reach that missed its
 //! threshold), 2 a refused or malformed request, with a one-line reason on stderr.
 
+mod bench_stereo;
+mod calib;
+mod control;
+mod dashboard;
 mod kin;
+mod rtde;
 
 use std::process::ExitCode;
 
@@ -29,6 +34,27 @@ enum Command {
     /// Offline kinematics of the arm model (degrees in, millimetres out).
     #[command(subcommand)]
     Kin(kin::KinCommand),
+    /// Stereo, hand-eye and needle-tip calibration from recorded data.
+    #[command(subcommand)]
+    Calib(calib::CalibCommand),
+    /// Benchmarks with known truth (mock renders).
+    #[command(subcommand)]
+    Bench(bench_stereo::BenchCommand),
+    /// Put the needle tip on a target (millimetres, robot base frame), through hpd.
+    Reach(control::ReachArgs),
+    /// hpd's state: robot, learner, activity.
+    Status(control::SocketArgs),
+    /// Stop any motion or reach at once (stopj).
+    Stop(control::SocketArgs),
+    /// Move to hpd's configured home position (gated, in steps of at most 10°).
+    Home(control::SocketArgs),
+    /// Move to six joint positions (degrees), gated.
+    MoveJoints(control::MoveJointsArgs),
+    /// Talk RTDE (30004) or send URScript (30001) directly to a controller.
+    #[command(subcommand)]
+    Rtde(rtde::RtdeCommand),
+    /// One dashboard (29999) command, its reply on stdout.
+    Dashboard(dashboard::DashboardArgs),
 }
 
 fn main() -> ExitCode {
@@ -38,6 +64,15 @@ fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Kin(cmd) => kin::run(cmd),
+        Command::Calib(cmd) => calib::run(cmd),
+        Command::Bench(cmd) => bench_stereo::run(cmd),
+        Command::Reach(args) => control::reach(args),
+        Command::Status(args) => control::status(args),
+        Command::Stop(args) => control::stop(args),
+        Command::Home(args) => control::home(args),
+        Command::MoveJoints(args) => control::move_joints(args),
+        Command::Rtde(cmd) => rtde::run(cmd),
+        Command::Dashboard(args) => dashboard::run(args),
     };
     match result {
         Ok(code) => code,

@@ -1,6 +1,7 @@
 //! `hp-learner`: pretrains the inverse model, benchmarks it against the paper's tables, and
 //! serves reach steps to `hpd`.
 
+mod serve;
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -32,6 +33,8 @@ enum Command {
     /// Benchmarks that reproduce the paper's tables.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// Serve reach steps to hpd over iceoryx2 (reach/step), until SIGTERM.
+    Serve(serve::ServeArgs),
 }
 
 #[derive(Args)]
@@ -397,5 +400,6 @@ fn main() -> Result<()> {
         Command::Pretrain(a) => pretrain_cmd(a),
         Command::Bench(BenchCommand::Pretrain(a)) => bench_pretrain(a),
         Command::Bench(BenchCommand::Strategies(a)) => bench_strategies(a),
+        Command::Serve(a) => serve::run(a),
     }
 }

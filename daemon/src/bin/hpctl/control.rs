@@ -1,0 +1,269 @@
+//! `hpctl reach | status | stop | home | move-joints`: clients of hpd's control socket.
+//!
+//! Numbers are checked here first (finite, right count), then hpd checks them again and
+//! runs the safety gate. Closing hpctl during a motion (Ctrl-C) closes the connection,
+//! and hpd stops the arm.
+
+use std::io::{BufRead, BufReader, IsTerminal, Write};
+use std::os::unix::net::UnixStream;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use hp_daemon::protocol::{Reply, Request};
+
+/// Where hpctl finds hpd.
+#[derive(Debug, Clone, Args)]
+pub struct SocketArgs {
+    /// hpd's control socket.
+    #[arg(long, env = "HPREACH_SOCKET", default_value = hp_daemon::DEFAULT_SOCKET)]
+    pub socket: PathBuf,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `hpctl reach X Y Z`.
+#[derive(Debug, Clone, Args)]
+pub struct ReachArgs {
+    /// Target x in the robot base frame (mm).
+    #[arg(allow_negative_numbers = true)]
+    pub x_mm: f64,
+    /// Target y (mm).
+    #[arg(allow_negative_numbers = true)]
+    pub y_mm: f64,
+    /// Target z (mm).
+    #[arg(allow_negative_numbers = true)]
+    pub z_mm: f64,
+    /// Joint resolution (degrees); default: hpd's configured one.
+    #[arg(long)]
+    pub resolution: Option<f64>,
+    /// Success threshold (mm); default: the minimum displacement of the resolution.
+    #[arg(long)]
+    pub threshold_mm: Option<f64>,
+    /// Blind mode: close the loop with the model kinematics, not the camera.
+    #[arg(long)]
+    pub blind: bool,
+    /// Fine-loop iteration budget; default: hpd's configured one.
+    #[arg(long)]
+    pub max_iterations: Option<u32>,
+    #[command(flatten)]
+    pub socket: SocketArgs,
+}
+
+/// `hpctl move-joints Q1..Q6`.
+#[derive(Debug, Clone, Args)]
+pub struct MoveJointsArgs {
+    /// Six joint targets (degrees), base first.
+    #[arg(num_args = 6, allow_negative_numbers = true, required = true)]
+    pub q_deg: Vec<f64>,
+    #[command(flatten)]
+    pub socket: SocketArgs,
+}
+
+fn finite(what: &str, values: &[f64]) -> Result<()> {
+    if let Some(v) = values.iter().find(|v| !v.is_finite()) {
+        bail!("{what} must be finite numbers, got {v}");
+    }
+    Ok(())
+}
+
+struct Connection {
+    reader: BufReader<UnixStream>,
+}
+
+impl Connection {
+    fn open(path: &PathBuf) -> Result<Self> {
+        let stream = UnixStream::connect(path)
+            .with_context(|| format!("cannot reach hpd at {} (is hpd running?)", path.display()))?;
+        Ok(Connection {
+            reader: BufReader::new(stream),
+        })
+    }
+
+    fn send(&mut self, req: &Request) -> Result<()> {
+        let mut line = serde_json::to_string(req).context("encode request")?;
+        line.push('\n');
+        self.reader
+            .get_mut()
+            .write_all(line.as_bytes())
+            .context("send to hpd")
+    }
+
+    fn next(&mut self) -> Result<Reply> {
+        let mut line = String::new();
+        let n = self.reader.read_line(&mut line).context("read from hpd")?;
+        if n == 0 {
+            bail!("hpd closed the connection");
+        }
+        serde_json::from_str(&line)
+            .with_context(|| format!("hpd sent an unreadable reply {line:?}"))
+    }
+}
+
+/// An error reply: one line on stderr (and the object on stdout with --json); exit 2 when
+/// nothing moved because of it, 1 otherwise.
+fn report_error(code: &str, message: &str, refused: bool, json: bool) -> ExitCode {
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({"ok": false, "code": code, "error": message, "refused": refused})
+        );
+    }
+    eprintln!("hpctl: {message}");
+    ExitCode::from(if refused { crate::EXIT_REFUSED } else { 1 })
+}
+
+/// `hpctl reach`.
+pub fn reach(args: ReachArgs) -> Result<ExitCode> {
+    finite("the target", &[args.x_mm, args.y_mm, args.z_mm])?;
+    if let Some(r) = args.resolution {
+        finite("--resolution", &[r])?;
+    }
+    if let Some(t) = args.threshold_mm {
+        finite("--threshold-mm", &[t])?;
+    }
+    let mut c = Connection::open(&args.socket.socket)?;
+    c.send(&Request::Reach {
+        target_mm: vec![args.x_mm, args.y_mm, args.z_mm],
+        resolution_deg: args.resolution,
+        threshold_mm: args.threshold_mm,
+        blind: args.blind.then_some(true),
+        max_iterations: args.max_iterations,
+    })?;
+    let json = args.socket.json;
+    let live = !json && std::io::stderr().is_terminal();
+    loop {
+        match c.next()? {
+            Reply::Progress(p) => {
+                if !json {
+                    let line = format!(
+                        "iteration {:>3}: measured residual {:.4} mm",
+                        p.iteration, p.measured_residual_mm
+                    );
+                    if live {
+                        eprint!("\r{line}   ");
+                    } else {
+                        eprintln!("{line}");
+                    }
+                }
+            }
+            Reply::Reach(r) => {
+                if live {
+                    eprintln!();
+                }
+                if json {
+                    println!("{}", serde_json::to_string(&r).context("encode result")?);
+                } else {
+                    println!(
+                        "{} after {} iterations: measured residual {:.4} mm (threshold {:.4} mm, {} mode) in {:.2} s",
+                        if r.ok { "reached" } else { "NOT reached" },
+                        r.iterations,
+                        r.measured_residual_mm,
+                        r.threshold_mm,
+                        r.mode,
+                        r.elapsed_s
+                    );
+                }
+                return Ok(ExitCode::from(if r.ok { 0 } else { 1 }));
+            }
+            Reply::Error {
+                code,
+                message,
+                refused,
+            } => {
+                if live {
+                    eprintln!();
+                }
+                return Ok(report_error(&code, &message, refused, json));
+            }
+            other => bail!("unexpected reply from hpd: {other:?}"),
+        }
+    }
+}
+
+fn one_shot(socket: &SocketArgs, req: Request) -> Result<ExitCode> {
+    let mut c = Connection::open(&socket.socket)?;
+    c.send(&req)?;
+    loop {
+        match c.next()? {
+            Reply::Progress(_) => continue,
+            Reply::Error {
+                code,
+                message,
+                refused,
+            } => return Ok(report_error(&code, &message, refused, socket.json)),
+            Reply::Status(s) => {
+                if socket.json {
+                    println!("{}", serde_json::to_string(&s).context("encode status")?);
+                } else {
+                    println!("hpd {}: {}", s.version, s.activity);
+                    match s.q_deg {
+                        Some(q) => println!(
+                            "robot: connected, q = [{}] deg, robot mode {}, safety mode {}",
+                            q.iter()
+                                .map(|v| format!("{v:.3}"))
+                                .collect::<Vec<_>>()
+                                .join(", "),
+                            s.robot_mode.unwrap_or(-1),
+                            s.safety_mode.unwrap_or(-1)
+                        ),
+                        None => println!("robot: not connected"),
+                    }
+                    println!("learner: {}", s.learner);
+                    println!(
+                        "resolution {}°, default threshold {:.3} mm, {} mode by default, {} reaches",
+                        s.resolution_deg,
+                        s.threshold_mm,
+                        if s.blind_default { "blind" } else { "stereo" },
+                        s.reaches
+                    );
+                }
+                return Ok(ExitCode::SUCCESS);
+            }
+            Reply::Done { what, q_deg } => {
+                if socket.json {
+                    println!(
+                        "{}",
+                        serde_json::json!({"ok": true, "done": what, "q_deg": q_deg})
+                    );
+                } else {
+                    match q_deg {
+                        Some(q) => println!(
+                            "{what}: done, q = [{}] deg",
+                            q.iter()
+                                .map(|v| format!("{v:.3}"))
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        ),
+                        None => println!("{what}: done"),
+                    }
+                }
+                return Ok(ExitCode::SUCCESS);
+            }
+            other => bail!("unexpected reply from hpd: {other:?}"),
+        }
+    }
+}
+
+/// `hpctl status`.
+pub fn status(socket: SocketArgs) -> Result<ExitCode> {
+    one_shot(&socket, Request::Status)
+}
+
+/// `hpctl stop`.
+pub fn stop(socket: SocketArgs) -> Result<ExitCode> {
+    one_shot(&socket, Request::Stop)
+}
+
+/// `hpctl home`.
+pub fn home(socket: SocketArgs) -> Result<ExitCode> {
+    one_shot(&socket, Request::Home)
+}
+
+/// `hpctl move-joints`.
+pub fn move_joints(args: MoveJointsArgs) -> Result<ExitCode> {
+    finite("joint targets", &args.q_deg)?;
+    one_shot(&args.socket, Request::MoveJoints { q_deg: args.q_deg })
+}
