@@ -127,11 +127,11 @@ impl DhParams {
     /// The 24 values in KINEMATICS_INFO order (θ, a, d, α).
     pub fn to_kinematics_info(&self) -> [f64; 24] {
         let mut out = [0.0; 24];
-        for i in 0..6 {
-            out[i] = self.theta[i];
-            out[6 + i] = self.a[i];
-            out[12 + i] = self.d[i];
-            out[18 + i] = self.alpha[i];
+        for (chunk, values) in
+            out.chunks_exact_mut(6)
+                .zip([&self.theta, &self.a, &self.d, &self.alpha])
+        {
+            chunk.copy_from_slice(values);
         }
         out
     }
