@@ -61,6 +61,11 @@ pub struct Adam {
     t: u32,
     m: Vec<Layer>,
     v: Vec<Layer>,
+    /// Per layer and output row: whether the row's moments may be non-zero. A row whose
+    /// moments are zero and whose gradient is zero gets an update of exactly zero, so the
+    /// batch-1 kernel skips it (dead ReLU units on a fresh replica): same result, less memory
+    /// traffic.
+    touched: Vec<Vec<bool>>,
 }
 
 impl Adam {
@@ -72,6 +77,7 @@ impl Adam {
             t: 0,
             m: zeros.clone(),
             v: zeros,
+            touched: mlp.layers.iter().map(|l| vec![false; l.n_out]).collect(),
         }
     }
 
@@ -81,6 +87,9 @@ impl Adam {
         for l in self.m.iter_mut().chain(self.v.iter_mut()) {
             l.w.fill(0.0);
             l.b.fill(0.0);
+        }
+        for t in &mut self.touched {
+            t.fill(false);
         }
     }
 
@@ -109,6 +118,9 @@ impl Adam {
     /// One Adam step with the gradients in `grads`.
     fn apply(&mut self, mlp: &mut Mlp, grads: &[Layer]) {
         let k = self.advance();
+        for t in &mut self.touched {
+            t.fill(true);
+        }
         for (((layer, g), m), v) in mlp
             .layers
             .iter_mut()
@@ -538,6 +550,7 @@ impl Mlp {
         for l in (first..count).rev() {
             let layer = &mut self.layers[l];
             let (m, v) = (&mut adam.m[l], &mut adam.v[l]);
+            let touched = &mut adam.touched[l];
             let input: &[f32] = if l == 0 { x } else { &ws.acts[l - 1] };
             let n_in = layer.n_in;
             let delta = &ws.delta[..layer.n_out];
@@ -545,6 +558,11 @@ impl Mlp {
             dx.fill(0.0);
             let propagate = l > first;
             for (o, &d) in delta.iter().enumerate() {
+                if d == 0.0 && !touched[o] {
+                    // Zero moments and zero gradient: Adam's update is exactly zero.
+                    continue;
+                }
+                touched[o] = true;
                 let span = o * n_in..(o + 1) * n_in;
                 let w = &mut layer.w[span.clone()];
                 let mw = &mut m.w[span.clone()];

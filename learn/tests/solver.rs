@@ -1,0 +1,127 @@
+//! The shipped model and the step solver, tried as the daemon uses them.
+
+use std::path::Path;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::Duration;
+
+use hp_arm::{Arm, ForwardModel, KinematicForwardModel, Resolution, Vector3, DEFAULT_LEVER_M};
+use hp_learn::bench;
+use hp_learn::encoding::ARCHITECTURE;
+use hp_learn::model::InverseModel;
+use hp_learn::solver::{OnlineSettings, StepSolver, Strategy};
+
+fn shipped() -> InverseModel {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/ur3_needle.safetensors");
+    InverseModel::load(&path).expect("the shipped model loads")
+}
+
+fn solver() -> StepSolver {
+    StepSolver::new(
+        Arc::new(shipped()),
+        Arm::default(),
+        OnlineSettings::default(),
+    )
+    .unwrap()
+}
+
+#[test]
+fn shipped_model_matches_the_code() {
+    let m = shipped();
+    assert_eq!(m.mlp().sizes(), ARCHITECTURE);
+    assert_eq!(m.info().method, "EMSSL");
+    m.check_kinematics(&Arm::default()).unwrap();
+    let p = m
+        .info()
+        .heldout_mean_mm
+        .expect("precision recorded at training");
+    assert!(p < 1.97, "shipped model's held-out mean {p} mm");
+}
+
+#[test]
+fn strategies_reach_the_threshold_on_seeded_targets() {
+    let solver = solver();
+    let res = Resolution::from_deg(0.1).unwrap();
+    let fm = KinematicForwardModel::new(Arm::default(), res);
+    let threshold = res.min_displacement_m(DEFAULT_LEVER_M);
+    let targets = bench::targets(&fm, 4, 11);
+    let cancel = AtomicBool::new(false);
+    for strategy in [Strategy::Parallel, Strategy::ParallelLattice] {
+        for t in &targets {
+            let out = solver
+                .solve(
+                    &t.q,
+                    &t.dp,
+                    res,
+                    threshold,
+                    strategy,
+                    Duration::from_secs(5),
+                    &cancel,
+                )
+                .unwrap();
+            assert!(out.met_threshold, "{strategy}: {out:?}");
+            // The move lands on the grid and its residual is what the FM says.
+            let landed = hp_arm::joints_add(&t.q, &out.dq);
+            assert!(res.is_on_grid(&landed, 1e-9));
+            let r = (t.dp - fm.relative_motion(&t.q, &out.dq)).norm();
+            assert!((r - out.predicted_residual_m).abs() < 1e-9);
+        }
+    }
+}
+
+#[test]
+fn zero_and_tiny_targets_and_off_grid_states_are_handled() {
+    let solver = solver();
+    let res = Resolution::from_deg(1.0).unwrap();
+    let cancel = AtomicBool::new(false);
+    let q = [-0.7, -2.1, -0.9, -1.6, 1.55, 2.3];
+    for dp in [Vector3::zeros(), Vector3::new(1e-5, 0.0, -1e-5)] {
+        let out = solver
+            .solve(
+                &q,
+                &dp,
+                res,
+                0.0029,
+                Strategy::Parallel,
+                Duration::from_secs(2),
+                &cancel,
+            )
+            .unwrap();
+        assert!(out.predicted_residual_m.is_finite());
+        assert!(out.dq.iter().all(|d| d.abs() < 0.2), "{out:?}");
+    }
+    let bad = solver.solve(
+        &[f64::NAN; 6],
+        &Vector3::zeros(),
+        res,
+        0.001,
+        Strategy::Basic,
+        Duration::from_secs(1),
+        &cancel,
+    );
+    assert!(bad.is_err());
+}
+
+#[test]
+fn a_set_cancel_flag_returns_at_once_with_a_valid_move() {
+    let solver = solver();
+    let res = Resolution::from_deg(0.01).unwrap();
+    let fm = KinematicForwardModel::new(Arm::default(), res);
+    let t = bench::targets(&fm, 1, 5)[0];
+    let cancel = AtomicBool::new(true);
+    // Threshold 0 is never met: only the cancel flag can end the search early.
+    let out = solver
+        .solve(
+            &t.q,
+            &t.dp,
+            res,
+            0.0,
+            Strategy::Parallel,
+            Duration::from_secs(30),
+            &cancel,
+        )
+        .unwrap();
+    assert!(out.iterations <= 2, "{out:?}");
+    assert!(out.compute_time < Duration::from_secs(5));
+    assert!(!out.met_threshold);
+}
