@@ -34,6 +34,13 @@
 //! unlocked at once (no 5 s wait); `movej` takes joint lists (no inverse kinematics); the
 //! ERROR_CODE for "robot not ready" uses code 211, chosen by the mock.
 //!
+//! # Running and measuring it
+//! `mock-ur3 --model ur3e --ports auto` prints its ports as one JSON line when ready and stops
+//! on SIGINT/SIGTERM; `mock-ur3 bench --model ur3e --duration 60 --json` runs a mock as a
+//! child process, streams the ur_rtde receive recipe at 500 Hz from it and reports the mock's
+//! CPU use, packages lost, the client-side interval percentiles and the clock's own tick
+//! intervals (the clock thread asks for SCHED_FIFO in the binary).
+//!
 //! # Example
 //! ```no_run
 //! # async fn demo() -> Result<(), hp_mock_robot::MockError> {

@@ -393,6 +393,8 @@ impl MockUr3 {
 
     /// Stops every server and the clock, and waits until all tasks are gone.
     pub async fn shutdown(mut self) {
+        // Motion stops first, then the servers, then the clock.
+        self.shared.command(|c| c.halt());
         let _ = self.stop.send(true);
         // Every task holds a clone of the sender; recv() returns None when all are dropped.
         let _ = tokio::time::timeout(Duration::from_secs(5), self.done.recv()).await;

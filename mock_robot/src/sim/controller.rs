@@ -632,6 +632,12 @@ impl Controller {
         self.paused_move = None;
     }
 
+    /// Stops the program and the arm at once: the first step of shutting the mock down.
+    pub fn halt(&mut self) {
+        self.stop_program_now();
+        self.robot.motion_abort();
+    }
+
     /// Dashboard `power on`: POWER_OFF → IDLE.
     pub fn power_on(&mut self) -> Result<(), Refused> {
         let r = &mut self.robot;
