@@ -145,10 +145,9 @@ pub async fn reach(
 
     // Refusals first: nothing has moved yet.
     if !ctx.learner.alive()? {
-        return Err(DaemonError::Learner(hp_ipc::IpcError::PeerMissing {
-            peer: "hp-learner",
-            node: "reach/step server".into(),
-        }));
+        return Err(DaemonError::NoLearner(
+            "its iceoryx2 node is not alive in hpd's domain".into(),
+        ));
     }
     let live = ctx.robot.live();
     let seeds: Vec<Joints> = live

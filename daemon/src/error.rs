@@ -33,6 +33,9 @@ pub enum DaemonError {
     /// Another reach or motion is running.
     #[error("busy: {0}")]
     Busy(String),
+    /// No live learner before a reach: refused, nothing moved.
+    #[error("hp-learner is not running: {0}; no motion without a live learner")]
+    NoLearner(String),
     /// The learner is missing, died, or failed.
     #[error("learner: {0}")]
     Learner(#[from] hp_ipc::IpcError),
@@ -64,6 +67,7 @@ impl DaemonError {
             DaemonError::Safety(_) => "refused",
             DaemonError::BadRequest(_) => "bad_request",
             DaemonError::Busy(_) => "busy",
+            DaemonError::NoLearner(_) => "no_learner",
             DaemonError::Learner(_) => "learner",
             DaemonError::Robot(_) => "robot",
             DaemonError::Unreachable(_) => "unreachable",
@@ -79,6 +83,7 @@ impl DaemonError {
                 | DaemonError::BadRequest(_)
                 | DaemonError::Busy(_)
                 | DaemonError::Unreachable(_)
+                | DaemonError::NoLearner(_)
                 | DaemonError::Config { .. }
         )
     }

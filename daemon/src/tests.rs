@@ -94,7 +94,8 @@ async fn no_learner_unreachable_targets_and_a_protective_stop_move_nothing() {
     let learner = JacobianLearner::new();
     learner.alive.store(false, Ordering::SeqCst);
     let (r, _d) = run_reach(&robot, &learner, false, 1.0).await;
-    assert!(matches!(r, Err(DaemonError::Learner(_))), "{r:?}");
+    assert!(matches!(r, Err(DaemonError::NoLearner(_))), "{r:?}");
+    assert!(r.as_ref().unwrap_err().is_refusal());
     assert_eq!(robot.moves.load(Ordering::SeqCst), 0);
 
     let learner = JacobianLearner::new();

@@ -1,0 +1,246 @@
+//! hpreach as users meet it: mock-ur3, hp-learner serve and hpd as real processes (real
+//! RTDE, primary interface and dashboard sockets, iceoryx2 between processes), driven by
+//! hpctl. Every test has its own cell (temp dir, ports, iceoryx2 prefix and root).
+
+mod util;
+
+use std::time::Duration;
+
+use serde_json::json;
+use util::{json, q_of, wait_until, Cell};
+
+/// Block b1 of the mock's default world (its true position, mm).
+const B1: [f64; 3] = [188.3, -347.2, 177.1];
+
+fn dist(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+fn tip(truth: &serde_json::Value) -> Vec<f64> {
+    truth["tip_mm"]
+        .as_array()
+        .expect("tip_mm")
+        .iter()
+        .map(|v| v.as_f64().expect("number"))
+        .collect()
+}
+
+fn s(v: f64) -> String {
+    v.to_string()
+}
+
+#[test]
+fn blind_reach_moves_the_arm_to_the_target_and_journals_every_iteration() {
+    let cell = Cell::start(1.0);
+    let before = tip(&cell.truth());
+    let out = cell.hpctl(&[
+        "reach",
+        &s(B1[0]),
+        &s(B1[1]),
+        &s(B1[2]),
+        "--blind",
+        "--json",
+    ]);
+    let r = json(&out);
+    let code = out.status.code();
+    assert!(code == Some(0) || code == Some(1), "{r}");
+    assert_eq!(r["mode"], "blind");
+    assert_eq!(r["ok"].as_bool() == Some(true), code == Some(0));
+    for k in [
+        "iterations",
+        "measured_residual_mm",
+        "threshold_mm",
+        "elapsed_s",
+    ] {
+        assert!(r[k].is_number(), "{k} in {r}");
+    }
+    let after = tip(&cell.truth());
+    let true_error = dist(&after, &B1);
+    eprintln!(
+        "blind 1°: measured {} mm, true {true_error:.3} mm",
+        r["measured_residual_mm"]
+    );
+    assert!(
+        dist(&before, &B1) > 20.0,
+        "the test starts away from the target"
+    );
+    // Blind mode keeps the calibration error (about 1 mm mean at the flange) in the result.
+    assert!(true_error < 6.0, "true error {true_error} mm");
+    let journal = std::fs::read_to_string(&cell.journal).expect("journal");
+    let lines: Vec<serde_json::Value> = journal
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("JSON line"))
+        .collect();
+    assert_eq!(
+        lines.first().map(|l| l["type"].clone()),
+        Some(json!("reach"))
+    );
+    assert_eq!(
+        lines.last().map(|l| l["type"].clone()),
+        Some(json!("reach_end"))
+    );
+    let iterations = lines.iter().filter(|l| l["type"] == "iteration").count();
+    assert_eq!(
+        iterations,
+        r["per_iteration"].as_array().expect("per_iteration").len()
+    );
+}
+
+#[test]
+fn bad_input_is_refused_with_a_reason_and_nothing_moves() {
+    let cell = Cell::start(1.0);
+    let q0 = q_of(&cell.truth());
+    let cases: &[&[&str]] = &[
+        &["reach", "NaN", "0", "0"],
+        &["reach", "1e308", "0", "0"],
+        &["reach", "inf", "0", "100"],
+        &["reach", "300", "300", "400", "--blind"],
+        &[
+            "reach",
+            "100",
+            "-300",
+            "200",
+            "--resolution",
+            "0",
+            "--blind",
+        ],
+        &["reach", &s(B1[0]), &s(B1[1]), &s(B1[2])],
+        &["move-joints", "10", "-130", "-50", "-85", "95", "130"],
+        &["move-joints", "-40", "-130", "-50", "-85", "95", "130.5"],
+        &["move-joints", "-40", "-130", "-50", "-85", "95", "1e308"],
+        &["move-joints", "-40", "-130", "-50", "-85", "95"],
+    ];
+    for args in cases {
+        let out = cell.hpctl(args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(
+            stderr.starts_with("hpctl: ") && stderr.lines().count() == 1,
+            "{args:?}: {stderr:?}"
+        );
+    }
+    // The gate names the rule.
+    let out = cell.hpctl(&["move-joints", "10", "-130", "-50", "-85", "95", "130"]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("working-range"));
+    // Garbage on the socket itself: an error line, the connection stays usable.
+    use std::io::{BufRead, BufReader, Write};
+    let mut sock = std::os::unix::net::UnixStream::connect(&cell.socket).expect("connect");
+    let mut reader = BufReader::new(sock.try_clone().expect("clone"));
+    for garbage in [
+        "garbage",
+        "{\"cmd\":\"reach\",\"target_mm\":[NaN,0,0]}",
+        "{\"cmd\":\"move_joints\",\"q_deg\":[1e999,0,0,0,0,0]}",
+        "{\"cmd\":\"status\"}",
+    ] {
+        writeln!(sock, "{garbage}").expect("send");
+        let mut line = String::new();
+        reader.read_line(&mut line).expect("reply");
+        let v: serde_json::Value = serde_json::from_str(&line).expect("JSON reply");
+        if garbage.contains("status") {
+            assert_eq!(v["event"], "status");
+        } else {
+            assert_eq!(
+                (v["event"].as_str(), v["refused"].as_bool()),
+                (Some("error"), Some(true)),
+                "{line}"
+            );
+        }
+    }
+    assert_eq!(q_of(&cell.truth()), q0, "nothing moved");
+}
+
+#[test]
+fn a_second_client_during_a_reach_is_busy_and_stop_ends_the_reach() {
+    let cell = Cell::start(1.0);
+    let mut reach = cell.hpctl_spawn(&[
+        "reach",
+        &s(B1[0]),
+        &s(B1[1]),
+        &s(B1[2]),
+        "--blind",
+        "--json",
+    ]);
+    wait_until(Duration::from_secs(20), "the reach to start", || {
+        let v = json(&cell.hpctl(&["status", "--json"]));
+        v["activity"]
+            .as_str()
+            .is_some_and(|a| a.starts_with("reach"))
+    });
+    let q_during = q_of(&cell.truth());
+    let out = cell.hpctl(&["home"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("busy"), "{stderr}");
+    let out = cell.hpctl(&["stop", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let status = reach.wait().expect("reach exits");
+    // Either the stop ended it, or it had just finished.
+    let mut stdout = String::new();
+    use std::io::Read;
+    reach
+        .stdout
+        .take()
+        .expect("stdout")
+        .read_to_string(&mut stdout)
+        .expect("read");
+    let r: serde_json::Value = serde_json::from_str(stdout.trim()).expect("one JSON object");
+    if r["code"] == "stopped" {
+        assert_eq!(status.code(), Some(1));
+        let journal = std::fs::read_to_string(&cell.journal).expect("journal");
+        let last: serde_json::Value =
+            serde_json::from_str(journal.lines().last().expect("a line")).expect("JSON");
+        assert_eq!(
+            (last["type"].as_str(), last["arm_stopped"].as_bool()),
+            (Some("reach_end"), Some(true)),
+            "{last}"
+        );
+    }
+    // The arm stands still after the stop.
+    let a = q_of(&cell.truth());
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(
+        q_of(&cell.truth()),
+        a,
+        "the arm keeps moving after stop (was {q_during:?})"
+    );
+}
+
+#[test]
+fn a_killed_learner_means_no_motion() {
+    let mut cell = Cell::start(1.0);
+    let q0 = q_of(&cell.truth());
+    cell.kill_learner();
+    let out = cell.hpctl(&["reach", &s(B1[0]), &s(B1[1]), &s(B1[2]), "--blind"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("learner"), "{stderr}");
+    let v = json(&cell.hpctl(&["status", "--json"]));
+    assert_ne!(v["learner"], "alive");
+    assert_eq!(q_of(&cell.truth()), q0);
+    // A restarted learner is found again.
+    cell.start_learner();
+    let out = cell.hpctl(&["move-joints", "-40", "-130", "-50", "-85", "95", "130"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v = json(&cell.hpctl(&["status", "--json"]));
+    assert_eq!(v["learner"], "alive");
+}
+
+#[test]
+fn sigterm_stops_hpd_cleanly() {
+    let mut cell = Cell::start(1.0);
+    let status = cell.terminate_hpd();
+    assert!(status.success(), "{status:?}");
+    assert!(!cell.socket.exists(), "the control socket is removed");
+}

@@ -1,0 +1,313 @@
+//! A cell per test: its own temp dir, iceoryx2 prefix and root, mock ports, journal and
+//! control socket. Every process is stopped (by pid) when the cell drops.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+static COUNTER: AtomicU32 = AtomicU32::new(0);
+
+/// The directory of the workspace's built binaries (next to this test binary).
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test binary path");
+    // target/<profile>/deps/e2e-xxxx → target/<profile>
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("target dir")
+        .to_path_buf()
+}
+
+/// A built binary; fails with the command that builds it.
+pub fn bin(name: &str) -> PathBuf {
+    let p = bin_dir().join(name);
+    assert!(
+        p.exists(),
+        "{} is missing: build it first with `cargo build -p hp-daemon -p hp-learn -p hp-mock-robot --bins`",
+        p.display()
+    );
+    p
+}
+
+/// Reads lines of a child's stdout on a thread; `line_within` waits for the next one.
+pub struct Lines(mpsc::Receiver<String>);
+
+impl Lines {
+    fn of(child: &mut Child) -> Lines {
+        let (tx, rx) = mpsc::channel();
+        let out = child.stdout.take().expect("piped stdout");
+        std::thread::spawn(move || {
+            for l in BufReader::new(out).lines().map_while(Result::ok) {
+                if tx.send(l).is_err() {
+                    break;
+                }
+            }
+        });
+        Lines(rx)
+    }
+
+    pub fn line_within(&self, d: Duration) -> String {
+        self.0
+            .recv_timeout(d)
+            .expect("a line from the child within the deadline")
+    }
+}
+
+/// Waits until `f` holds, checking every 20 ms, or panics after `d` with `what`.
+pub fn wait_until(d: Duration, what: &str, mut f: impl FnMut() -> bool) {
+    let start = Instant::now();
+    while !f() {
+        assert!(
+            start.elapsed() < d,
+            "timed out after {d:?} waiting for {what}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// A running cell: mock-ur3, optionally hp-learner, and hpd.
+pub struct Cell {
+    pub dir: tempfile::TempDir,
+    pub prefix: String,
+    pub ports: Value,
+    pub socket: PathBuf,
+    pub journal: PathBuf,
+    mock: Option<Child>,
+    pub learner: Option<Child>,
+    hpd: Option<Child>,
+}
+
+/// A tiny pretrained model, made once per test binary.
+fn model() -> PathBuf {
+    static MODEL: std::sync::OnceLock<(tempfile::TempDir, PathBuf)> = std::sync::OnceLock::new();
+    let (_, p) = MODEL.get_or_init(|| {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let p = dir.path().join("model.safetensors");
+        let out = Command::new(bin("hp-learner"))
+            .args([
+                "pretrain",
+                "--samples",
+                "4000",
+                "--iterations",
+                "3",
+                "--epochs",
+                "2",
+                "--heldout",
+                "0",
+                "--seed",
+                "3",
+                "--out",
+            ])
+            .arg(&p)
+            .output()
+            .expect("run hp-learner pretrain");
+        assert!(
+            out.status.success(),
+            "pretrain failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        (dir, p)
+    });
+    p.clone()
+}
+
+impl Cell {
+    /// Starts mock-ur3 (grid `resolution_deg`, `--ports auto`), hp-learner serve and hpd.
+    pub fn start(resolution_deg: f64) -> Cell {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let prefix = format!(
+            "e2e{}-{}",
+            std::process::id(),
+            COUNTER.fetch_add(1, Ordering::Relaxed)
+        );
+        let mut mock = Command::new(bin("mock-ur3"))
+            .args(["--ports", "auto", "--seed", "5", "--resolution"])
+            .arg(resolution_deg.to_string())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start mock-ur3");
+        let ports: Value =
+            serde_json::from_str(&Lines::of(&mut mock).line_within(Duration::from_secs(30)))
+                .expect("mock-ur3 prints its ports as JSON");
+        let mut cell = Cell {
+            socket: dir.path().join("hpd.sock"),
+            journal: dir.path().join("journal.jsonl"),
+            dir,
+            prefix,
+            ports,
+            mock: Some(mock),
+            learner: None,
+            hpd: None,
+        };
+        cell.start_learner();
+        cell.start_hpd(resolution_deg);
+        cell
+    }
+
+    fn ipc_root(&self) -> PathBuf {
+        self.dir.path().join("iox")
+    }
+
+    /// Starts hp-learner serve and waits for its ready line.
+    pub fn start_learner(&mut self) {
+        let mut learner = Command::new(bin("hp-learner"))
+            .arg("serve")
+            .arg("--model")
+            .arg(model())
+            .args(["--ipc-prefix", &self.prefix, "--ipc-root"])
+            .arg(self.ipc_root())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start hp-learner serve");
+        let line = Lines::of(&mut learner).line_within(Duration::from_secs(30));
+        assert!(line.contains("\"serving\":true"), "{line}");
+        self.learner = Some(learner);
+    }
+
+    fn start_hpd(&mut self, resolution_deg: f64) {
+        let config = self.dir.path().join("hpd.toml");
+        std::fs::write(
+            &config,
+            format!("[motion]\nresolution_deg = {resolution_deg}\n"),
+        )
+        .expect("write config");
+        let port = |k: &str| self.ports[k].as_u64().expect("port").to_string();
+        let hpd = Command::new(bin("hpd"))
+            .arg("--config")
+            .arg(&config)
+            .arg("--socket")
+            .arg(&self.socket)
+            .arg("--journal")
+            .arg(&self.journal)
+            .args([
+                "--rtde-port",
+                &port("rtde"),
+                "--script-port",
+                &port("primary"),
+                "--dashboard-port",
+                &port("dashboard"),
+            ])
+            .args(["--ipc-prefix", &self.prefix, "--ipc-root"])
+            .arg(self.ipc_root())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start hpd");
+        self.hpd = Some(hpd);
+        wait_until(
+            Duration::from_secs(30),
+            "hpd connected to the robot",
+            || {
+                let out = self.hpctl(&["status", "--json"]);
+                out.status.success()
+                    && serde_json::from_slice::<Value>(&out.stdout)
+                        .map(|v| v["robot_connected"] == true)
+                        .unwrap_or(false)
+            },
+        );
+    }
+
+    /// Runs hpctl against this cell's hpd.
+    pub fn hpctl(&self, args: &[&str]) -> Output {
+        Command::new(bin("hpctl"))
+            .args(args)
+            .arg("--socket")
+            .arg(&self.socket)
+            .output()
+            .expect("run hpctl")
+    }
+
+    /// hpctl started in the background.
+    pub fn hpctl_spawn(&self, args: &[&str]) -> Child {
+        Command::new(bin("hpctl"))
+            .args(args)
+            .arg("--socket")
+            .arg(&self.socket)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start hpctl")
+    }
+
+    /// One request to the mock-only control port.
+    pub fn mock(&self, request: Value) -> Value {
+        use std::io::Write;
+        let port = self.ports["control"].as_u64().expect("control port") as u16;
+        let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).expect("mock control port");
+        writeln!(s, "{request}").expect("send");
+        let mut line = String::new();
+        BufReader::new(s).read_line(&mut line).expect("reply");
+        serde_json::from_str(&line).expect("JSON reply")
+    }
+
+    /// The mock's true state.
+    pub fn truth(&self) -> Value {
+        self.mock(serde_json::json!({"cmd": "truth"}))
+    }
+
+    /// Kills the learner with SIGKILL (by pid) and reaps it.
+    pub fn kill_learner(&mut self) {
+        if let Some(mut c) = self.learner.take() {
+            // SAFETY: kill(2) on our own child.
+            unsafe { libc::kill(c.id() as i32, libc::SIGKILL) };
+            let _ = c.wait();
+        }
+    }
+
+    /// Sends SIGTERM to hpd (by pid) and waits for it to exit.
+    pub fn terminate_hpd(&mut self) -> std::process::ExitStatus {
+        let mut c = self.hpd.take().expect("hpd running");
+        // SAFETY: kill(2) on our own child.
+        unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+        c.wait().expect("wait for hpd")
+    }
+}
+
+impl Drop for Cell {
+    fn drop(&mut self) {
+        for child in [self.hpd.take(), self.learner.take(), self.mock.take()]
+            .into_iter()
+            .flatten()
+        {
+            let mut c = child;
+            // SAFETY: kill(2) on our own child.
+            unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+            let deadline = Instant::now() + Duration::from_secs(5);
+            while Instant::now() < deadline {
+                if let Ok(Some(_)) = c.try_wait() {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// stdout as JSON.
+pub fn json(out: &Output) -> Value {
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "stdout is not JSON ({e}): {}\nstderr: {}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        )
+    })
+}
+
+/// The true joint positions (°).
+pub fn q_of(truth: &Value) -> Vec<f64> {
+    truth["q_deg"]
+        .as_array()
+        .expect("q_deg")
+        .iter()
+        .map(|v| v.as_f64().expect("number"))
+        .collect()
+}
