@@ -604,9 +604,10 @@ fn refine_tip(
         let m = taper.len() as f64;
         let span = (taper[taper.len() - 1].0 - taper[0].0).max(1e-6);
         let centre = 0.5 * (taper[0].0 + taper[taper.len() - 1].0);
-        // Samples 0.5 px apart through bilinear interpolation are correlated: count
-        // one independent sample per pixel.
-        let m_eff = (m / 2.0).max(2.0);
+        // Samples 0.5 px apart share pixels through bilinear interpolation and a smoothed
+        // background: count one independent sample per 3 px (checked against the
+        // scatter over noisy renders).
+        let m_eff = (m / 6.0).max(2.0);
         let sigma_along = rms / slope.abs()
             * (1.0 / m_eff + 12.0 * (s_apex - centre).powi(2) / (m_eff * span * span)).sqrt();
         let sigma_across = axis.rms / (axis.n as f64 / 2.0).max(1.0).sqrt();

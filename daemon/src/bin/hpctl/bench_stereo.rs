@@ -38,6 +38,10 @@ pub struct BenchStereoArgs {
     /// Seed of the placements and the noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Measure with this calibration file's stereo section instead of the mock's true
+    /// rig (e.g. one made by `hpctl calib stereo` from `hpctl calib record-mock stereo`).
+    #[arg(long)]
+    calib: Option<std::path::PathBuf>,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
@@ -67,8 +71,22 @@ fn stereo(args: BenchStereoArgs) -> Result<ExitCode> {
     }
     let rig = StereoRig::zed_mini_hd720();
     let renderer = Renderer::new(&rig);
-    let measurer =
-        StereoMeasurer::new(&rig, MeasureConfig::default()).context("rectifying the mock rig")?;
+    let (measurer, calibration) = match &args.calib {
+        None => (
+            StereoMeasurer::new(&rig, MeasureConfig::default())
+                .context("rectifying the mock rig")?,
+            "true mock rig".to_string(),
+        ),
+        Some(path) => {
+            let file = hp_stereo::CalibrationFile::load(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            (
+                StereoMeasurer::from_calibration(&file, MeasureConfig::default())
+                    .with_context(|| format!("using {}", path.display()))?,
+                path.display().to_string(),
+            )
+        }
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let mut errors = Vec::new();
     let mut times = Vec::new();
@@ -116,12 +134,12 @@ fn stereo(args: BenchStereoArgs) -> Result<ExitCode> {
                 "p50_frame_ms": p50, "p99_frame_ms": p99,
                 "range_mm": args.range_mm, "frames": args.frames, "scenes": args.scenes,
                 "measured": errors.len(), "failures": failures,
-                "resolution": "HD720", "calibration": "true mock rig",
+                "resolution": "HD720", "calibration": calibration,
             })
         );
     } else {
         println!(
-            "stereo bench, HD720, range {} mm, {} scenes x {} frames:",
+            "stereo bench, HD720, range {} mm, {} scenes x {} frames, calibration: {calibration}",
             args.range_mm, args.scenes, args.frames
         );
         println!(
@@ -151,6 +169,7 @@ mod tests {
             frames: 2,
             scenes: 1,
             seed: 2,
+            calib: None,
             json: true,
         };
         assert!(stereo(args(f64::NAN)).is_err());
