@@ -218,9 +218,27 @@ pub fn detect_cross(
     eye: Eye,
     cfg: &DetectorConfig,
 ) -> Result<CrossDetection> {
+    detect_cross_near(img, coarse, eye, cfg, None)
+}
+
+/// Like [`detect_cross`], but only candidates within `hint.1` px of the raw image point
+/// `hint.0` count: how one target is picked when several blocks are in view.
+pub fn detect_cross_near(
+    img: &GrayView,
+    coarse: &Coarse,
+    eye: Eye,
+    cfg: &DetectorConfig,
+    hint: Option<((f64, f64), f64)>,
+) -> Result<CrossDetection> {
     let f = Feature::Target;
     let mut found = Vec::new();
     for blob in &coarse.bright {
+        if let Some(((hx, hy), r)) = hint {
+            let c = coarse.small.to_full(blob.centroid.0, blob.centroid.1);
+            if (c.0 - hx).powi(2) + (c.1 - hy).powi(2) > r * r {
+                continue;
+            }
+        }
         let ((_, _), elong) = blob.principal_axis();
         let (bw, bh) = (blob.bbox.2 - blob.bbox.0 + 1, blob.bbox.3 - blob.bbox.1 + 1);
         let fill = blob.area as f64 / (bw * bh) as f64;

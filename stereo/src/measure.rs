@@ -10,7 +10,7 @@
 use nalgebra::{Isometry3, Matrix2, Matrix3, Matrix3x4, Matrix4, Vector3};
 use serde::Serialize;
 
-use crate::detect::{detect_cross, detect_tip, Coarse, DetectorConfig, LineFit};
+use crate::detect::{detect_cross_near, detect_tip, Coarse, DetectorConfig, LineFit};
 use crate::image::GrayView;
 use crate::source::FrameSource;
 use crate::{
@@ -194,14 +194,46 @@ impl StereoMeasurer {
         ])
     }
 
-    /// Detects target and tip in both eyes of one frame.
+    /// Detects target and tip in both eyes of one frame. Exactly one target block must be
+    /// in view; with several, use [`Self::detect_near`].
     pub fn detect(&self, frame: &StereoFrame) -> Result<FrameDetections> {
+        self.detect_near(frame, None)
+    }
+
+    /// Detects the tip and the target expected near `hint` = (a point in the left camera
+    /// frame, a radius in m), e.g. the commanded target mapped through the nominal
+    /// kinematics and the hand-eye. Blocks farther than the radius (in each image) are
+    /// ignored; two inside it are ambiguous.
+    pub fn detect_near(
+        &self,
+        frame: &StereoFrame,
+        hint: Option<(Vector3<f64>, f64)>,
+    ) -> Result<FrameDetections> {
         let views = self.views(frame)?;
         let d = &self.cfg.detector;
         let coarse = [Coarse::new(&views[0], d), Coarse::new(&views[1], d)];
+        let rig = self.rect.rig();
+        let hints = match hint {
+            None => [None, None],
+            Some((p, radius_m)) => {
+                if !(p.iter().all(|v| v.is_finite()) && radius_m.is_finite() && radius_m > 0.0) {
+                    return Err(StereoError::InvalidParameter {
+                        name: "target hint",
+                        value: radius_m,
+                        reason: "the point must be finite and the radius positive",
+                    });
+                }
+                let (l, r) = rig.project_both(&p).ok_or(StereoError::OutsideOverlap {
+                    feature: Feature::Target,
+                    detail: "the expected target is behind the camera".into(),
+                })?;
+                let px = radius_m * rig.left.fx / p.z.max(1e-3);
+                [Some(((l.x, l.y), px)), Some(((r.x, r.y), px))]
+            }
+        };
         let cross = [
-            detect_cross(&views[0], &coarse[0], Eye::Left, d),
-            detect_cross(&views[1], &coarse[1], Eye::Right, d),
+            detect_cross_near(&views[0], &coarse[0], Eye::Left, d, hints[0]),
+            detect_cross_near(&views[1], &coarse[1], Eye::Right, d, hints[1]),
         ];
         let tip = [
             detect_tip(&views[0], &coarse[0], Eye::Left, d),
@@ -427,6 +459,22 @@ impl StereoMeasurer {
         let dets: Vec<FrameDetections> = frames
             .iter()
             .map(|f| self.detect(f))
+            .collect::<Result<_>>()?;
+        self.measure_detections(&dets)
+    }
+
+    /// [`Self::measure`] for the target expected near `hint` (see [`Self::detect_near`]).
+    pub fn measure_near(
+        &self,
+        frames: &[StereoFrame],
+        hint: (Vector3<f64>, f64),
+    ) -> Result<Measurement> {
+        if frames.is_empty() {
+            return Err(StereoError::NoFrame("no frames to measure".into()));
+        }
+        let dets: Vec<FrameDetections> = frames
+            .iter()
+            .map(|f| self.detect_near(f, Some(hint)))
             .collect::<Result<_>>()?;
         self.measure_detections(&dets)
     }

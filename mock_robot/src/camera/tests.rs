@@ -186,6 +186,18 @@ fn missing_or_one_eyed_features_are_clear_errors() {
         matches!(err, StereoError::Ambiguous { count: 2, .. }),
         "{err}"
     );
+    // With the expected position (1 cm off), the right one is picked.
+    let frame = renderer.render(&scene);
+    let want = scene.to_camera(&blocks[0].centre_base_m());
+    let hint = (want + Vector3::new(0.004, -0.003, 0.008), 0.012);
+    let m = measurer
+        .measure_near(std::slice::from_ref(&frame), hint)
+        .unwrap();
+    assert!(
+        (m.target.position_m - want).norm() < 0.2e-3,
+        "{:?}",
+        m.target.position_m
+    );
     // A target seen by the left camera only (far to the right, near).
     let c = Vector3::new(0.085, -0.02, 0.11);
     let mut only_left = blocks[0];
