@@ -4,6 +4,7 @@
 //! exit code — 0 success, 1 "done but not good enough" (e.g. a reach that missed its
 //! threshold), 2 a refused or malformed request, with a one-line reason on stderr.
 
+mod bench_reach;
 mod bench_stereo;
 mod calib;
 mod control;
@@ -39,7 +40,7 @@ enum Command {
     Calib(calib::CalibCommand),
     /// Benchmarks with known truth (mock renders).
     #[command(subcommand)]
-    Bench(bench_stereo::BenchCommand),
+    Bench(bench_reach::BenchCommand),
     /// Put the needle tip on a target (millimetres, robot base frame), through hpd.
     Reach(control::ReachArgs),
     /// hpd's state: robot, learner, activity.
@@ -65,7 +66,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Kin(cmd) => kin::run(cmd),
         Command::Calib(cmd) => calib::run(cmd),
-        Command::Bench(cmd) => bench_stereo::run(cmd),
+        Command::Bench(cmd) => bench_reach::run(cmd),
         Command::Reach(args) => control::reach(args),
         Command::Status(args) => control::status(args),
         Command::Stop(args) => control::stop(args),

@@ -1,0 +1,358 @@
+//! `hpctl bench reach`: reaches against the mock with known truth. Each target is placed
+//! through the mock-only control port, reached from a coarse estimate (the true position
+//! plus a few millimetres of error, like the paper's RGB-D camera), and the true final
+//! error is read back from the mock. With `--spawn` it starts its own mock-ur3,
+//! hp-learner serve and hpd (isolated: temp dir, free ports, own iceoryx2 prefix and root)
+//! and stops them afterwards.
+
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use hp_arm::{sample_configuration, Arm, JointLimits};
+use hp_daemon::protocol::{Reply, Request};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde_json::{json, Value};
+
+/// `hpctl bench …`: the stereo bench and the reach bench.
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Accuracy and speed of the stereo measurement on mock renders.
+    Stereo(crate::bench_stereo::BenchStereoArgs),
+    /// Reaches against the mock, with the true final error read from it.
+    Reach(BenchReachArgs),
+}
+
+/// Runs `hpctl bench …`.
+pub fn run(cmd: BenchCommand) -> Result<ExitCode> {
+    match cmd {
+        BenchCommand::Stereo(a) => {
+            crate::bench_stereo::run(crate::bench_stereo::BenchCommand::Stereo(a))
+        }
+        BenchCommand::Reach(a) => reach(a),
+    }
+}
+
+/// Arguments of `hpctl bench reach`.
+#[derive(Debug, Args)]
+pub struct BenchReachArgs {
+    /// Number of targets.
+    #[arg(long, default_value_t = 20)]
+    targets: usize,
+    /// Joint resolution (degrees).
+    #[arg(long, default_value_t = 1.0)]
+    resolution: f64,
+    /// Seed of the targets and the estimate errors.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Blind mode (model kinematics close the loop).
+    #[arg(long)]
+    blind: bool,
+    /// Largest error of the coarse target estimate (mm).
+    #[arg(long, default_value_t = 3.0)]
+    estimate_error_mm: f64,
+    /// Start an isolated mock-ur3, hp-learner serve and hpd, and stop them afterwards.
+    #[arg(long)]
+    spawn: bool,
+    /// The model hp-learner serves (with --spawn).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// The mock's control port (without --spawn).
+    #[arg(long)]
+    control_port: Option<u16>,
+    /// hpd's control socket (without --spawn).
+    #[arg(long, env = "HPREACH_SOCKET", default_value = hp_daemon::DEFAULT_SOCKET)]
+    socket: PathBuf,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Child processes stopped (SIGTERM by pid, then SIGKILL) on drop.
+struct Spawned {
+    children: Vec<Child>,
+    _dir: tempfile::TempDir,
+}
+
+impl Drop for Spawned {
+    fn drop(&mut self) {
+        for c in self.children.iter_mut().rev() {
+            // SAFETY: kill(2) on a child this process started.
+            unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
+            let deadline = Instant::now() + Duration::from_secs(5);
+            while Instant::now() < deadline && matches!(c.try_wait(), Ok(None)) {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn sibling(name: &str) -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("hpctl's path")?;
+    let p = exe.parent().context("hpctl's directory")?.join(name);
+    if !p.exists() {
+        bail!("{} not found next to hpctl (build it first)", p.display());
+    }
+    Ok(p)
+}
+
+fn first_line(child: &mut Child, what: &str) -> Result<String> {
+    let out = child.stdout.take().context("piped stdout")?;
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut line = String::new();
+        let _ = BufReader::new(out).read_line(&mut line);
+        let _ = tx.send(line);
+    });
+    rx.recv_timeout(Duration::from_secs(60))
+        .with_context(|| format!("{what} did not start within 60 s"))
+}
+
+fn spawn_cell(args: &BenchReachArgs) -> Result<(Spawned, u16, PathBuf)> {
+    let model = args
+        .model
+        .as_ref()
+        .context("--spawn needs --model (a pretrained model)")?;
+    let dir = tempfile::tempdir().context("temp dir")?;
+    let mut spawned = Spawned {
+        children: Vec::new(),
+        _dir: dir,
+    };
+    let root = spawned._dir.path().to_path_buf();
+    let prefix = format!("bench{}", std::process::id());
+    let mut mock = Command::new(sibling("mock-ur3")?)
+        .args([
+            "--ports",
+            "auto",
+            "--seed",
+            &args.seed.to_string(),
+            "--resolution",
+            &args.resolution.to_string(),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .context("start mock-ur3")?;
+    let line = first_line(&mut mock, "mock-ur3")?;
+    spawned.children.push(mock);
+    let ports: Value = serde_json::from_str(&line).context("mock-ur3's port line")?;
+    let port = |k: &str| ports[k].as_u64().map(|p| p.to_string()).context("a port");
+    let mut learner = Command::new(sibling("hp-learner")?)
+        .arg("serve")
+        .arg("--model")
+        .arg(model)
+        .args(["--ipc-prefix", &prefix, "--ipc-root"])
+        .arg(root.join("iox"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .context("start hp-learner serve")?;
+    first_line(&mut learner, "hp-learner serve")?;
+    spawned.children.push(learner);
+    let config = root.join("hpd.toml");
+    std::fs::write(
+        &config,
+        format!("[motion]\nresolution_deg = {}\n", args.resolution),
+    )
+    .context("write config")?;
+    let socket = root.join("hpd.sock");
+    let hpd = Command::new(sibling("hpd")?)
+        .arg("--config")
+        .arg(&config)
+        .arg("--socket")
+        .arg(&socket)
+        .arg("--journal")
+        .arg(root.join("journal.jsonl"))
+        .args([
+            "--rtde-port",
+            &port("rtde")?,
+            "--script-port",
+            &port("primary")?,
+            "--dashboard-port",
+            &port("dashboard")?,
+        ])
+        .args(["--ipc-prefix", &prefix, "--ipc-root"])
+        .arg(root.join("iox"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .context("start hpd")?;
+    spawned.children.push(hpd);
+    let control = ports["control"]
+        .as_u64()
+        .and_then(|p| u16::try_from(p).ok())
+        .context("control port")?;
+    // Wait for hpd to see the robot.
+    let start = Instant::now();
+    loop {
+        if let Ok(Reply::Status(s)) = request(&socket, &Request::Status).map(|mut r| r.remove(0)) {
+            if s.robot_connected {
+                break;
+            }
+        }
+        if start.elapsed() > Duration::from_secs(60) {
+            bail!("hpd did not connect to the mock within 60 s");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Ok((spawned, control, socket))
+}
+
+fn mock(port: u16, req: Value) -> Result<Value> {
+    let mut s =
+        std::net::TcpStream::connect(("127.0.0.1", port)).context("the mock's control port")?;
+    writeln!(s, "{req}").context("send to the mock")?;
+    let mut line = String::new();
+    BufReader::new(s)
+        .read_line(&mut line)
+        .context("read from the mock")?;
+    let v: Value = serde_json::from_str(&line).context("the mock's reply")?;
+    if v["ok"] != true {
+        bail!("the mock refused {req}: {v}");
+    }
+    Ok(v)
+}
+
+/// Every reply of one request, the last being the final one.
+fn request(socket: &Path, req: &Request) -> Result<Vec<Reply>> {
+    let stream = std::os::unix::net::UnixStream::connect(socket)
+        .with_context(|| format!("cannot reach hpd at {}", socket.display()))?;
+    let mut w = stream.try_clone().context("socket")?;
+    writeln!(w, "{}", serde_json::to_string(req).context("encode")?).context("send")?;
+    let mut replies = Vec::new();
+    for line in BufReader::new(stream).lines() {
+        let r: Reply = serde_json::from_str(&line.context("read")?).context("decode")?;
+        let last = !matches!(r, Reply::Progress(_));
+        replies.push(r);
+        if last {
+            return Ok(replies);
+        }
+    }
+    bail!("hpd closed the connection")
+}
+
+fn vec3(v: &Value) -> Result<[f64; 3]> {
+    let a = v.as_array().context("an array")?;
+    if a.len() != 3 {
+        bail!("expected 3 numbers");
+    }
+    Ok([
+        a[0].as_f64().context("n")?,
+        a[1].as_f64().context("n")?,
+        a[2].as_f64().context("n")?,
+    ])
+}
+
+fn reach(args: BenchReachArgs) -> Result<ExitCode> {
+    if !(args.resolution.is_finite() && args.resolution > 0.0 && args.resolution <= 10.0) {
+        bail!("--resolution must be in (0, 10] degrees");
+    }
+    if !(args.estimate_error_mm.is_finite() && args.estimate_error_mm >= 0.0) {
+        bail!("--estimate-error-mm must be a finite number >= 0");
+    }
+    let (_spawned, control, socket) = if args.spawn {
+        let (s, c, p) = spawn_cell(&args)?;
+        (Some(s), c, p)
+    } else {
+        (
+            None,
+            args.control_port
+                .context("--control-port is needed without --spawn")?,
+            args.socket.clone(),
+        )
+    };
+    let min_disp_mm = args.resolution.to_radians() * hp_arm::DEFAULT_LEVER_M * 1e3;
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    let arm = Arm::default();
+    // Targets inside the working ranges, away from their edges.
+    let wr = JointLimits::working_range();
+    let inner = JointLimits::new(
+        std::array::from_fn(|i| wr.lower()[i] + 10f64.to_radians()),
+        std::array::from_fn(|i| wr.upper()[i] - 10f64.to_radians()),
+    )
+    .context("inner working range")?;
+    let (mut errors, mut times, mut iterations, mut ok) =
+        (Vec::new(), Vec::new(), Vec::new(), 0usize);
+    for k in 0..args.targets {
+        let q = sample_configuration(&mut rng, &inner);
+        let p = arm.tip_position(&q) * 1e3;
+        let truth_mm = [p.x, p.y, p.z];
+        mock(
+            control,
+            json!({"cmd": "place_target", "id": "a1", "position_mm": truth_mm}),
+        )?;
+        let dir = loop {
+            let d: [f64; 3] = std::array::from_fn(|_| rng.gen_range(-1.0..=1.0));
+            let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+            if n > 1e-3 && n <= 1.0 {
+                break d.map(|v| v / n);
+            }
+        };
+        let e = args.estimate_error_mm * rng.gen_range(0.0..=1.0f64);
+        let estimate: Vec<f64> = (0..3).map(|i| truth_mm[i] + dir[i] * e).collect();
+        let t0 = Instant::now();
+        let replies = request(
+            &socket,
+            &Request::Reach {
+                target_mm: estimate,
+                resolution_deg: Some(args.resolution),
+                threshold_mm: None,
+                blind: args.blind.then_some(true),
+                max_iterations: None,
+            },
+        )?;
+        let took = t0.elapsed().as_secs_f64();
+        match replies.last() {
+            Some(Reply::Reach(r)) => iterations.push(f64::from(r.iterations)),
+            Some(Reply::Error { message, .. }) => bail!("target {k}: {message}"),
+            other => bail!("target {k}: unexpected reply {other:?}"),
+        }
+        let truth = mock(control, json!({"cmd": "truth"}))?;
+        let tip = vec3(&truth["tip_mm"])?;
+        let err = (0..3)
+            .map(|i| (tip[i] - truth_mm[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        if err < min_disp_mm {
+            ok += 1;
+        }
+        errors.push(err);
+        times.push(took);
+        if !args.json {
+            eprintln!(
+                "target {:>3}: true error {:.3} mm in {:.2} s",
+                k + 1,
+                err,
+                took
+            );
+        }
+    }
+    let n = errors.len().max(1) as f64;
+    times.sort_by(f64::total_cmp);
+    let result = json!({
+        "targets": errors.len(),
+        "resolution_deg": args.resolution,
+        "mode": if args.blind { "blind" } else { "stereo" },
+        "min_displacement_mm": min_disp_mm,
+        "mean_true_mm": errors.iter().sum::<f64>() / n,
+        "worst_true_mm": errors.iter().cloned().fold(0.0, f64::max),
+        "success_rate": ok as f64 / n,
+        "mean_iterations": iterations.iter().sum::<f64>() / n,
+        "median_reach_s": times.get(times.len() / 2).copied().unwrap_or(f64::NAN),
+    });
+    if args.json {
+        println!("{result}");
+    } else {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&result).context("encode")?
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
