@@ -244,3 +244,68 @@ fn sigterm_stops_hpd_cleanly() {
     assert!(status.success(), "{status:?}");
     assert!(!cell.socket.exists(), "the control socket is removed");
 }
+
+/// Starts a blind reach in the background and waits until hpd reports it running.
+fn reach_in_background(cell: &Cell) -> std::process::Child {
+    let child = cell.hpctl_spawn(&[
+        "reach",
+        &s(B1[0]),
+        &s(B1[1]),
+        &s(B1[2]),
+        "--blind",
+        "--json",
+    ]);
+    wait_until(Duration::from_secs(20), "the reach to start", || {
+        let v = json(&cell.hpctl(&["status", "--json"]));
+        v["activity"]
+            .as_str()
+            .is_some_and(|a| a.starts_with("reach"))
+    });
+    child
+}
+
+fn last_journal_line(cell: &Cell) -> serde_json::Value {
+    let journal = std::fs::read_to_string(&cell.journal).expect("journal");
+    serde_json::from_str(journal.lines().last().expect("a line")).expect("JSON")
+}
+
+#[test]
+fn a_protective_stop_during_a_reach_ends_it_and_the_gate_refuses_the_next_move() {
+    let cell = Cell::start(1.0);
+    let mut reach = reach_in_background(&cell);
+    cell.mock(json!({"cmd": "protective_stop"}));
+    let status = reach.wait().expect("reach exits");
+    assert_eq!(status.code(), Some(1), "the reach fails after it moved");
+    let last = last_journal_line(&cell);
+    assert_eq!(
+        (last["type"].as_str(), last["ok"].as_bool()),
+        (Some("reach_end"), Some(false)),
+        "{last}"
+    );
+    let out = cell.hpctl(&["move-joints", "-40", "-130", "-50", "-85", "95", "130"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("safety-mode-normal"), "{stderr}");
+}
+
+#[test]
+fn a_dropped_rtde_connection_ends_the_reach_and_hpd_reconnects() {
+    let cell = Cell::start(1.0);
+    let mut reach = reach_in_background(&cell);
+    cell.mock(json!({"cmd": "drop_rtde"}));
+    let status = reach.wait().expect("reach exits");
+    let last = last_journal_line(&cell);
+    assert_eq!(last["type"], "reach_end", "{last}");
+    if status.code() != Some(0) {
+        assert_eq!(last["arm_stopped"], true, "{last}");
+    }
+    wait_until(Duration::from_secs(20), "hpd to reconnect RTDE", || {
+        json(&cell.hpctl(&["status", "--json"]))["robot_connected"] == true
+    });
+    let out = cell.hpctl(&["move-joints", "-40", "-130", "-50", "-85", "95", "130"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
