@@ -193,6 +193,11 @@ pub async fn reach(
         max_iterations,
     )
     .await;
+    // After the first motion, a refusal no longer means "nothing moved".
+    let outcome = outcome.map_err(|e| match e {
+        DaemonError::Safety(s) => DaemonError::Aborted(s.to_string()),
+        other => other,
+    });
     let elapsed_s = start.elapsed().as_secs_f64();
     match outcome {
         Ok((per_iteration, residual)) => {
@@ -289,7 +294,11 @@ async fn fine_loop(
                 detail: format!("the learner answered status {:?}", status),
             }));
         }
-        let target_q = resolution.quantize(&joints_add(&q, &response.dq));
+        // A proposal beyond the step limit is cut to it, joint by joint (the limit is a
+        // grid multiple): a smaller move the same way, which the next iteration corrects.
+        let limit = gate.max_step_rad;
+        let dq: Joints = std::array::from_fn(|i| response.dq[i].clamp(-limit, limit));
+        let target_q = resolution.quantize(&joints_add(&q, &dq));
         let no_motion = target_q
             .iter()
             .zip(resolution.quantize(&q).iter())

@@ -45,6 +45,10 @@ pub enum DaemonError {
     /// The target cannot be measured or reached.
     #[error("unreachable target: {0}")]
     Unreachable(String),
+    /// A reach that had already moved the arm ended early (e.g. the gate refused a later
+    /// step); the arm is stopped.
+    #[error("reach aborted after it moved: {0}")]
+    Aborted(String),
     /// The operation was stopped (hpctl stop, shutdown).
     #[error("stopped: {0}")]
     Stopped(String),
@@ -71,6 +75,7 @@ impl DaemonError {
             DaemonError::Learner(_) => "learner",
             DaemonError::Robot(_) => "robot",
             DaemonError::Unreachable(_) => "unreachable",
+            DaemonError::Aborted(_) => "aborted",
             DaemonError::Stopped(_) => "stopped",
         }
     }

@@ -85,9 +85,9 @@ pub enum Command {
     Reach(ReachRequest),
 }
 
-/// The farthest a reach target may be from the base origin (m): a UR3 reaches 500 mm, plus
-/// the needle.
-pub const MAX_TARGET_DISTANCE_M: f64 = 0.65;
+/// The farthest a reach target may be from the base origin (m): beyond the sum of a UR3's
+/// link lengths and the needle nothing is reachable (the IK check decides below this).
+pub const MAX_TARGET_DISTANCE_M: f64 = 0.9;
 
 fn finite(what: &str, values: &[f64]) -> Result<(), DaemonError> {
     if let Some(v) = values.iter().find(|v| !v.is_finite()) {
@@ -387,7 +387,7 @@ mod tests {
             err(r#"{"cmd":"move_joints","q_deg":[0,0,0,0,0,1e999]}"#).code(),
             "bad_request"
         );
-        assert!(err(r#"{"cmd":"reach","target_mm":[900,0,0]}"#).is_refusal());
+        assert!(err(r#"{"cmd":"reach","target_mm":[1000,0,0]}"#).is_refusal());
     }
 
     #[test]
