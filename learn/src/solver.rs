@@ -111,12 +111,13 @@ pub struct OnlineSettings {
     /// Epochs E of training on each new embodied sample (paper: 10).
     pub epochs: usize,
     /// Index of the first layer online learning updates (0 = every layer, as the paper).
-    /// Default 2: the last three layers (23 % of the weights) learn online and the two
-    /// widest stay as pretrained, which makes a training step ~4× cheaper; the median
-    /// compute budget of 50 ms per target needs that on two cores.
+    /// Updating only the last layers (2 = the last three, 23 % of the weights) makes a step
+    /// cheaper; measured at 0.01° it gives about the same success and compute time.
     pub first_trainable_layer: usize,
     /// Algorithm 2 iterations in one round of Strategies 1 and 2 before a forward
-    /// simulation moves the mental state.
+    /// simulation moves the mental state (the paper does not say; 5 measured best of
+    /// 1, 2, 3, 5, 8 at 0.01°: fewer moves the state before learning has settled, more
+    /// spends long on targets where the state is poor).
     pub round_iterations: usize,
     /// Mental steps of Strategy 2's initial forward simulation.
     pub initial_simulation_steps: usize,
@@ -132,8 +133,8 @@ impl Default for OnlineSettings {
             lr: 0.0001,
             iterations: 200,
             epochs: 10,
-            first_trainable_layer: 2,
-            round_iterations: 3,
+            first_trainable_layer: 0,
+            round_iterations: 5,
             initial_simulation_steps: 3,
             lattice: LatticeSettings::default(),
             limits: JointLimits::hardware(),
