@@ -298,7 +298,8 @@ async fn fine_loop(
         // grid multiple): a smaller move the same way, which the next iteration corrects.
         let limit = gate.max_step_rad;
         let dq: Joints = std::array::from_fn(|i| response.dq[i].clamp(-limit, limit));
-        let target_q = resolution.quantize(&joints_add(&q, &dq));
+        // ... and projected into the working ranges, on the grid.
+        let target_q = resolution.quantize_within(&joints_add(&q, &dq), &gate.working);
         let no_motion = target_q
             .iter()
             .zip(resolution.quantize(&q).iter())

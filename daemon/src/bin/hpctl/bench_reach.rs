@@ -279,6 +279,7 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
     .context("inner working range")?;
     let (mut errors, mut times, mut iterations, mut ok) =
         (Vec::new(), Vec::new(), Vec::new(), 0usize);
+    let mut failed = 0usize;
     for k in 0..args.targets {
         let q = sample_configuration(&mut rng, &inner);
         let p = arm.tip_position(&q) * 1e3;
@@ -310,7 +311,19 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
         let took = t0.elapsed().as_secs_f64();
         match replies.last() {
             Some(Reply::Reach(r)) => iterations.push(f64::from(r.iterations)),
-            Some(Reply::Error { message, .. }) => bail!("target {k}: {message}"),
+            Some(Reply::Error {
+                message, refused, ..
+            }) => {
+                if *refused {
+                    bail!("target {k}: {message}");
+                }
+                // A reach that moved and then failed counts, with its true error.
+                failed += 1;
+                iterations.push(0.0);
+                if !args.json {
+                    eprintln!("target {:>3}: {message}", k + 1);
+                }
+            }
             other => bail!("target {k}: unexpected reply {other:?}"),
         }
         let truth = mock(control, json!({"cmd": "truth"}))?;
@@ -344,6 +357,7 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
         "worst_true_mm": errors.iter().cloned().fold(0.0, f64::max),
         "success_rate": ok as f64 / n,
         "mean_iterations": iterations.iter().sum::<f64>() / n,
+        "failed_reaches": failed,
         "median_reach_s": times.get(times.len() / 2).copied().unwrap_or(f64::NAN),
     });
     if args.json {
