@@ -10,7 +10,11 @@ fn hpctl(args: &[&str]) -> Output {
 }
 
 fn json(out: &Output) -> serde_json::Value {
-    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     serde_json::from_slice(&out.stdout).expect("stdout is one JSON object")
 }
 
@@ -23,13 +27,18 @@ fn assert_vec_mm(v: &serde_json::Value, expected: [f64; 3], tol: f64) {
         .collect();
     assert_eq!(got.len(), 3);
     for k in 0..3 {
-        assert!((got[k] - expected[k]).abs() < tol, "{got:?} vs {expected:?}");
+        assert!(
+            (got[k] - expected[k]).abs() < tol,
+            "{got:?} vs {expected:?}"
+        );
     }
 }
 
 #[test]
 fn fk_json_zero_pose() {
-    let v = json(&hpctl(&["kin", "fk", "0", "0", "0", "0", "0", "0", "--json"]));
+    let v = json(&hpctl(&[
+        "kin", "fk", "0", "0", "0", "0", "0", "0", "--json",
+    ]));
     assert_vec_mm(&v["flange_mm"], [-456.90, -194.25, 66.55], 1e-6);
     assert_vec_mm(&v["tip_mm"], [-456.90, -279.05, 66.55], 1e-6);
 }
@@ -45,7 +54,17 @@ fn fk_json_known_pose_with_negative_angles() {
 #[test]
 fn fk_tool_and_model_change_the_tip() {
     let flange = json(&hpctl(&[
-        "kin", "fk", "0", "0", "0", "0", "0", "0", "--tool-mm", "0", "--json",
+        "kin",
+        "fk",
+        "0",
+        "0",
+        "0",
+        "0",
+        "0",
+        "0",
+        "--tool-mm",
+        "0",
+        "--json",
     ]));
     assert_vec_mm(&flange["tip_mm"], [-456.90, -194.25, 66.55], 1e-6);
     let e = json(&hpctl(&[
@@ -73,13 +92,19 @@ fn min_displacement_of_the_three_resolutions() {
 fn table2_rows_grow_with_the_range() {
     let v = json(&hpctl(&["kin", "table2", "--samples", "5000", "--json"]));
     let rows = v["rows"].as_array().expect("rows");
-    let ranges: Vec<f64> = rows.iter().map(|r| r["range_deg"].as_f64().unwrap()).collect();
+    let ranges: Vec<f64> = rows
+        .iter()
+        .map(|r| r["range_deg"].as_f64().unwrap())
+        .collect();
     assert_eq!(ranges, [1.0, 5.0, 10.0]);
     let d: Vec<f64> = rows
         .iter()
         .map(|r| r["max_relative_distance_mm"].as_f64().unwrap())
         .collect();
-    assert!(d[0] > 10.0 && d[0] < d[1] && d[1] < d[2] && d[2] < 240.0, "{d:?}");
+    assert!(
+        d[0] > 10.0 && d[0] < d[1] && d[1] < d[2] && d[2] < 240.0,
+        "{d:?}"
+    );
 }
 
 #[test]
@@ -92,7 +117,18 @@ fn bad_input_is_one_line_on_stderr_and_exit_2() {
         &["kin", "fk", "0", "0", "0", "0", "0", "0", "0"],
         &["kin", "fk", "0", "0", "0", "0", "0", "361"],
         &["kin", "fk", "0", "0", "0", "0", "0", "0", "--model", "ur5"],
-        &["kin", "fk", "0", "0", "0", "0", "0", "0", "--tool-mm", "nan"],
+        &[
+            "kin",
+            "fk",
+            "0",
+            "0",
+            "0",
+            "0",
+            "0",
+            "0",
+            "--tool-mm",
+            "nan",
+        ],
         &["kin", "min-displacement", "--resolution", "0"],
         &["kin", "min-displacement", "--resolution", "-1"],
         &["kin", "min-displacement", "--resolution", "1e308"],

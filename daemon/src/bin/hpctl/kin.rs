@@ -189,13 +189,8 @@ fn table2(args: Table2Args) -> Result<ExitCode> {
     let rows: Vec<(f64, f64, f64)> = TABLE2_PAPER_CM
         .iter()
         .map(|&(range_deg, paper_cm)| {
-            let d = max_relative_distance(
-                &mut rng,
-                &fm,
-                &limits,
-                range_deg.to_radians(),
-                args.samples,
-            );
+            let d =
+                max_relative_distance(&mut rng, &fm, &limits, range_deg.to_radians(), args.samples);
             (range_deg, d * 1e3, paper_cm * 10.0)
         })
         .collect();
