@@ -28,6 +28,79 @@ pub struct Config {
     pub control: ControlConfig,
     /// The reach journal.
     pub journal: JournalConfig,
+    /// The stereo camera (stereo mode needs a source and a calibration).
+    pub camera: CameraConfig,
+}
+
+/// Where frames come from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CameraSource {
+    /// The mock ZED Mini's frame server, `host:port`.
+    Mock(String),
+    /// A ZED on V4L2, `/dev/videoN` (the number).
+    V4l2(i32),
+}
+
+/// The stereo camera.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraConfig {
+    /// Where frames come from; `None` = no camera (blind only).
+    pub source: Option<CameraSource>,
+    /// The calibration file (stereo and hand-eye sections, as `hpctl calib` writes it).
+    pub calibration: Option<PathBuf>,
+    /// Frames averaged per measurement.
+    pub frames: usize,
+    /// Frames thrown away before measuring (stale buffers queued during the motion).
+    pub discard: usize,
+    /// Radius around the expected target position the cross mark is looked for in (m).
+    pub search_radius_m: f64,
+    /// Connect and frame timeout (s).
+    pub timeout_s: f64,
+}
+
+impl CameraConfig {
+    /// Whether stereo mode is available (a source and a calibration).
+    pub fn enabled(&self) -> bool {
+        self.source.is_some() && self.calibration.is_some()
+    }
+
+    /// Checks the combination: a source without a calibration (or the reverse) is an error
+    /// naming the missing key.
+    pub fn validate(&self) -> Result<(), DaemonError> {
+        match (&self.source, &self.calibration) {
+            (Some(_), None) => Err(bad(
+                "camera.calibration",
+                "",
+                "must be set when camera.address or camera.device is",
+            )),
+            (None, Some(c)) => Err(bad(
+                "camera.address",
+                c.display(),
+                "camera.calibration is set but no camera.address or camera.device",
+            )),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// Parses `host:port` of a camera frame server.
+pub fn parse_camera_address(key: &str, v: &str) -> Result<CameraSource, DaemonError> {
+    let ok = v
+        .rsplit_once(':')
+        .is_some_and(|(h, p)| !h.is_empty() && p.parse::<u16>().is_ok_and(|p| p != 0));
+    if !ok || v.chars().any(char::is_whitespace) {
+        return Err(bad(key, v, "must be host:port with a port in 1..=65535"));
+    }
+    Ok(CameraSource::Mock(v.to_string()))
+}
+
+/// Parses `/dev/videoN`.
+pub fn parse_camera_device(key: &str, v: &str) -> Result<CameraSource, DaemonError> {
+    v.strip_prefix("/dev/video")
+        .and_then(|n| n.parse::<i32>().ok())
+        .filter(|n| (0..=255).contains(n))
+        .map(CameraSource::V4l2)
+        .ok_or_else(|| bad(key, v, "must be a V4L2 device /dev/videoN"))
 }
 
 /// The robot controller's address and start-up.
@@ -127,6 +200,19 @@ struct RawConfig {
     ipc: RawIpc,
     control: RawControl,
     journal: RawJournal,
+    camera: RawCamera,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct RawCamera {
+    address: Option<String>,
+    device: Option<String>,
+    calibration: Option<PathBuf>,
+    frames: Option<u32>,
+    discard: Option<u32>,
+    search_radius_mm: Option<f64>,
+    timeout_s: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -414,6 +500,50 @@ impl Config {
         let journal = JournalConfig {
             path: absolute("journal.path", raw.journal.path, DEFAULT_JOURNAL)?,
         };
+        let c = raw.camera;
+        let source = match (&c.address, &c.device) {
+            (Some(_), Some(d)) => {
+                return Err(bad(
+                    "camera.device",
+                    d,
+                    "give camera.address or camera.device, not both",
+                ))
+            }
+            (Some(a), None) => Some(parse_camera_address("camera.address", a)?),
+            (None, Some(d)) => Some(parse_camera_device("camera.device", d)?),
+            (None, None) => None,
+        };
+        if let Some(p) = &c.calibration {
+            if !p.is_absolute() {
+                return Err(bad(
+                    "camera.calibration",
+                    p.display(),
+                    "must be an absolute path",
+                ));
+            }
+        }
+        let count = |key: &str, v: Option<u32>, default: u32, lo: u32| {
+            let v = v.unwrap_or(default);
+            if v < lo || v > 100 {
+                Err(bad(key, v, &format!("must be in {lo}..=100")))
+            } else {
+                Ok(v as usize)
+            }
+        };
+        let camera = CameraConfig {
+            source,
+            calibration: c.calibration,
+            frames: count("camera.frames", c.frames, 5, 1)?,
+            discard: count("camera.discard", c.discard, 2, 0)?,
+            search_radius_m: in_range(
+                "camera.search_radius_mm",
+                c.search_radius_mm.unwrap_or(25.0),
+                0.0,
+                200.0,
+            )? / 1e3,
+            timeout_s: in_range("camera.timeout_s", c.timeout_s.unwrap_or(5.0), 0.0, 60.0)?,
+        };
+        camera.validate()?;
         Ok(Config {
             robot,
             motion,
@@ -421,6 +551,7 @@ impl Config {
             ipc,
             control,
             journal,
+            camera,
         })
     }
 
@@ -468,6 +599,25 @@ mod tests {
         assert_eq!(c.motion.resolution.step_deg(), 1.0);
         assert_eq!(c.ipc.prefix, "hpreach");
         assert_eq!(c.control.socket, PathBuf::from(DEFAULT_SOCKET));
+        assert!(!c.camera.enabled(), "no camera by default: blind only");
+    }
+
+    #[test]
+    fn a_camera_section_is_read() {
+        let c = Config::from_toml(
+            "[camera]\naddress = \"127.0.0.1:30030\"\ncalibration = \"/etc/hpreach/calibration.json\"\nframes = 3\ndiscard = 0\n",
+        )
+        .unwrap();
+        assert!(c.camera.enabled());
+        assert_eq!(
+            c.camera.source,
+            Some(CameraSource::Mock("127.0.0.1:30030".into()))
+        );
+        assert_eq!((c.camera.frames, c.camera.discard), (3, 0));
+        let c =
+            Config::from_toml("[camera]\ndevice = \"/dev/video2\"\ncalibration = \"/c.json\"\n")
+                .unwrap();
+        assert_eq!(c.camera.source, Some(CameraSource::V4l2(2)));
     }
 
     #[test]
@@ -559,6 +709,32 @@ mod tests {
         assert_eq!(key_of("[ipc]\nroot_dir = \"rel\""), "ipc.root_dir");
         assert_eq!(key_of("[control]\nsocket = \"hpd.sock\""), "control.socket");
         assert_eq!(key_of("[journal]\npath = \"j.jsonl\""), "journal.path");
+        assert_eq!(
+            key_of("[camera]\naddress = \"localhost\""),
+            "camera.address"
+        );
+        assert_eq!(key_of("[camera]\naddress = \"h:0\""), "camera.address");
+        assert_eq!(key_of("[camera]\ndevice = \"video0\""), "camera.device");
+        assert_eq!(
+            key_of("[camera]\naddress = \"h:1\"\ndevice = \"/dev/video0\""),
+            "camera.device"
+        );
+        assert_eq!(key_of("[camera]\naddress = \"h:1\""), "camera.calibration");
+        assert_eq!(
+            key_of("[camera]\ncalibration = \"/c.json\""),
+            "camera.address"
+        );
+        assert_eq!(
+            key_of("[camera]\naddress = \"h:1\"\ncalibration = \"c.json\""),
+            "camera.calibration"
+        );
+        assert_eq!(key_of("[camera]\nframes = 0"), "camera.frames");
+        assert_eq!(key_of("[camera]\ndiscard = 101"), "camera.discard");
+        assert_eq!(
+            key_of("[camera]\nsearch_radius_mm = nan"),
+            "camera.search_radius_mm"
+        );
+        assert_eq!(key_of("[camera]\ntimeout_s = 0"), "camera.timeout_s");
     }
 
     #[test]

@@ -49,6 +49,10 @@ pub enum DaemonError {
     /// step); the arm is stopped.
     #[error("reach aborted after it moved: {0}")]
     Aborted(String),
+    /// The camera could not measure (target or tip not seen, ambiguous, outside the
+    /// overlap of the two views, camera down); the reach ends, the arm is stopped.
+    #[error("camera: {0}")]
+    Camera(String),
     /// The operation was stopped (hpctl stop, shutdown).
     #[error("stopped: {0}")]
     Stopped(String),
@@ -76,6 +80,7 @@ impl DaemonError {
             DaemonError::Robot(_) => "robot",
             DaemonError::Unreachable(_) => "unreachable",
             DaemonError::Aborted(_) => "aborted",
+            DaemonError::Camera(_) => "camera",
             DaemonError::Stopped(_) => "stopped",
         }
     }

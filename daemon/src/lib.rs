@@ -5,13 +5,14 @@
 //! - [`safety`]: the safety gate; the robot executes only an [`safety::ApprovedMove`].
 //! - [`controller`]: the reach loop (coarse approach, fine loop) over the [`robot`] seams:
 //!   [`robot::Robot`], [`robot::StepSource`] (hp-learner over iceoryx2), [`robot::Measure`]
-//!   (stereo or blind).
+//!   (stereo or blind); [`camera::StereoMeasure`] is the stereo one.
 //! - [`Daemon`]: one motion at a time, stop at any time, status always.
 //! - [`protocol`] + [`server`]: the control socket (JSON lines over a Unix socket).
 //! - [`journal`]: the append-only, fsynced reach journal.
 //! - [`shutdown`], [`notify`]: one shutdown path (stop the arm first), systemd notify.
 #![deny(missing_docs)]
 
+pub mod camera;
 mod config;
 pub mod controller;
 mod daemon;
@@ -30,8 +31,9 @@ mod testutil;
 pub mod ur;
 
 pub use config::{
-    Config, ControlConfig, IpcConfig, JournalConfig, MotionConfig, ReachConfig, RobotConfig,
-    DEFAULT_CONFIG_PATH, DEFAULT_JOURNAL, DEFAULT_SOCKET,
+    parse_camera_address, parse_camera_device, CameraConfig, CameraSource, Config, ControlConfig,
+    IpcConfig, JournalConfig, MotionConfig, ReachConfig, RobotConfig, DEFAULT_CONFIG_PATH,
+    DEFAULT_JOURNAL, DEFAULT_SOCKET,
 };
 pub use daemon::Daemon;
 pub use error::DaemonError;

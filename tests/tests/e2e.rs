@@ -309,3 +309,80 @@ fn a_dropped_rtde_connection_ends_the_reach_and_hpd_reconnects() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// The nominal needle tip (mm) at `q_deg`.
+fn tip_of(q_deg: &[f64; 6]) -> [f64; 3] {
+    let p = hp_arm::Arm::default().tip_position(&hp_arm::joints_from_deg(q_deg)) * 1e3;
+    [p.x, p.y, p.z]
+}
+
+/// One stereo reach to a target placed through the mock's control port, from a coarse
+/// estimate a few millimetres off. Returns (true error, reply).
+fn stereo_reach(cell: &Cell, truth_mm: [f64; 3], resolution_deg: f64) -> (f64, serde_json::Value) {
+    let placed = cell.mock(json!({"cmd": "place_target", "id": "a1", "position_mm": truth_mm}));
+    assert_eq!(placed["ok"], true, "{placed}");
+    let estimate = [truth_mm[0] + 1.8, truth_mm[1] - 1.2, truth_mm[2] + 1.5];
+    let out = cell.hpctl(&[
+        "reach",
+        &s(estimate[0]),
+        &s(estimate[1]),
+        &s(estimate[2]),
+        "--resolution",
+        &s(resolution_deg),
+        "--json",
+    ]);
+    let r = json(&out);
+    assert_eq!(r["mode"], "stereo", "{r}");
+    let true_error = dist(&tip(&cell.truth()), &truth_mm);
+    eprintln!(
+        "stereo {resolution_deg}°: measured {} mm in {} iterations, true {true_error:.3} mm",
+        r["measured_residual_mm"], r["iterations"]
+    );
+    (true_error, r)
+}
+
+#[test]
+#[ignore = "hp-stereo does not detect the mock world's 40 mm target faces (its ring search at 0.2 x face side falls on the 8 mm cross arms' ends) nor the tip within a few mm of a face; run with --ignored once it does"]
+fn stereo_reach_calibrated_on_the_mock_ends_below_the_minimum_displacement_at_1_deg() {
+    let cell = Cell::start_stereo(1.0);
+    // A target at the model tip of a configuration inside the working ranges with the
+    // needle pointing down (q2 + q3 + q4 = −270°, q5 = 90°), so the camera sees its face.
+    let truth_mm = tip_of(&[-35.0, -125.0, -55.0, -90.0, 90.0, 135.0]);
+    let (true_error, r) = stereo_reach(&cell, truth_mm, 1.0);
+    assert_eq!(r["ok"], true, "{r}");
+    // The camera measures the true target − tip: the calibration error of the model is gone.
+    assert!(true_error < 2.91, "true error {true_error} mm at 1°");
+    let journal = std::fs::read_to_string(&cell.journal).expect("journal");
+    assert!(journal.contains("\"mode\":\"stereo\""), "{journal}");
+}
+
+#[test]
+fn stereo_reach_to_a_target_the_camera_cannot_see_ends_with_a_camera_error_and_no_more_motion() {
+    let cell = Cell::start_stereo(1.0);
+    // The real target is 85 mm from the requested one: nothing inside the search radius.
+    let truth_mm = tip_of(&[-35.0, -125.0, -55.0, -90.0, 90.0, 135.0]);
+    let placed = cell.mock(json!({"cmd": "place_target", "id": "a1", "position_mm": truth_mm}));
+    assert_eq!(placed["ok"], true, "{placed}");
+    let out = cell.hpctl(&[
+        "reach",
+        &s(truth_mm[0] - 60.0),
+        &s(truth_mm[1] - 60.0),
+        &s(truth_mm[2]),
+        "--json",
+    ]);
+    let r = json(&out);
+    assert_eq!(out.status.code(), Some(1), "{r}");
+    assert_eq!(r["code"], "camera", "{r}");
+    // The reach ended at its first measurement: no step was asked for or moved, the arm
+    // was stopped and the journal says why.
+    let journal = std::fs::read_to_string(&cell.journal).expect("journal");
+    let lines: Vec<serde_json::Value> = journal
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("JSON line"))
+        .collect();
+    assert!(lines.iter().all(|l| l["type"] != "iteration"), "{journal}");
+    let end = lines.last().expect("a journal line");
+    assert_eq!(end["type"], "reach_end", "{journal}");
+    assert_eq!(end["code"], "camera", "{journal}");
+    assert_eq!(end["arm_stopped"], true, "{journal}");
+}

@@ -118,6 +118,16 @@ fn model() -> PathBuf {
 impl Cell {
     /// Starts mock-ur3 (grid `resolution_deg`, `--ports auto`), hp-learner serve and hpd.
     pub fn start(resolution_deg: f64) -> Cell {
+        Cell::start_with(resolution_deg, false)
+    }
+
+    /// [`Cell::start`] with hpd in stereo mode: the mock's camera, and a calibration made
+    /// in the cell's temp dir by `hpctl calib` from recorded mock renders.
+    pub fn start_stereo(resolution_deg: f64) -> Cell {
+        Cell::start_with(resolution_deg, true)
+    }
+
+    fn start_with(resolution_deg: f64, stereo: bool) -> Cell {
         let dir = tempfile::tempdir().expect("temp dir");
         let prefix = format!(
             "e2e{}-{}",
@@ -144,9 +154,61 @@ impl Cell {
             learner: None,
             hpd: None,
         };
+        let calibration = stereo.then(|| cell.calibrate());
         cell.start_learner();
-        cell.start_hpd(resolution_deg);
+        cell.start_hpd(resolution_deg, calibration.as_deref());
         cell
+    }
+
+    /// Records stereo and hand-eye views of the simulated ZED Mini and runs the calibration
+    /// pipeline on them (`hpctl calib record-mock`, `calib stereo`, `calib handeye`); few
+    /// views, so it takes seconds. Returns the calibration file.
+    pub fn calibrate(&self) -> PathBuf {
+        let dir = self.dir.path();
+        let calib = dir.join("calibration.json");
+        let run = |args: &[&str]| {
+            let out = Command::new(bin("hpctl"))
+                .args(args)
+                .output()
+                .expect("run hpctl calib");
+            assert!(
+                out.status.success(),
+                "hpctl {args:?}: {}{}",
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            );
+        };
+        let path = |p: &Path| p.to_str().expect("UTF-8 temp path").to_string();
+        let (st, he, c) = (
+            path(&dir.join("stereo")),
+            path(&dir.join("handeye")),
+            path(&calib),
+        );
+        run(&[
+            "calib",
+            "record-mock",
+            "stereo",
+            "--dir",
+            &st,
+            "--views",
+            "8",
+            "--seed",
+            "4",
+        ]);
+        run(&[
+            "calib",
+            "record-mock",
+            "handeye",
+            "--dir",
+            &he,
+            "--views",
+            "8",
+            "--seed",
+            "4",
+        ]);
+        run(&["calib", "stereo", "--dir", &st, "--calib", &c, "--json"]);
+        run(&["calib", "handeye", "--dir", &he, "--calib", &c, "--json"]);
+        calib
     }
 
     fn ipc_root(&self) -> PathBuf {
@@ -170,7 +232,7 @@ impl Cell {
         self.learner = Some(learner);
     }
 
-    fn start_hpd(&mut self, resolution_deg: f64) {
+    fn start_hpd(&mut self, resolution_deg: f64, calibration: Option<&Path>) {
         let config = self.dir.path().join("hpd.toml");
         std::fs::write(
             &config,
@@ -178,7 +240,15 @@ impl Cell {
         )
         .expect("write config");
         let port = |k: &str| self.ports[k].as_u64().expect("port").to_string();
-        let hpd = Command::new(bin("hpd"))
+        let mut hpd = Command::new(bin("hpd"));
+        if let Some(c) = calibration {
+            // The mock renders the scene of the moment it is asked: no stale frames.
+            hpd.args(["--camera", &format!("127.0.0.1:{}", port("camera"))])
+                .arg("--calibration")
+                .arg(c)
+                .args(["--camera-frames", "3", "--camera-discard", "0"]);
+        }
+        let hpd = hpd
             .arg("--config")
             .arg(&config)
             .arg("--socket")

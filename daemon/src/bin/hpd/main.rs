@@ -11,8 +11,9 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::Parser;
+use hp_daemon::camera::StereoMeasure;
 use hp_daemon::journal::Journal;
-use hp_daemon::robot::StepSource;
+use hp_daemon::robot::{Measure, StepSource};
 use hp_daemon::shutdown::Shutdown;
 use hp_daemon::ur::{SharedUr, UrRobot};
 use hp_daemon::{notify, server, Config, Daemon};
@@ -52,6 +53,21 @@ struct Args {
     /// iceoryx2 root directory (overrides ipc.root_dir).
     #[arg(long)]
     ipc_root: Option<PathBuf>,
+    /// Camera frame server host:port, the mock ZED Mini (overrides camera.address).
+    #[arg(long, conflicts_with = "camera_device")]
+    camera: Option<String>,
+    /// ZED camera on V4L2, /dev/videoN (overrides camera.device).
+    #[arg(long)]
+    camera_device: Option<String>,
+    /// Calibration file with stereo and hand-eye sections (overrides camera.calibration).
+    #[arg(long)]
+    calibration: Option<PathBuf>,
+    /// Frames averaged per measurement (overrides camera.frames).
+    #[arg(long)]
+    camera_frames: Option<u32>,
+    /// Frames discarded before measuring (overrides camera.discard).
+    #[arg(long)]
+    camera_discard: Option<u32>,
     /// Check the configuration, print it and exit.
     #[arg(long)]
     check_config: bool,
@@ -128,6 +144,24 @@ fn apply_overrides(mut config: Config, args: &Args) -> Result<Config> {
     if let Some(r) = &args.ipc_root {
         config.ipc.root_dir = Some(std::path::absolute(r).context("--ipc-root")?);
     }
+    if let Some(a) = &args.camera {
+        config.camera.source = Some(hp_daemon::parse_camera_address("--camera", a)?);
+    }
+    if let Some(d) = &args.camera_device {
+        config.camera.source = Some(hp_daemon::parse_camera_device("--camera-device", d)?);
+    }
+    if let Some(c) = &args.calibration {
+        config.camera.calibration = Some(std::path::absolute(c).context("--calibration")?);
+    }
+    if let Some(n) = args.camera_frames {
+        anyhow::ensure!((1..=100).contains(&n), "--camera-frames must be in 1..=100");
+        config.camera.frames = n as usize;
+    }
+    if let Some(n) = args.camera_discard {
+        anyhow::ensure!(n <= 100, "--camera-discard must be in 0..=100");
+        config.camera.discard = n as usize;
+    }
+    config.camera.validate()?;
     Ok(config)
 }
 
@@ -172,11 +206,23 @@ async fn serve(config: Config) -> Result<()> {
             }
         });
     }
+    let stereo: Option<Arc<dyn Measure>> = match &config.camera.calibration {
+        Some(calib) if config.camera.enabled() => {
+            let arm = hp_arm::Arm::new(config.robot.model.nominal_dh(), hp_arm::Tool::default());
+            let m = StereoMeasure::new(&config.camera, calib, arm).context("stereo camera")?;
+            tracing::info!(calibration = %calib.display(), source = ?config.camera.source, "stereo mode available");
+            Some(Arc::new(m))
+        }
+        _ => {
+            tracing::info!("no camera configured: blind reaches only");
+            None
+        }
+    };
     let daemon = Arc::new(Daemon::new(
         config.clone(),
         Arc::new(SharedUr(Arc::clone(&ur))),
         Arc::new(learner.clone()) as Arc<dyn StepSource>,
-        None,
+        stereo,
         journal,
         shutdown.token(),
     ));

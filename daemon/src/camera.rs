@@ -1,0 +1,321 @@
+//! Stereo mode: the camera closes the loop.
+//!
+//! Each measurement grabs a few still frames (after discarding the stale ones the camera
+//! queued during the motion), finds the target cross mark near where the requested target
+//! should appear and the needle tip, and triangulates target − tip in the left camera frame.
+//! The vector is rotated into the base frame through the flange pose and the hand-eye
+//! transform of the calibration file.
+//!
+//! The flange pose is the forward kinematics of `actual_q` (the joint positions the reach
+//! loop measured at the same still stand) with the model kinematics, not RTDE's
+//! `actual_TCP_pose`: only its rotation enters a difference vector, the rotation error of the
+//! model is a fraction of a degree whose effect shrinks with |Δp| as the loop converges, and
+//! `actual_TCP_pose` would carry whatever TCP offset (rotation included) the pendant sets.
+
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use hp_arm::{Arm, Isometry3, Joints, Vector3};
+use hp_stereo::{
+    CalibrationFile, FrameSource, MeasureConfig, MockCameraSource, StereoError, StereoMeasurer,
+    UvcZedSource, ZedResolution,
+};
+
+use crate::config::{CameraConfig, CameraSource};
+use crate::robot::{BoxFut, Measure};
+use crate::DaemonError;
+
+/// The stereo measurement of hpd: a camera, its calibration and the model kinematics.
+pub struct StereoMeasure {
+    inner: Arc<Mutex<Inner>>,
+    flange_from_camera: Isometry3<f64>,
+    arm: Arm,
+    hint_radius_m: f64,
+}
+
+struct Inner {
+    measurer: StereoMeasurer,
+    source: Option<Box<dyn FrameSource>>,
+    config: CameraConfig,
+    camera_size: (u32, u32),
+}
+
+impl std::fmt::Debug for StereoMeasure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("StereoMeasure").finish_non_exhaustive()
+    }
+}
+
+fn camera_error(e: StereoError) -> DaemonError {
+    DaemonError::Camera(e.to_string())
+}
+
+impl StereoMeasure {
+    /// Loads the calibration (it needs a stereo and a hand-eye section). The camera is
+    /// connected at the first measurement and again after a transport error, so hpd starts
+    /// even when the camera is not up yet.
+    pub fn new(config: &CameraConfig, calibration: &Path, arm: Arm) -> Result<Self, DaemonError> {
+        let file = CalibrationFile::load(calibration).map_err(|e| DaemonError::Config {
+            key: "camera.calibration".into(),
+            value: calibration.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        let bad = |reason: &str| DaemonError::Config {
+            key: "camera.calibration".into(),
+            value: calibration.display().to_string(),
+            reason: reason.into(),
+        };
+        let flange_from_camera = file
+            .flange_from_camera()
+            .ok_or_else(|| bad("has no hand-eye section: run `hpctl calib handeye` on it first"))?;
+        let rig =
+            file.stereo.as_ref().map(|s| s.rig).ok_or_else(|| {
+                bad("has no stereo section: run `hpctl calib stereo` on it first")
+            })?;
+        let measurer = StereoMeasurer::from_calibration(&file, MeasureConfig::default())
+            .map_err(|e| bad(&e.to_string()))?;
+        Ok(StereoMeasure {
+            inner: Arc::new(Mutex::new(Inner {
+                measurer,
+                source: None,
+                config: config.clone(),
+                camera_size: (rig.size.width, rig.size.height),
+            })),
+            flange_from_camera,
+            arm,
+            hint_radius_m: config.search_radius_m,
+        })
+    }
+
+    /// Where the requested target should appear in the left camera frame with the arm at
+    /// `q` (model kinematics and hand-eye): the centre of the detector's search.
+    pub fn expected_in_camera(&self, target: &Vector3<f64>, q: &Joints) -> Vector3<f64> {
+        let base_from_camera = self.arm.flange_pose(q) * self.flange_from_camera;
+        base_from_camera
+            .inverse_transform_point(&(*target).into())
+            .coords
+    }
+}
+
+impl Inner {
+    fn connect(&self) -> Result<Box<dyn FrameSource>, DaemonError> {
+        let timeout = Duration::from_secs_f64(self.config.timeout_s);
+        match &self.config.source {
+            None => Err(DaemonError::Camera("no camera is configured".into())),
+            Some(CameraSource::Mock(addr)) => {
+                let addr = std::net::ToSocketAddrs::to_socket_addrs(addr.as_str())
+                    .map_err(|e| DaemonError::Camera(format!("camera address {addr}: {e}")))?
+                    .next()
+                    .ok_or_else(|| {
+                        DaemonError::Camera(format!("camera address {addr} resolves to nothing"))
+                    })?;
+                Ok(Box::new(
+                    MockCameraSource::connect(addr, timeout).map_err(camera_error)?,
+                ))
+            }
+            Some(CameraSource::V4l2(device)) => {
+                let (w, h) = self.camera_size;
+                let resolution = ZedResolution::from_side_by_side(2 * w, h).ok_or_else(|| {
+                    DaemonError::Camera(format!(
+                        "the calibration is for {w}x{h} per eye, which is no ZED resolution"
+                    ))
+                })?;
+                Ok(Box::new(
+                    UvcZedSource::open(*device, resolution, 30.0).map_err(camera_error)?,
+                ))
+            }
+        }
+    }
+
+    fn measure(
+        &mut self,
+        hint: (Vector3<f64>, f64),
+    ) -> Result<hp_stereo::Measurement, DaemonError> {
+        let mut source = match self.source.take() {
+            Some(s) => s,
+            None => self.connect()?,
+        };
+        let (n, discard) = (self.config.frames, self.config.discard);
+        let grabbed: Result<Vec<_>, StereoError> = (0..discard + n)
+            .map(|_| source.grab())
+            .collect::<Result<Vec<_>, _>>();
+        let frames = match grabbed {
+            Ok(f) => f,
+            // A broken link is reconnected at the next measurement.
+            Err(e) => return Err(camera_error(e)),
+        };
+        self.source = Some(source);
+        self.measurer
+            .measure_near(&frames[discard..], hint)
+            .map_err(camera_error)
+    }
+}
+
+impl Measure for StereoMeasure {
+    fn mode(&self) -> &'static str {
+        "stereo"
+    }
+
+    fn relative(
+        &self,
+        target_estimate: &Vector3<f64>,
+        q: &Joints,
+    ) -> BoxFut<'_, Result<Vector3<f64>, DaemonError>> {
+        let hint = (
+            self.expected_in_camera(target_estimate, q),
+            self.hint_radius_m,
+        );
+        let base_from_flange = self.arm.flange_pose(q);
+        let inner = Arc::clone(&self.inner);
+        let flange_from_camera = self.flange_from_camera;
+        Box::pin(async move {
+            let m = tokio::task::spawn_blocking(move || {
+                let mut inner = inner
+                    .lock()
+                    .map_err(|_| DaemonError::Camera("camera lock poisoned".into()))?;
+                let m = inner.measure(hint)?;
+                let sigma = inner.measurer.config().hand_eye_sigma_rad;
+                Ok::<_, DaemonError>(m.in_base(&base_from_flange, &flange_from_camera, sigma))
+            })
+            .await
+            .map_err(|e| DaemonError::Camera(format!("camera task: {e}")))??;
+            tracing::debug!(
+                dp_mm = ?(m.delta_m * 1e3).as_slice(),
+                sigma_mm = m.sigma_m() * 1e3,
+                "stereo measurement"
+            );
+            Ok(m.delta_m)
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hp_mock_robot::camera::{default_hand_eye, Scene, TargetBlock};
+    use hp_stereo::{HandEyeSection, RigidTransform, StereoRig, StereoSection};
+
+    /// Needle down (q2 + q3 + q4 = −270°, q5 = 90°): the camera looks at the block tops.
+    const Q_DEG: [f64; 6] = [-35.0, -125.0, -55.0, -90.0, 90.0, 135.0];
+
+    /// A calibration file with the mock camera's true rig and hand-eye.
+    fn calibration(dir: &Path) -> std::path::PathBuf {
+        let he = default_hand_eye();
+        let file = CalibrationFile {
+            stereo: Some(StereoSection {
+                rig: StereoRig::zed_mini_hd720(),
+                rms_px: 0.0,
+                views: 0,
+                source: "true rig of the mock".into(),
+            }),
+            hand_eye: Some(HandEyeSection {
+                flange_from_camera: RigidTransform::from_isometry(&he),
+                method: "true".into(),
+                poses_used: 0,
+                poses_offered: 0,
+                residual_rotation_deg: 0.0,
+                residual_translation_mm: 0.0,
+                disagreement: false,
+                methods: Vec::new(),
+            }),
+            ..CalibrationFile::default()
+        };
+        let path = dir.join("calibration.json");
+        file.save(&path).unwrap();
+        path
+    }
+
+    /// Serves the mock camera's renders of a cross mark at `target` (base frame) with the
+    /// flange at the nominal pose of `q`; returns the camera config pointing at it.
+    async fn camera(
+        q: &Joints,
+        target: Vector3<f64>,
+    ) -> (CameraConfig, tokio::sync::oneshot::Sender<()>) {
+        let flange = Arm::default().flange_pose(q);
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+        let scene = move || {
+            let mut s = Scene::from_flange(
+                StereoRig::zed_mini_hd720(),
+                &flange,
+                &default_hand_eye(),
+                hp_arm::DEFAULT_NEEDLE_LENGTH_M,
+            );
+            s.blocks.push(TargetBlock::at(target));
+            s
+        };
+        tokio::spawn(hp_mock_robot::camera::serve(listener, scene, rx));
+        let config = CameraConfig {
+            source: Some(CameraSource::Mock(addr.to_string())),
+            calibration: None,
+            frames: 2,
+            discard: 0,
+            search_radius_m: 0.025,
+            timeout_s: 5.0,
+        };
+        (config, tx)
+    }
+
+    #[tokio::test]
+    async fn the_measured_vector_is_target_minus_tip_in_the_base_frame() {
+        let dir = tempfile::tempdir().unwrap();
+        let arm = Arm::default();
+        let q = hp_arm::joints_from_deg(&Q_DEG);
+        let tip = arm.tip_position(&q);
+        let target = tip + Vector3::new(0.03, -0.03, -0.03);
+        let (config, _stop) = camera(&q, target).await;
+        let m = StereoMeasure::new(&config, &calibration(dir.path()), arm).unwrap();
+        // The search starts where the target really is (same model, same hand-eye).
+        let expected = m.expected_in_camera(&target, &q);
+        let truth_cam = (arm.flange_pose(&q) * default_hand_eye())
+            .inverse_transform_point(&target.into())
+            .coords;
+        assert!((expected - truth_cam).norm() < 1e-12);
+        // A coarse estimate 5 mm off still finds it; the result is the true vector.
+        let estimate = target + Vector3::new(0.003, 0.004, 0.0);
+        let dp = m.relative(&estimate, &q).await.unwrap();
+        let err = (dp - (target - tip)).norm();
+        assert!(
+            err < 0.1e-3,
+            "Δp {dp:?} is {:.4} mm from the truth",
+            err * 1e3
+        );
+        assert_eq!(m.mode(), "stereo");
+    }
+
+    #[tokio::test]
+    async fn a_target_outside_the_search_radius_is_a_camera_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let arm = Arm::default();
+        let q = hp_arm::joints_from_deg(&Q_DEG);
+        let target = arm.tip_position(&q) + Vector3::new(0.03, -0.03, -0.03);
+        let (config, _stop) = camera(&q, target).await;
+        let m = StereoMeasure::new(&config, &calibration(dir.path()), arm).unwrap();
+        let far = target + Vector3::new(0.06, 0.0, 0.0);
+        match m.relative(&far, &q).await {
+            Err(DaemonError::Camera(msg)) => assert!(msg.contains("not seen"), "{msg}"),
+            other => panic!("expected a camera error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_calibration_without_hand_eye_names_the_key() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("c.json");
+        CalibrationFile::default().save(&path).unwrap();
+        let config = default_camera();
+        match StereoMeasure::new(&config, &path, Arm::default()) {
+            Err(DaemonError::Config { key, reason, .. }) => {
+                assert_eq!(key, "camera.calibration");
+                assert!(reason.contains("hand-eye"), "{reason}");
+            }
+            other => panic!("expected a config error, got {other:?}"),
+        }
+    }
+
+    fn default_camera() -> CameraConfig {
+        crate::Config::default().camera
+    }
+}
