@@ -603,6 +603,12 @@ mod tests {
     }
 
     #[test]
+    fn the_example_file_of_the_systemd_folder_is_valid() {
+        let c = Config::from_toml(include_str!("../../systemd/hpd.toml")).unwrap();
+        assert!(!c.camera.enabled());
+    }
+
+    #[test]
     fn a_camera_section_is_read() {
         let c = Config::from_toml(
             "[camera]\naddress = \"127.0.0.1:30030\"\ncalibration = \"/etc/hpreach/calibration.json\"\nframes = 3\ndiscard = 0\n",

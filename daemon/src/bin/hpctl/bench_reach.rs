@@ -61,6 +61,10 @@ pub struct BenchReachArgs {
     /// The model hp-learner serves (with --spawn).
     #[arg(long)]
     model: Option<PathBuf>,
+    /// Stereo mode with --spawn: hpd's calibration file. Default: one made in the temp dir
+    /// by `hpctl calib record-mock` + `calib stereo` + `calib handeye` on mock renders.
+    #[arg(long)]
+    calibration: Option<PathBuf>,
     /// The mock's control port (without --spawn).
     #[arg(long)]
     control_port: Option<u16>,
@@ -162,7 +166,20 @@ fn spawn_cell(args: &BenchReachArgs) -> Result<(Spawned, u16, PathBuf)> {
     )
     .context("write config")?;
     let socket = root.join("hpd.sock");
-    let hpd = Command::new(sibling("hpd")?)
+    let mut hpd = Command::new(sibling("hpd")?);
+    if !args.blind {
+        let calib = match &args.calibration {
+            Some(c) => c.clone(),
+            None => calibrate_on_mock(&root)?,
+        };
+        // The mock renders the scene of the moment it is asked: no stale frames.
+        hpd.arg("--camera")
+            .arg(format!("127.0.0.1:{}", port("camera")?))
+            .arg("--calibration")
+            .arg(calib)
+            .args(["--camera-frames", "3", "--camera-discard", "0"]);
+    }
+    let hpd = hpd
         .arg("--config")
         .arg(&config)
         .arg("--socket")
@@ -202,6 +219,64 @@ fn spawn_cell(args: &BenchReachArgs) -> Result<(Spawned, u16, PathBuf)> {
         std::thread::sleep(Duration::from_millis(50));
     }
     Ok((spawned, control, socket))
+}
+
+/// A calibration file from the real pipeline on recorded mock renders (8 views each).
+fn calibrate_on_mock(root: &Path) -> Result<PathBuf> {
+    let hpctl = std::env::current_exe().context("hpctl's path")?;
+    let calib = root.join("calibration.json");
+    let (st, he) = (root.join("stereo"), root.join("handeye"));
+    let steps: [Vec<std::ffi::OsString>; 4] = [
+        vec![
+            "calib".into(),
+            "record-mock".into(),
+            "stereo".into(),
+            "--dir".into(),
+            st.clone().into(),
+            "--views".into(),
+            "8".into(),
+        ],
+        vec![
+            "calib".into(),
+            "record-mock".into(),
+            "handeye".into(),
+            "--dir".into(),
+            he.clone().into(),
+            "--views".into(),
+            "8".into(),
+        ],
+        vec![
+            "calib".into(),
+            "stereo".into(),
+            "--dir".into(),
+            st.into(),
+            "--calib".into(),
+            calib.clone().into(),
+            "--json".into(),
+        ],
+        vec![
+            "calib".into(),
+            "handeye".into(),
+            "--dir".into(),
+            he.into(),
+            "--calib".into(),
+            calib.clone().into(),
+            "--json".into(),
+        ],
+    ];
+    for step in steps {
+        let out = Command::new(&hpctl)
+            .args(&step)
+            .output()
+            .context("run hpctl calib")?;
+        if !out.status.success() {
+            bail!(
+                "hpctl {step:?} failed: {}",
+                String::from_utf8_lossy(&out.stderr).trim()
+            );
+        }
+    }
+    Ok(calib)
 }
 
 fn mock(port: u16, req: Value) -> Result<Value> {
