@@ -247,11 +247,39 @@ pub fn detect_cross_near(
         }
         let c = coarse.small.to_full(blob.centroid.0, blob.centroid.1);
         let side = ((blob.area * coarse.small.factor.pow(2)) as f64).sqrt();
-        if let Some(dirs) = ring_directions(img, c, 0.2 * side, coarse.background) {
-            found.push((blob, c, side, dirs));
+        // The mark's arms may end anywhere inside the face: try rings of several radii
+        // and keep the first that crosses four arms. Start from the dark marks inside
+        // the face (a cross's centroid is its centre), nearest first, then from the
+        // face's own centroid.
+        let (x0, y0, x1, y1) = blob.bbox;
+        let mut starts: Vec<(f64, f64)> = coarse
+            .dark
+            .iter()
+            .filter(|d| {
+                let (x, y) = d.centroid;
+                !d.touches_border
+                    && x > x0 as f64
+                    && x < x1 as f64
+                    && y > y0 as f64
+                    && y < y1 as f64
+            })
+            .map(|d| coarse.small.to_full(d.centroid.0, d.centroid.1))
+            .collect();
+        starts.sort_by(|a, b| {
+            let d = |p: &(f64, f64)| (p.0 - c.0).powi(2) + (p.1 - c.1).powi(2);
+            d(a).total_cmp(&d(b))
+        });
+        starts.push(c);
+        let ring = starts.iter().find_map(|&c| {
+            RING_FRACTIONS
+                .iter()
+                .find_map(|k| ring_search(img, c, k * side, coarse.background))
+        });
+        if let Some((c, ring)) = ring {
+            found.push((blob, c, side, ring));
         }
     }
-    let (blob, c, side, dirs) = match found.len() {
+    let (blob, c, side, ring) = match found.len() {
         0 => return Err(StereoError::NotSeen { feature: f, eye }),
         1 => found.remove(0),
         count => {
@@ -262,13 +290,18 @@ pub fn detect_cross_near(
             })
         }
     };
-    if blob.touches_border {
-        return Err(StereoError::OutsideOverlap {
-            feature: f,
-            detail: format!("the block is cut by the {eye} image border"),
-        });
-    }
-    let det = refine_cross(img, c, side, dirs, eye)?;
+    // A face merged with its neighbours in the image may touch the border while its
+    // mark is well inside: only a mark that cannot be refined there is refused.
+    let reach = arm_reach(img, c, &ring, 0.45 * side);
+    let det = match refine_cross(img, c, side, reach, ring.dirs, eye) {
+        Err(_) if blob.touches_border => {
+            return Err(StereoError::OutsideOverlap {
+                feature: f,
+                detail: format!("the block is cut by the {eye} image border"),
+            })
+        }
+        r => r?,
+    };
     let m = cfg.border_margin_px;
     let (x, y) = det.centre;
     if x < m || y < m || x > img.width as f64 - 1.0 - m || y > img.height as f64 - 1.0 - m {
@@ -280,10 +313,52 @@ pub fn detect_cross_near(
     Ok(det)
 }
 
-/// Directions (rad) of the two lines of a cross around `c`, from the four darkest dips of
-/// a ring of radius `r`; `None` when the ring does not look like a cross.
-fn ring_directions(img: &GrayView, c: (f64, f64), r: f64, bg: f64) -> Option<[f64; 2]> {
-    const N: usize = 180;
+/// Ring radii tried around a face's centre, as fractions of the face side.
+const RING_FRACTIONS: [f64; 5] = [0.15, 0.1, 0.2, 0.25, 0.3];
+
+/// A ring of radius `r` around `c0` that crosses four arms, re-centred on the crossing
+/// of the lines through opposite dips (a face's centroid is off its mark in perspective,
+/// or when the needle hides part of the face): the centre and the ring.
+fn ring_search(img: &GrayView, c0: (f64, f64), r: f64, bg: f64) -> Option<((f64, f64), Ring)> {
+    let mut c = c0;
+    for _ in 0..6 {
+        let ring = ring_directions(img, c, r, bg, N_RING / 4)?;
+        let at = |a: f64| (c.0 + r * a.cos(), c.1 + r * a.sin());
+        let [p0, p1, p2, p3] = ring.dips.map(at);
+        let l0 = LineFit::fit(&[p0, mid(p0, p2), p2])?;
+        let l1 = LineFit::fit(&[p1, mid(p1, p3), p3])?;
+        let next = l0.intersect(&l1)?;
+        let moved = ((next.0 - c.0).powi(2) + (next.1 - c.1).powi(2)).sqrt();
+        if moved > r {
+            return None;
+        }
+        c = next;
+        if moved < 0.5 {
+            let ring = ring_directions(img, c, r, bg, N_RING / 10)?;
+            return Some((c, ring));
+        }
+    }
+    None
+}
+
+fn mid(a: (f64, f64), b: (f64, f64)) -> (f64, f64) {
+    (0.5 * (a.0 + b.0), 0.5 * (a.1 + b.1))
+}
+
+/// Samples on a ring.
+const N_RING: usize = 180;
+
+/// Directions (rad) of the two lines of a cross around `c`, from the dips of a ring of
+/// radius `r`: of the deep dips (the needle may add one), the four that pair into two
+/// lines through `c`. `None` when the ring does not look like a cross.
+fn ring_directions(
+    img: &GrayView,
+    c: (f64, f64),
+    r: f64,
+    bg: f64,
+    tolerance: usize,
+) -> Option<Ring> {
+    const N: usize = N_RING;
     let mut ring = [0.0f64; N];
     for (k, v) in ring.iter_mut().enumerate() {
         let a = k as f64 * std::f64::consts::TAU / N as f64;
@@ -295,30 +370,56 @@ fn ring_directions(img: &GrayView, c: (f64, f64), r: f64, bg: f64) -> Option<[f6
     if face < bg + 10.0 {
         return None;
     }
-    // Smoothed dips, then four separated minima.
+    // Smoothed ring, then its separated deep minima.
     let smooth: Vec<f64> = (0..N)
         .map(|k| (ring[(k + N - 1) % N] + 2.0 * ring[k] + ring[(k + 1) % N]) / 4.0)
         .collect();
-    let mut order: Vec<usize> = (0..N).collect();
-    order.sort_by(|&a, &b| smooth[a].total_cmp(&smooth[b]));
-    let mut picks: Vec<usize> = Vec::new();
-    for k in order {
-        if picks.len() == 4 {
-            break;
-        }
-        let sep = |a: usize, b: usize| {
-            let d = a.abs_diff(b);
-            d.min(N - d)
-        };
-        if picks.iter().all(|&p| sep(p, k) > N / 10) {
-            picks.push(k);
-        }
-    }
-    if picks.len() < 4 {
+    let depth_needed = face - 0.3 * (face - sorted[0]).max(20.0);
+    let sep = |a: usize, b: usize| {
+        let d = a.abs_diff(b);
+        d.min(N - d)
+    };
+    let mut order: Vec<usize> = (0..N).filter(|&k| smooth[k] < depth_needed).collect();
+    // Arms are narrow: a ring that is dark over much of its length (a checkerboard
+    // corner, a shadowed face) is no cross.
+    if order.len() > N * 2 / 5 {
         return None;
     }
-    let depth_needed = face - 0.3 * (face - sorted[0]).max(20.0);
-    if picks.iter().any(|&k| smooth[k] > depth_needed) {
+    order.sort_by(|&a, &b| smooth[a].total_cmp(&smooth[b]));
+    let mut cands: Vec<usize> = Vec::new();
+    for k in order {
+        if cands.len() == 8 {
+            break;
+        }
+        if cands.iter().all(|&p| sep(p, k) > N / 12) {
+            cands.push(k);
+        }
+    }
+    if cands.len() < 4 {
+        return None;
+    }
+    cands.sort_unstable();
+    // The four whose opposite dips are closest to half a turn apart.
+    let mut best: Option<(usize, [usize; 4])> = None;
+    let m = cands.len();
+    for i in 0..m {
+        for j in i + 1..m {
+            for k in j + 1..m {
+                for l in k + 1..m {
+                    let q = [cands[i], cands[j], cands[k], cands[l]];
+                    if (0..4).any(|t| sep(q[t], q[(t + 1) % 4]) <= N / 10) {
+                        continue;
+                    }
+                    let bad = sep(q[0], q[2]).abs_diff(N / 2) + sep(q[1], q[3]).abs_diff(N / 2);
+                    if best.is_none_or(|(b, _)| bad < b) {
+                        best = Some((bad, q));
+                    }
+                }
+            }
+        }
+    }
+    let (bad, mut picks) = best?;
+    if bad > tolerance {
         return None;
     }
     picks.sort_unstable();
@@ -331,21 +432,69 @@ fn ring_directions(img: &GrayView, c: (f64, f64), r: f64, bg: f64) -> Option<[f6
     let a = pair(picks[0], picks[2]);
     let b = pair(picks[1], picks[3]);
     let diff = (a - b).sin().abs();
-    (diff > 0.5).then_some([a, b])
+    (diff > 0.5).then_some(Ring {
+        dirs: [a, b],
+        dips: picks.map(ang),
+        radius: r,
+        threshold: 0.5 * (face + sorted[0]),
+    })
+}
+
+/// A ring around a face centre that crossed the four arms of a mark.
+#[derive(Debug, Clone, Copy)]
+struct Ring {
+    /// Directions of the two lines (rad).
+    dirs: [f64; 2],
+    /// Angles of the four dips, in order round the ring (rad).
+    dips: [f64; 4],
+    /// Its radius (px): on all four arms.
+    radius: f64,
+    /// Grey level half way between the face and the lines.
+    threshold: f64,
+}
+
+/// How far from `c` all four arms reach (px): each walked outward from the ring until
+/// no pixel near the arm is darker than half way between face and line.
+fn arm_reach(img: &GrayView, c: (f64, f64), ring: &Ring, limit: f64) -> f64 {
+    let mut reach = limit;
+    for a in ring.dirs {
+        for sign in [-1.0, 1.0] {
+            let d = (sign * a.cos(), sign * a.sin());
+            let n = (-d.1, d.0);
+            let mut s = ring.radius;
+            while s < reach {
+                // Across the arm: wide enough for the ring's direction error.
+                let w = 3.0 + 0.05 * s;
+                let dark = (-4..=4).any(|k| {
+                    let t = k as f64 * w / 4.0;
+                    img.sample(c.0 + s * d.0 + t * n.0, c.1 + s * d.1 + t * n.1)
+                        .is_some_and(|v| v < ring.threshold)
+                });
+                if !dark {
+                    break;
+                }
+                s += 1.0;
+            }
+            reach = reach.min(s);
+        }
+    }
+    reach
 }
 
 fn refine_cross(
     img: &GrayView,
     c0: (f64, f64),
     side: f64,
+    reach: f64,
     dirs: [f64; 2],
     eye: Eye,
 ) -> Result<CrossDetection> {
     let f = Feature::Target;
     let mut centre = c0;
     let mut dir = dirs.map(|a| (a.cos(), a.sin()));
-    // Arms span about 0.35 side from the centre; keep clear of the centre and the ends.
-    let (s_in, s_out) = (0.07 * side + 3.0, 0.30 * side);
+    // Keep clear of the centre and of the blurred ends of the arms.
+    let s_out = (reach - 4.0).min(0.30 * side);
+    let s_in = (0.07 * side + 3.0).min(0.4 * s_out);
     let half = (0.06 * side + 4.0).clamp(5.0, 60.0) as i32;
     let mut lines: [Vec<(f64, f64)>; 2] = [Vec::new(), Vec::new()];
     for pass in 0..4 {
@@ -547,6 +696,9 @@ fn axis_samples(
         .collect()
 }
 
+/// Passes of the tip refinement, walking on included.
+const PASSES: usize = 10;
+
 fn refine_tip(
     img: &GrayView,
     tip0: (f64, f64),
@@ -559,7 +711,8 @@ fn refine_tip(
     let mut tip = tip0;
     let mut dir = dir0;
     let mut result = None;
-    for pass in 0..4 {
+    let mut settled = 0;
+    for pass in 0..PASSES {
         let back = 60.0;
         let ahead = half as f64 + 10.0;
         let prof = axis_samples(img, tip, dir, half, back, ahead);
@@ -593,10 +746,20 @@ fn refine_tip(
         }
         // The taper: the first descent below half the shaft mass, and the samples
         // between 20 % and 80 % of it around that point.
-        let mid = prof
+        let Some(mid) = prof
             .iter()
             .position(|p| p.s > -back + 20.0 && p.mass < 0.5 * a0)
-            .ok_or_else(|| err(f, eye, "the shaft does not end"))?;
+        else {
+            // The coarse end falls short where the needle is over a bright face (the
+            // downsampled needle is no darker than the table there): walk on.
+            let last = prof[prof.len() - 1].s;
+            if pass + 1 < PASSES && last > 10.0 {
+                tip = (tip.0 + (last - 10.0) * dir.0, tip.1 + (last - 10.0) * dir.1);
+                dir = adir;
+                continue;
+            }
+            return Err(err(f, eye, "the shaft does not end"));
+        };
         let mut lo = mid;
         while lo > 0 && prof[lo - 1].mass < 0.8 * a0 {
             lo -= 1;
@@ -652,7 +815,8 @@ fn refine_tip(
         half = half.clamp(8, 60);
         tip = apex;
         dir = adir;
-        if pass >= 1 && moved < 1e-3 {
+        settled += 1;
+        if settled >= 2 && moved < 1e-3 {
             break;
         }
     }

@@ -198,8 +198,8 @@ fn missing_or_one_eyed_features_are_clear_errors() {
         "{:?}",
         m.target.position_m
     );
-    // A target seen by the left camera only (far to the right, near).
-    let c = Vector3::new(0.085, -0.02, 0.11);
+    // A target seen by the left camera only (to the left of the right camera's view).
+    let c = Vector3::new(-0.05, -0.02, 0.11);
     let mut only_left = blocks[0];
     only_left.base_from_face.translation.vector = scene.to_base(&c);
     scene.blocks = vec![only_left.facing(&scene.base_from_camera.translation.vector, 0.3)];
@@ -260,4 +260,64 @@ async fn server_renders_on_request_and_reports_garbage() {
         .unwrap()
         .unwrap()
         .unwrap();
+}
+
+/// The default world's first block seen from a needle-down flange pose whose tip is
+/// `height_m` above the cross centre along the face normal. Returns the scene and the
+/// true target − tip vector in the camera frame.
+fn default_world_approach(height_m: f64, seed: u64) -> (Scene, Vector3<f64>) {
+    let world = crate::world::World::default_world();
+    let target = world.targets()[0].position;
+    let needle_m = world.tool.needle_length_mm * 1e-3;
+    // The orientation of the configuration whose tip is at this mark (the default
+    // world's comment): where a reach ends.
+    let q = hp_arm::joints_from_deg(&[-20.0, -120.0, -60.0, -90.0, 90.0, 135.0]);
+    let arm = hp_arm::Arm::new(hp_arm::DhParams::ur3(), hp_arm::Tool::needle(needle_m));
+    let down = arm.flange_pose(&q).rotation;
+    let tip = target + Vector3::z() * height_m;
+    let flange =
+        Isometry3::from_parts((tip - down * Vector3::new(0.0, 0.0, needle_m)).into(), down);
+    let scene = crate::camera_link::scene(&world, &flange, seed);
+    let truth = scene.to_camera(&target) - scene.needle.unwrap().tip_camera_m;
+    (scene, truth)
+}
+
+/// Measures the default world's first mark with the tip at each height above it.
+fn measure_above_default_mark(heights_mm: &[f64]) {
+    let (scene, _) = default_world_approach(0.0, 1);
+    let renderer = Renderer::new(&scene.rig);
+    let measurer = StereoMeasurer::new(&scene.rig, MeasureConfig::default()).unwrap();
+    for &height_mm in heights_mm {
+        let frames: Vec<_> = (0..4)
+            .map(|k| renderer.render(&default_world_approach(height_mm * 1e-3, 50 + k).0))
+            .collect();
+        let (scene, truth) = default_world_approach(height_mm * 1e-3, 0);
+        // As hpd asks: the target expected within 25 mm of where it is.
+        let target = scene.tip_base_m().unwrap() - Vector3::z() * height_mm * 1e-3;
+        let hint = (
+            scene.to_camera(&target) + Vector3::new(0.005, 0.0, 0.0),
+            0.025,
+        );
+        let m = measurer
+            .measure_near(&frames, hint)
+            .unwrap_or_else(|e| panic!("tip {height_mm} mm above the mark: {e}"));
+        let err = (m.delta_camera_m - truth).norm();
+        eprintln!(
+            "tip {height_mm} mm above the mark: error {:.4} mm",
+            err * 1e3
+        );
+        assert!(err < 50e-6, "tip {height_mm} mm above: error {err} m");
+    }
+}
+
+#[test]
+fn default_world_mark_is_found_with_the_tip_10_mm_above_it() {
+    // A 40 mm face with 8 mm arms, several blocks and the board in view.
+    measure_above_default_mark(&[10.0]);
+}
+
+#[test]
+#[ignore = "the tip over the mark's lines is not yet found: the needle's silhouette merges with the dark arms"]
+fn default_world_mark_and_tip_are_measured_with_the_tip_at_the_mark() {
+    measure_above_default_mark(&[3.0, 1.0, 0.0]);
 }
