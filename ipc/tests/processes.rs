@@ -72,8 +72,32 @@ fn child_peer() {
     }
 }
 
-fn spawn_child(role: &str, t: &common::TestDomain) -> Child {
-    Command::new(std::env::current_exe().unwrap())
+/// A child peer that is killed when the test ends, passed or failed, so no stuck peer
+/// outlives its test.
+struct PeerProcess(Child);
+
+impl std::ops::Deref for PeerProcess {
+    type Target = Child;
+    fn deref(&self) -> &Child {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for PeerProcess {
+    fn deref_mut(&mut self) -> &mut Child {
+        &mut self.0
+    }
+}
+
+impl Drop for PeerProcess {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn spawn_child(role: &str, t: &common::TestDomain) -> PeerProcess {
+    let child = Command::new(std::env::current_exe().unwrap())
         .args([
             "child_peer",
             "--exact",
@@ -87,7 +111,8 @@ fn spawn_child(role: &str, t: &common::TestDomain) -> Child {
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
-        .unwrap()
+        .unwrap();
+    PeerProcess(child)
 }
 
 /// Waits (with a deadline) until `watch` reports `want`.
