@@ -9,10 +9,10 @@ use std::time::{Duration, Instant};
 
 use hp_arm::{joints_from_deg, joints_to_deg, Vector3};
 use serde_json::{json, Value as Json};
-use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
+use tokio::io::{AsyncWriteExt, BufReader};
 use tokio::net::TcpStream;
 
-use crate::server::{Shared, Shutdown};
+use crate::server::{read_line, Shared, Shutdown};
 
 /// The longest request line accepted.
 const MAX_LINE: u64 = 64 * 1024;
@@ -206,15 +206,6 @@ fn apply_cmd(shared: &Shared, req: &Json) -> Result<Json, String> {
         "scripts" => Ok(json!({"ok": true, "scripts": shared.controller().script_log()})),
         other => Err(format!("unknown command {other:?}")),
     }
-}
-
-async fn read_line<R: tokio::io::AsyncBufRead + Unpin>(
-    rd: &mut R,
-    line: &mut Vec<u8>,
-    max: u64,
-) -> std::io::Result<usize> {
-    let mut limited = rd.take(max);
-    limited.read_until(b'\n', line).await
 }
 
 /// Serves one control connection.

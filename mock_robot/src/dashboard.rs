@@ -7,10 +7,10 @@ use std::time::Duration;
 
 use hp_arm::RobotModel;
 use hp_rtde::dashboard::{DashboardCommand, DashboardReply, PolyscopeVersion, DASHBOARD_WELCOME};
-use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
+use tokio::io::{AsyncWriteExt, BufReader};
 use tokio::net::TcpStream;
 
-use crate::server::{Shared, Shutdown};
+use crate::server::{read_line, Shared, Shutdown};
 use crate::sim::Controller;
 
 /// The longest command line accepted; a longer one closes the connection.
@@ -95,15 +95,6 @@ pub fn answer(c: &mut Controller, model: RobotModel, line: &str) -> (String, boo
         C::GetSerialNumber => DashboardReply::SerialNumber(SERIAL_NUMBER.into()),
     };
     (reply.to_line(), false)
-}
-
-async fn read_line<R: tokio::io::AsyncBufRead + Unpin>(
-    rd: &mut R,
-    line: &mut Vec<u8>,
-    max: u64,
-) -> std::io::Result<usize> {
-    let mut limited = rd.take(max);
-    limited.read_until(b'\n', line).await
 }
 
 /// Serves one dashboard connection.

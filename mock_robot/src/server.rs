@@ -574,3 +574,15 @@ fn sleep_until(deadline: &libc::timespec) {
         }
     }
 }
+
+/// Reads one `\n`-terminated line of at most `max` bytes into `line`: the text protocols
+/// (dashboard, control port) never buffer more than that from a client.
+pub(crate) async fn read_line<R: tokio::io::AsyncBufRead + Unpin>(
+    rd: &mut R,
+    line: &mut Vec<u8>,
+    max: u64,
+) -> std::io::Result<usize> {
+    use tokio::io::{AsyncBufReadExt, AsyncReadExt};
+    let mut limited = rd.take(max);
+    limited.read_until(b'\n', line).await
+}
