@@ -156,20 +156,7 @@ fn bad_input_is_refused_with_a_reason_and_nothing_moves() {
 #[test]
 fn a_second_client_during_a_reach_is_busy_and_stop_ends_the_reach() {
     let cell = Cell::start(1.0);
-    let mut reach = cell.hpctl_spawn(&[
-        "reach",
-        &s(B1[0]),
-        &s(B1[1]),
-        &s(B1[2]),
-        "--blind",
-        "--json",
-    ]);
-    wait_until(Duration::from_secs(20), "the reach to start", || {
-        let v = json(&cell.hpctl(&["status", "--json"]));
-        v["activity"]
-            .as_str()
-            .is_some_and(|a| a.starts_with("reach"))
-    });
+    let mut reach = reach_in_background(&cell);
     let q_during = q_of(&cell.truth());
     let out = cell.hpctl(&["home"]);
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -243,25 +230,6 @@ fn sigterm_stops_hpd_cleanly() {
     let status = cell.terminate_hpd();
     assert!(status.success(), "{status:?}");
     assert!(!cell.socket.exists(), "the control socket is removed");
-}
-
-/// Starts a blind reach in the background and waits until hpd reports it running.
-fn reach_in_background(cell: &Cell) -> std::process::Child {
-    let child = cell.hpctl_spawn(&[
-        "reach",
-        &s(B1[0]),
-        &s(B1[1]),
-        &s(B1[2]),
-        "--blind",
-        "--json",
-    ]);
-    wait_until(Duration::from_secs(20), "the reach to start", || {
-        let v = json(&cell.hpctl(&["status", "--json"]));
-        v["activity"]
-            .as_str()
-            .is_some_and(|a| a.starts_with("reach"))
-    });
-    child
 }
 
 fn last_journal_line(cell: &Cell) -> serde_json::Value {
@@ -385,4 +353,23 @@ fn stereo_reach_to_a_target_the_camera_cannot_see_ends_with_a_camera_error_and_n
     assert_eq!(end["type"], "reach_end", "{journal}");
     assert_eq!(end["code"], "camera", "{journal}");
     assert_eq!(end["arm_stopped"], true, "{journal}");
+}
+
+/// Starts a blind reach to B1 in the background and waits until hpd reports it running.
+fn reach_in_background(cell: &Cell) -> std::process::Child {
+    let reach = cell.hpctl_spawn(&[
+        "reach",
+        &s(B1[0]),
+        &s(B1[1]),
+        &s(B1[2]),
+        "--blind",
+        "--json",
+    ]);
+    wait_until(Duration::from_secs(20), "the reach to start", || {
+        let v = json(&cell.hpctl(&["status", "--json"]));
+        v["activity"]
+            .as_str()
+            .is_some_and(|a| a.starts_with("reach"))
+    });
+    reach
 }
