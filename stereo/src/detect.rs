@@ -185,29 +185,54 @@ fn err(feature: Feature, eye: Eye, reason: impl Into<String>) -> StereoError {
     }
 }
 
+/// One profile across a dark line.
+#[derive(Debug, Clone, Copy)]
+struct LineProfile {
+    /// Darkness-weighted centroid offset along the normal (px).
+    offset: f64,
+    /// Integrated darkness.
+    mass: f64,
+    /// Darkest sample below the background.
+    peak: f64,
+    /// Difference of the two sides' backgrounds: something else dark at one side.
+    asymmetry: f64,
+}
+
+/// A point found on a cross arm, its profile, and which half of the arm (0 or 1).
+type ArmSample = ((f64, f64), LineProfile, usize);
+
 /// Darkness-weighted centroid of a profile across a line through `c` with normal `n`,
 /// `half` px either side; background from the two outermost samples each side.
-/// Returns (offset along n, integrated darkness).
 #[inline]
-fn profile(img: &GrayView, c: (f64, f64), n: (f64, f64), half: i32) -> Option<(f64, f64)> {
+fn profile(img: &GrayView, c: (f64, f64), n: (f64, f64), half: i32) -> Option<LineProfile> {
     let mut vals = [0.0f64; 128];
     let len = (2 * half + 1) as usize;
-    if len > vals.len() {
+    if len > vals.len() || len < 7 {
         return None;
     }
     for (k, t) in (-half..=half).enumerate() {
         let t = t as f64;
         vals[k] = img.sample(c.0 + t * n.0, c.1 + t * n.1)?;
     }
-    let bg = 0.25 * (vals[0] + vals[1] + vals[len - 1] + vals[len - 2]);
-    let (mut m0, mut m1) = (0.0, 0.0);
+    let (lo, hi) = (
+        0.5 * (vals[0] + vals[1]),
+        0.5 * (vals[len - 1] + vals[len - 2]),
+    );
+    let bg = 0.5 * (lo + hi);
+    let (mut m0, mut m1, mut peak) = (0.0, 0.0, 0.0f64);
     for (k, v) in vals[2..len - 2].iter().enumerate() {
         let t = (k as i32 + 2 - half) as f64;
         let d = bg - v;
         m0 += d;
         m1 += d * t;
+        peak = peak.max(d);
     }
-    (m0 > 0.0).then(|| (m1 / m0, m0))
+    (m0 > 0.0).then(|| LineProfile {
+        offset: m1 / m0,
+        mass: m0,
+        peak,
+        asymmetry: (lo - hi).abs(),
+    })
 }
 
 /// Finds the cross mark. Errors name the eye: not seen, ambiguous, at the border, or a
@@ -495,35 +520,83 @@ fn refine_cross(
     // Keep clear of the centre and of the blurred ends of the arms.
     let s_out = (reach - 4.0).min(0.30 * side);
     let s_in = (0.07 * side + 3.0).min(0.4 * s_out);
-    let half = (0.06 * side + 4.0).clamp(5.0, 60.0) as i32;
+    let wide = (0.06 * side + 4.0).clamp(5.0, 60.0) as i32;
+    let mut half = [wide; 2];
     let mut lines: [Vec<(f64, f64)>; 2] = [Vec::new(), Vec::new()];
-    for pass in 0..4 {
-        let mut fits = Vec::with_capacity(2);
+    for pass in 0..5 {
+        // Profiles across both lines, each tagged with its half-arm (line, side).
+        let mut found: [Vec<ArmSample>; 2] = [Vec::new(), Vec::new()];
         for (li, d) in dir.iter().enumerate() {
             let n = (-d.1, d.0);
-            let mut pts = Vec::new();
-            let mut masses = Vec::new();
             let steps = (s_out - s_in).max(1.0) as i32;
-            for sign in [-1.0, 1.0] {
+            for (side_ix, sign) in [-1.0, 1.0].into_iter().enumerate() {
                 for k in 0..=steps {
                     let s = sign * (s_in + k as f64);
                     let p = (centre.0 + s * d.0, centre.1 + s * d.1);
-                    if let Some((t, m)) = profile(img, p, n, half) {
-                        pts.push((p.0 + t * n.0, p.1 + t * n.1));
-                        masses.push(m);
+                    if let Some(pr) = profile(img, p, n, half[li]) {
+                        let at = (p.0 + pr.offset * n.0, p.1 + pr.offset * n.1);
+                        found[li].push((at, pr, side_ix));
                     }
                 }
             }
-            // Keep profiles that saw the line: mass near the typical one.
-            let mut sorted = masses.clone();
-            sorted.sort_by(f64::total_cmp);
-            let typical = sorted.get(sorted.len() / 2).copied().unwrap_or(0.0);
-            let kept: Vec<(f64, f64)> = pts
+        }
+        // The two halves of a line are alike; one the needle lies along is darker and
+        // wider over its length: it is left out (the other half still carries the line).
+        let median = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(0.0)
+        };
+        let mut half_mass = [[0.0f64; 2]; 2];
+        for (li, fl) in found.iter().enumerate() {
+            for (side_ix, m) in half_mass[li].iter_mut().enumerate() {
+                let masses: Vec<f64> = fl
+                    .iter()
+                    .filter(|x| x.2 == side_ix)
+                    .map(|x| x.1.mass)
+                    .collect();
+                // A half out of the image or hidden has no say.
+                *m = if masses.len() >= 5 {
+                    median(masses)
+                } else {
+                    f64::INFINITY
+                };
+            }
+        }
+        let mut fits = Vec::with_capacity(2);
+        for (li, fl) in found.iter().enumerate() {
+            // Perspective makes the halves differ by a few per cent; a needle adds
+            // darkness, never removes it.
+            let reference = half_mass[li][0].min(half_mass[li][1]);
+            if !reference.is_finite() {
+                return Err(err(f, eye, format!("line {li} is not seen")));
+            }
+            let peak = median(fl.iter().map(|x| x.1.peak).collect());
+            // Keep profiles that saw the line alone: mass near the typical one and the
+            // same background both sides (the needle or another mark at one side pulls
+            // the centroid toward it). Loose on the wide first pass, tight after.
+            let (band, asym) = if pass == 0 {
+                (0.5, f64::INFINITY)
+            } else {
+                (0.2, (0.1 * peak).max(3.0))
+            };
+            let usable = |side_ix: usize| {
+                pass == 0 || (half_mass[li][side_ix] - reference).abs() < 0.15 * reference
+            };
+            let kept: Vec<(f64, f64)> = fl
                 .iter()
-                .zip(&masses)
-                .filter(|(_, &m)| m > 0.5 * typical && m < 1.5 * typical)
-                .map(|(p, _)| *p)
+                .filter(|(_, pr, side_ix)| {
+                    usable(*side_ix)
+                        && (pr.mass - reference).abs() < band * reference
+                        && pr.asymmetry < asym
+                })
+                .map(|(p, _, _)| *p)
                 .collect();
+            // From the second pass on, the window hugs the line: its width is mass over
+            // peak darkness, plus room for the blur.
+            if peak > 5.0 {
+                let width = reference / peak;
+                half[li] = ((0.5 * width + 6.0).ceil() as i32).clamp(5, wide);
+            }
             let fit = LineFit::fit(&kept).ok_or_else(|| err(f, eye, "too few line points"))?;
             // Drop outliers (occlusion by the needle, specks) and refit.
             let lim = (3.0 * fit.rms).max(0.3);
@@ -547,7 +620,7 @@ fn refine_cross(
         }
         centre = c;
         dir = [fits[0].dir, fits[1].dir];
-        if pass >= 1 && moved < 1e-3 {
+        if pass >= 2 && moved < 1e-3 {
             break;
         }
     }

@@ -122,6 +122,18 @@ pub enum StereoError {
         /// Why.
         reason: String,
     },
+    /// The live tip, clear of the mark, is not where the tip calibration put it.
+    #[error(
+        "the needle tip is {:.2} mm from its calibrated place (limit {:.2} mm): the needle bent or slipped; recalibrate it with `hpctl calib tip`",
+        distance_m * 1e3,
+        tolerance_m * 1e3
+    )]
+    TipMoved {
+        /// Distance between the live and the calibrated tip (m).
+        distance_m: f64,
+        /// The configured limit (m).
+        tolerance_m: f64,
+    },
     /// Left and right detections are not on the same rectified row.
     #[error("{feature}: epipolar mismatch of {dv_px:.3} px (limit {limit_px:.3} px)")]
     Epipolar {

@@ -51,8 +51,8 @@ pub use camera::{ImageSize, Intrinsics, StereoRig};
 pub use error::{Eye, Feature, Result, StereoError};
 pub use frame::{PixelFormat, StereoFrame};
 pub use measure::{
-    BaseDelta, FrameDetections, MeasureConfig, Measurement, PointEstimate, StereoMeasurer,
-    StereoPoint,
+    BaseDelta, CalibratedTip, FrameDetections, MeasureConfig, Measurement, PointEstimate,
+    StereoMeasurer, StereoPoint, TipSource,
 };
 pub use rectify::Rectifier;
 pub use source::{

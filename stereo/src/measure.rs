@@ -10,7 +10,9 @@
 use nalgebra::{Isometry3, Matrix2, Matrix3, Matrix3x4, Matrix4, Vector3};
 use serde::Serialize;
 
-use crate::detect::{detect_cross_near, detect_tip, Coarse, DetectorConfig, LineFit};
+use crate::detect::{
+    detect_cross_near, detect_tip, Coarse, CrossDetection, DetectorConfig, LineFit,
+};
 use crate::image::GrayView;
 use crate::source::FrameSource;
 use crate::{
@@ -29,6 +31,13 @@ pub struct MeasureConfig {
     /// 1-σ rotation uncertainty of the hand-eye transform (rad), added to the base-frame
     /// covariance.
     pub hand_eye_sigma_rad: f64,
+    /// The live tip is trusted only this far (px) from the mark's lines in both eyes: on
+    /// the dark arms the needle's taper cannot be told from them, and the calibrated tip
+    /// (rigid on the flange with the camera) stands in.
+    pub tip_clearance_px: f64,
+    /// Largest accepted distance between a live tip clear of the mark and the calibrated
+    /// tip (m): farther means the needle bent or slipped, and the reach must stop.
+    pub tip_tolerance_m: f64,
 }
 
 impl Default for MeasureConfig {
@@ -38,6 +47,8 @@ impl Default for MeasureConfig {
             max_epipolar_px: 1.0,
             cross_check_m: 1e-6,
             hand_eye_sigma_rad: 0.05f64.to_radians(),
+            tip_clearance_px: 12.0,
+            tip_tolerance_m: 1e-3,
         }
     }
 }
@@ -62,8 +73,40 @@ pub struct StereoPoint {
 pub struct FrameDetections {
     /// The cross mark.
     pub target: StereoPoint,
-    /// The needle tip.
-    pub tip: StereoPoint,
+    /// The needle tip as seen; `None` where the calibrated tip stands in (the tip over
+    /// the mark's lines, or not found with a calibration at hand).
+    pub tip: Option<StereoPoint>,
+}
+
+/// Where the needle tip of a measurement comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TipSource {
+    /// Detected in these frames.
+    Live,
+    /// The tip calibration (`hpctl calib tip`): in some frame the live tip was over the
+    /// mark or not found.
+    Calibrated,
+}
+
+impl std::fmt::Display for TipSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            TipSource::Live => "live",
+            TipSource::Calibrated => "calibrated",
+        })
+    }
+}
+
+/// The needle tip in the left camera frame from a tip calibration. Camera and needle are
+/// both rigid on the flange, so it holds until the needle bends, which the live tip
+/// checks wherever it is clear of the mark.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CalibratedTip {
+    /// Tip position (m).
+    pub position_m: Vector3<f64>,
+    /// 1-σ uncertainty of the position per axis (m).
+    pub sigma_m: f64,
 }
 
 /// A triangulated point in the left camera frame.
@@ -92,6 +135,8 @@ pub struct Measurement {
     pub delta_cov_camera_m2: Matrix3<f64>,
     /// Frames averaged.
     pub frames: usize,
+    /// Where the tip came from.
+    pub tip_source: TipSource,
 }
 
 /// The target–tip vector in the robot base frame.
@@ -146,6 +191,7 @@ impl Measurement {
 pub struct StereoMeasurer {
     rect: Rectifier,
     cfg: MeasureConfig,
+    calibrated_tip: Option<CalibratedTip>,
 }
 
 impl StereoMeasurer {
@@ -154,16 +200,61 @@ impl StereoMeasurer {
         Ok(StereoMeasurer {
             rect: Rectifier::new(rig)?,
             cfg,
+            calibrated_tip: None,
         })
     }
 
-    /// A measurer from the stereo section of a calibration file.
+    /// A measurer from the stereo section of a calibration file, with the tip of its tip
+    /// section (`in_camera_m`) when it has one.
     pub fn from_calibration(file: &CalibrationFile, cfg: MeasureConfig) -> Result<Self> {
         let stereo = file.stereo.as_ref().ok_or_else(|| StereoError::BadFile {
             path: "calibration".into(),
             reason: "no stereo section".into(),
         })?;
-        Self::new(&stereo.rig, cfg)
+        let measurer = Self::new(&stereo.rig, cfg)?;
+        let tip = file.tip.as_ref().and_then(|t| {
+            let p = t.in_camera_m?;
+            // The mean of N frames scatters by the per-frame RMS over √N; 20 µm when the
+            // file does not say.
+            let sigma = match (t.camera_residual_m, t.camera_frames) {
+                (Some(r), Some(n)) if n > 0 => r / (n as f64).sqrt(),
+                _ => 20e-6,
+            };
+            Some(CalibratedTip {
+                position_m: Vector3::from(p),
+                sigma_m: sigma,
+            })
+        });
+        match tip {
+            Some(t) => measurer.with_calibrated_tip(t),
+            None => Ok(measurer),
+        }
+    }
+
+    /// Uses `tip` where the live tip cannot be trusted. It must be finite and in front of
+    /// the camera.
+    pub fn with_calibrated_tip(mut self, tip: CalibratedTip) -> Result<Self> {
+        if !(tip.position_m.iter().all(|v| v.is_finite()) && tip.position_m.z > 0.0) {
+            return Err(StereoError::InvalidParameter {
+                name: "calibrated tip",
+                value: tip.position_m.z,
+                reason: "must be finite and in front of the camera (z > 0)",
+            });
+        }
+        if !(tip.sigma_m.is_finite() && tip.sigma_m >= 0.0) {
+            return Err(StereoError::InvalidParameter {
+                name: "calibrated tip sigma",
+                value: tip.sigma_m,
+                reason: "must be finite and not negative",
+            });
+        }
+        self.calibrated_tip = Some(tip);
+        Ok(self)
+    }
+
+    /// The calibrated tip in use, if any.
+    pub fn calibrated_tip(&self) -> Option<&CalibratedTip> {
+        self.calibrated_tip.as_ref()
     }
 
     /// The rectification in use.
@@ -242,7 +333,34 @@ impl StereoMeasurer {
         let [cl, cr] = cross;
         let (cl, cr) = both(Feature::Target, cl, cr)?;
         let [tl, tr] = tip;
-        let (tl, tr) = both(Feature::Tip, tl, tr)?;
+        let live = both(Feature::Tip, tl, tr);
+        let tip = match (&self.calibrated_tip, live) {
+            (None, live) => {
+                let (tl, tr) = live?;
+                Some(self.tip_point(&tl, &tr)?)
+            }
+            (Some(_), Err(e)) => {
+                tracing::debug!(error = %e, "live tip not found; the calibrated tip stands in");
+                None
+            }
+            (Some(cal), Ok((tl, tr))) => {
+                let clear = self.clear_of_mark(&tl, &cl) && self.clear_of_mark(&tr, &cr);
+                if clear {
+                    let p = self.tip_point(&tl, &tr)?;
+                    let seen = self.triangulate(Feature::Tip, &p)?;
+                    let off = (seen.position_m - cal.position_m).norm();
+                    if off > self.cfg.tip_tolerance_m {
+                        return Err(StereoError::TipMoved {
+                            distance_m: off,
+                            tolerance_m: self.cfg.tip_tolerance_m,
+                        });
+                    }
+                    Some(p)
+                } else {
+                    None
+                }
+            }
+        };
         let target = StereoPoint {
             left: (0.0, 0.0),
             right: (0.0, 0.0),
@@ -252,8 +370,33 @@ impl StereoMeasurer {
         let mut target = target;
         (target.left, target.cov_left) = self.rectified_cross(Eye::Left, &cl.lines)?;
         (target.right, target.cov_right) = self.rectified_cross(Eye::Right, &cr.lines)?;
-        let tip = self.tip_point(&tl, &tr)?;
         Ok(FrameDetections { target, tip })
+    }
+
+    /// Whether the needle near its tip (the tip and the shaft the refinement reads behind
+    /// it) stays `tip_clearance_px` away from every point found on the mark's lines.
+    fn clear_of_mark(&self, tip: &crate::detect::TipDetection, cross: &CrossDetection) -> bool {
+        // The refinement reads 60 px of shaft behind the tip and a window of some 30 px
+        // across: keep the lines that far and the clearance away.
+        let (reach, half_width) = (80.0, 15.0);
+        let limit = half_width + self.cfg.tip_clearance_px;
+        let a = tip.axis;
+        cross.lines.iter().flatten().all(|p| {
+            let d = (p.0 - tip.tip.0, p.1 - tip.tip.1);
+            // Behind the tip is against the axis (the axis points toward the apex).
+            let along = -(d.0 * a.0 + d.1 * a.1);
+            let across = (d.0 * a.1 - d.1 * a.0).abs();
+            let ahead = (-along).max(0.0);
+            let behind = (along - reach).max(0.0);
+            let gap = if along < 0.0 {
+                (ahead * ahead + across * across).sqrt()
+            } else if behind > 0.0 {
+                (behind * behind + across * across).sqrt()
+            } else {
+                across
+            };
+            gap > limit
+        })
     }
 
     fn tip_point(
@@ -502,50 +645,84 @@ impl StereoMeasurer {
         if n == 0 {
             return Err(StereoError::NoFrame("no detections".into()));
         }
-        let mean = |pick: fn(&FrameDetections) -> &StereoPoint| {
-            let mut m = StereoPoint {
-                left: (0.0, 0.0),
-                right: (0.0, 0.0),
-                cov_left: Matrix2::zeros(),
-                cov_right: Matrix2::zeros(),
-            };
-            let k = n as f64;
-            for d in dets {
-                let p = pick(d);
-                m.left.0 += p.left.0 / k;
-                m.left.1 += p.left.1 / k;
-                m.right.0 += p.right.0 / k;
-                m.right.1 += p.right.1 / k;
-                m.cov_left += p.cov_left / (k * k);
-                m.cov_right += p.cov_right / (k * k);
-            }
-            m
-        };
-        let mut target = self.triangulate(Feature::Target, &mean(|d| &d.target))?;
-        let mut tip = self.triangulate(Feature::Tip, &mean(|d| &d.tip))?;
+        let mut target =
+            self.triangulate(Feature::Target, &mean_point(dets.iter().map(|d| &d.target)))?;
         if n >= 5 {
-            let per: Vec<(Vector3<f64>, Vector3<f64>)> = dets
+            let per: Vec<Vector3<f64>> = dets
                 .iter()
                 .map(|d| {
-                    Ok((
-                        self.triangulate_checked(Feature::Target, &d.target, false)?
-                            .position_m,
-                        self.triangulate_checked(Feature::Tip, &d.tip, false)?
-                            .position_m,
-                    ))
+                    Ok(self
+                        .triangulate_checked(Feature::Target, &d.target, false)?
+                        .position_m)
                 })
                 .collect::<Result<_>>()?;
-            target.cov_m2 = scatter(per.iter().map(|p| p.0), &target.position_m) / n as f64;
-            tip.cov_m2 = scatter(per.iter().map(|p| p.1), &tip.position_m) / n as f64;
+            target.cov_m2 = scatter(per.iter().copied(), &target.position_m) / n as f64;
         }
+        // One source for every frame: live only when each frame saw the tip clear.
+        let live: Option<Vec<StereoPoint>> = dets.iter().map(|d| d.tip).collect();
+        let (tip, tip_source) = match (live, &self.calibrated_tip) {
+            (Some(tips), _) => (self.live_tip(&tips)?, TipSource::Live),
+            (None, Some(cal)) => {
+                let tip = PointEstimate {
+                    position_m: cal.position_m,
+                    cov_m2: Matrix3::identity() * cal.sigma_m.powi(2),
+                    epipolar_px: 0.0,
+                    disparity_px: self.rect.focal_px() * self.rect.baseline_m() / cal.position_m.z,
+                };
+                (tip, TipSource::Calibrated)
+            }
+            (None, None) => {
+                return Err(StereoError::NotSeen {
+                    feature: Feature::Tip,
+                    eye: Eye::Left,
+                })
+            }
+        };
         Ok(Measurement {
             delta_camera_m: target.position_m - tip.position_m,
             delta_cov_camera_m2: target.cov_m2 + tip.cov_m2,
             target,
             tip,
             frames: n,
+            tip_source,
         })
     }
+
+    /// The live tip over N frames: averaged in rectified pixels, then triangulated; the
+    /// covariance is the per-frame scatter over N from 5 frames on.
+    fn live_tip(&self, tips: &[StereoPoint]) -> Result<PointEstimate> {
+        let n = tips.len();
+        let k = n as f64;
+        let mut tip = self.triangulate(Feature::Tip, &mean_point(tips.iter()))?;
+        if n >= 5 {
+            let per: Vec<Vector3<f64>> = tips
+                .iter()
+                .map(|p| Ok(self.triangulate_checked(Feature::Tip, p, false)?.position_m))
+                .collect::<Result<_>>()?;
+            tip.cov_m2 = scatter(per.iter().copied(), &tip.position_m) / k;
+        }
+        Ok(tip)
+    }
+}
+
+/// The mean of N detections of one feature; the covariance of the mean is Σ cov / N².
+fn mean_point<'a>(points: impl ExactSizeIterator<Item = &'a StereoPoint>) -> StereoPoint {
+    let k = points.len().max(1) as f64;
+    let mut m = StereoPoint {
+        left: (0.0, 0.0),
+        right: (0.0, 0.0),
+        cov_left: Matrix2::zeros(),
+        cov_right: Matrix2::zeros(),
+    };
+    for p in points {
+        m.left.0 += p.left.0 / k;
+        m.left.1 += p.left.1 / k;
+        m.right.0 += p.right.0 / k;
+        m.right.1 += p.right.1 / k;
+        m.cov_left += p.cov_left / (k * k);
+        m.cov_right += p.cov_right / (k * k);
+    }
+    m
 }
 
 fn scatter(points: impl Iterator<Item = Vector3<f64>>, mean: &Vector3<f64>) -> Matrix3<f64> {

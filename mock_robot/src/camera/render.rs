@@ -140,8 +140,12 @@ impl Renderer {
                 items.push((c.z, Item::Block(blk)));
             }
             if let Some(n) = &scene.needle {
-                let c = eye.from_camera * nalgebra::Point3::from(n.tip_camera_m);
-                items.push((c.z, Item::Needle(n)));
+                // Keyed by its nearest end, the root at the flange: a needle touching a face
+                // is in front of it, though its apex has the face's depth.
+                let tip = eye.from_camera * nalgebra::Point3::from(n.tip_camera_m);
+                let root = eye.from_camera
+                    * nalgebra::Point3::from(n.tip_camera_m + n.axis_camera * n.length_m);
+                items.push((tip.z.min(root.z), Item::Needle(n)));
             }
             items.sort_by(|a, b| b.0.total_cmp(&a.0));
             for (_, item) in items {

@@ -6,7 +6,8 @@ use std::time::Duration;
 use hp_stereo::detect::{detect_cross, Coarse, DetectorConfig};
 use hp_stereo::image::GrayView;
 use hp_stereo::{
-    Eye, FrameSource, MeasureConfig, MockCameraSource, StereoError, StereoMeasurer, StereoRig,
+    CalibratedTip, Eye, FrameSource, MeasureConfig, MockCameraSource, StereoError, StereoMeasurer,
+    StereoRig,
 };
 use nalgebra::{Isometry3, Vector3};
 use rand::{Rng, SeedableRng};
@@ -286,7 +287,29 @@ fn default_world_approach(height_m: f64, seed: u64) -> (Scene, Vector3<f64>) {
 fn measure_above_default_mark(heights_mm: &[f64]) {
     let (scene, _) = default_world_approach(0.0, 1);
     let renderer = Renderer::new(&scene.rig);
-    let measurer = StereoMeasurer::new(&scene.rig, MeasureConfig::default()).unwrap();
+    let live = StereoMeasurer::new(&scene.rig, MeasureConfig::default()).unwrap();
+    // The tip calibration, as `hpctl calib tip` makes it: the needle over a plain table.
+    let frames: Vec<_> = (0..8)
+        .map(|k| {
+            let mut plain = default_world_approach(0.0, 90 + k).0;
+            plain.blocks.clear();
+            plain.board = None;
+            renderer.render(&plain)
+        })
+        .collect();
+    let (tip, per) = live.measure_tip(&frames).unwrap();
+    let measurer = StereoMeasurer::new(&scene.rig, MeasureConfig::default())
+        .unwrap()
+        .with_calibrated_tip(CalibratedTip {
+            position_m: tip.position_m,
+            sigma_m: (per
+                .iter()
+                .map(|p| (p - tip.position_m).norm_squared())
+                .sum::<f64>()
+                / per.len() as f64)
+                .sqrt(),
+        })
+        .unwrap();
     for &height_mm in heights_mm {
         let frames: Vec<_> = (0..4)
             .map(|k| renderer.render(&default_world_approach(height_mm * 1e-3, 50 + k).0))
@@ -303,8 +326,9 @@ fn measure_above_default_mark(heights_mm: &[f64]) {
             .unwrap_or_else(|e| panic!("tip {height_mm} mm above the mark: {e}"));
         let err = (m.delta_camera_m - truth).norm();
         eprintln!(
-            "tip {height_mm} mm above the mark: error {:.4} mm",
-            err * 1e3
+            "tip {height_mm} mm above the mark: error {:.4} mm, {} tip",
+            err * 1e3,
+            m.tip_source
         );
         assert!(err < 50e-6, "tip {height_mm} mm above: error {err} m");
     }
@@ -317,7 +341,50 @@ fn default_world_mark_is_found_with_the_tip_10_mm_above_it() {
 }
 
 #[test]
-#[ignore = "the tip over the mark's lines is not yet found: the needle's silhouette merges with the dark arms"]
 fn default_world_mark_and_tip_are_measured_with_the_tip_at_the_mark() {
+    // In the right eye the needle lies along one arm of the cross down to its centre.
     measure_above_default_mark(&[3.0, 1.0, 0.0]);
+}
+
+#[test]
+fn a_live_tip_clear_of_the_mark_is_used_and_checked_against_the_calibration() {
+    let (scene, truth) = default_world_approach(0.04, 3);
+    let renderer = Renderer::new(&scene.rig);
+    let frames: Vec<_> = (0..3)
+        .map(|k| renderer.render(&default_world_approach(0.04, 60 + k).0))
+        .collect();
+    let target = scene.tip_base_m().unwrap() - Vector3::z() * 0.04;
+    let hint = (scene.to_camera(&target), 0.025);
+    let tip = scene.needle.unwrap().tip_camera_m;
+    let calibrated = |offset: Vector3<f64>| {
+        StereoMeasurer::new(&scene.rig, MeasureConfig::default())
+            .unwrap()
+            .with_calibrated_tip(CalibratedTip {
+                position_m: tip + offset,
+                sigma_m: 10e-6,
+            })
+            .unwrap()
+    };
+    // Clear of the mark the tip is measured, not taken from the file.
+    let m = calibrated(Vector3::new(0.0003, 0.0, 0.0))
+        .measure_near(&frames, hint)
+        .unwrap();
+    assert_eq!(m.tip_source, hp_stereo::TipSource::Live);
+    assert!((m.delta_camera_m - truth).norm() < 50e-6, "{m:?}");
+    // A needle 2 mm from where the calibration has it bent: no measurement.
+    let e = calibrated(Vector3::new(0.0, 0.002, 0.0))
+        .measure_near(&frames, hint)
+        .unwrap_err();
+    assert!(
+        matches!(e, StereoError::TipMoved { distance_m, .. } if (distance_m - 0.002).abs() < 2e-4),
+        "{e}"
+    );
+    // A calibrated tip behind the camera is refused.
+    assert!(StereoMeasurer::new(&scene.rig, MeasureConfig::default())
+        .unwrap()
+        .with_calibrated_tip(CalibratedTip {
+            position_m: Vector3::new(0.0, 0.0, -0.1),
+            sigma_m: 0.0,
+        })
+        .is_err());
 }

@@ -101,7 +101,9 @@ fn stereo(args: BenchStereoArgs) -> Result<ExitCode> {
             let t = Instant::now();
             let det = measurer.detect(&frame).and_then(|d| {
                 measurer.triangulate(Feature::Target, &d.target)?;
-                measurer.triangulate(Feature::Tip, &d.tip)?;
+                if let Some(tip) = &d.tip {
+                    measurer.triangulate(Feature::Tip, tip)?;
+                }
                 Ok(d)
             });
             times.push(t.elapsed().as_secs_f64() * 1e3);
