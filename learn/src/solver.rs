@@ -121,6 +121,23 @@ pub struct OnlineSettings {
     pub round_iterations: usize,
     /// Mental steps of Strategy 2's initial forward simulation.
     pub initial_simulation_steps: usize,
+    /// A forward simulation of Strategies 1 and 2 moves the mental state only to a point at
+    /// most this many times farther from the target than the state it leaves (infinite =
+    /// always). Without a bound the mental state can run away along the self-motion
+    /// manifold (measured: hundreds of mm from the target after a few dozen rounds at
+    /// 0.01°, the network saturated) and the rest of the budget is lost; with 1 (descent
+    /// only) it stalls where no proposal is better and success drops.
+    pub simulation_max_growth: f64,
+    /// Iterations (Algorithm 2 iterations and forward-simulation steps) a branch keeps
+    /// running after its first candidate below the threshold, keeping the candidate with
+    /// the lowest forward-model-predicted residual. 0 is the paper's early return. The
+    /// first candidate below the threshold is any point under it, so with an early return
+    /// the mean error sits just under the threshold (2.0 mm of 2.91 at 1°); the search
+    /// goes on in the "virtual brain" only, so it costs compute time and no motion.
+    pub polish_iterations: usize,
+    /// The polish ends early once the best predicted residual is at most this fraction
+    /// of the threshold: a candidate that good is not worth more compute.
+    pub polish_goal_fraction: f64,
     /// The lattice search of [`Strategy::ParallelLattice`].
     pub lattice: LatticeSettings,
     /// Limits every proposed configuration must respect.
@@ -136,6 +153,9 @@ impl Default for OnlineSettings {
             first_trainable_layer: 0,
             round_iterations: 5,
             initial_simulation_steps: 3,
+            simulation_max_growth: 3.0,
+            polish_iterations: 10,
+            polish_goal_fraction: 0.5,
             lattice: LatticeSettings::default(),
             limits: JointLimits::hardware(),
         }
@@ -157,6 +177,10 @@ pub struct StepOutcome {
     pub compute_time: Duration,
     /// Whether the predicted residual is below the threshold.
     pub met_threshold: bool,
+    /// The predicted residual of the first candidate below the threshold (for parallel:
+    /// of the branch that met it first), the answer without the polish; `None` when the
+    /// threshold was not met.
+    pub first_met_residual_m: Option<f64>,
 }
 
 /// A per-target copy of the pretrained network with its optimiser and buffers.
@@ -193,6 +217,10 @@ struct Reach<'a> {
     best_residual: f64,
     iterations: usize,
     max_iterations: usize,
+    polish_iterations: usize,
+    polish_goal: f64,
+    /// Iteration count, residual and time of the first candidate below the threshold.
+    first_met: Option<(usize, f64, Instant)>,
     deadline: Instant,
     stop: &'a AtomicBool,
     cancel: &'a AtomicBool,
@@ -207,6 +235,9 @@ impl Reach<'_> {
         if r < self.best_residual && self.limits.contains(&q) {
             self.best_residual = r;
             self.best_q = q;
+            if self.first_met.is_none() && r < self.threshold {
+                self.first_met = Some((self.iterations, r, Instant::now()));
+            }
         }
         (q, r)
     }
@@ -215,12 +246,45 @@ impl Reach<'_> {
         self.best_residual < self.threshold
     }
 
+    /// Whether the threshold is met and the polish after it is over.
+    fn polished(&self) -> bool {
+        match self.first_met {
+            Some((at, _, _)) => {
+                self.best_residual <= self.polish_goal
+                    || self.iterations >= at.saturating_add(self.polish_iterations)
+            }
+            None => false,
+        }
+    }
+
     fn done(&self) -> bool {
-        self.met()
+        self.polished()
             || self.iterations >= self.max_iterations
             || self.stop.load(Ordering::Relaxed)
             || self.cancel.load(Ordering::Relaxed)
             || Instant::now() >= self.deadline
+    }
+}
+
+/// The answer of one strategy.
+struct Found {
+    q: Joints,
+    residual: f64,
+    strategy: Strategy,
+    iterations: usize,
+    /// Residual and time of the first candidate below the threshold.
+    first_met: Option<(f64, Instant)>,
+}
+
+impl Found {
+    fn of(reach: &Reach, strategy: Strategy) -> Self {
+        Found {
+            q: reach.best_q,
+            residual: reach.best_residual,
+            strategy,
+            iterations: reach.iterations,
+            first_met: reach.first_met.map(|(_, r, t)| (r, t)),
+        }
     }
 }
 
@@ -341,6 +405,9 @@ impl StepSolver {
                 best_residual: f64::INFINITY,
                 iterations: 0,
                 max_iterations: self.settings.iterations,
+                polish_iterations: self.settings.polish_iterations,
+                polish_goal: threshold_m * self.settings.polish_goal_fraction,
+                first_met: None,
                 deadline,
                 stop,
                 cancel,
@@ -348,9 +415,9 @@ impl StepSolver {
             r.consider(q, &[0.0; 6]);
             r
         };
-        let (best_q, residual, used, iterations) = match strategy {
+        let found = match strategy {
             Strategy::Parallel | Strategy::ParallelLattice => {
-                let (bq, br, used, it) = self.parallel(q, &new_reach, &stop);
+                let mut found = self.parallel(q, &new_reach, &stop);
                 if strategy == Strategy::ParallelLattice {
                     let lattice = Lattice {
                         arm: &self.arm,
@@ -361,54 +428,46 @@ impl StepSolver {
                     let mut rng = ChaCha8Rng::seed_from_u64(0x01a7_71ce);
                     let goal = threshold_m * self.settings.lattice.goal_fraction;
                     let refined = lattice.refine(
-                        &bq,
+                        &found.q,
                         &self.settings.lattice,
                         goal,
                         deadline,
                         cancel,
                         &mut rng,
                     );
-                    if refined.residual_m < br {
-                        (
-                            refined.q,
-                            refined.residual_m,
-                            Strategy::ParallelLattice,
-                            it + 1,
-                        )
-                    } else {
-                        (bq, br, used, it + 1)
+                    found.iterations += 1;
+                    if refined.residual_m < found.residual {
+                        found.q = refined.q;
+                        found.residual = refined.residual_m;
+                        found.strategy = Strategy::ParallelLattice;
                     }
-                } else {
-                    (bq, br, used, it)
                 }
+                found
             }
             single => {
                 let mut reach = new_reach(&stop);
                 let mut rep = self.take_replica();
                 self.run(single, q, &mut reach, &mut rep);
                 self.give_back(rep);
-                (reach.best_q, reach.best_residual, single, reach.iterations)
+                Found::of(&reach, single)
             }
         };
-        let dq: Joints = std::array::from_fn(|i| best_q[i] - q[i]);
+        let dq: Joints = std::array::from_fn(|i| found.q[i] - q[i]);
         Ok(StepOutcome {
             dq,
-            predicted_residual_m: residual,
-            strategy_used: used,
-            iterations,
+            predicted_residual_m: found.residual,
+            strategy_used: found.strategy,
+            iterations: found.iterations,
             compute_time: started.elapsed(),
-            met_threshold: residual < threshold_m,
+            met_threshold: found.residual < threshold_m,
+            first_met_residual_m: found.first_met.map(|(r, _)| r),
         })
     }
 
-    /// Strategies 1 and 2 on two threads with their own replicas; the first to meet the
-    /// threshold stops the other, else the better one is kept.
-    fn parallel<'a, F>(
-        &self,
-        q: &Joints,
-        new_reach: &F,
-        stop: &'a AtomicBool,
-    ) -> (Joints, f64, Strategy, usize)
+    /// Strategies 1 and 2 on two threads with their own replicas. A branch that meets the
+    /// threshold (and has polished its answer) stops the other; the candidate with the
+    /// lowest predicted residual of both is kept.
+    fn parallel<'a, F>(&self, q: &Joints, new_reach: &F, stop: &'a AtomicBool) -> Found
     where
         F: Fn(&'a AtomicBool) -> Reach<'a> + Sync,
     {
@@ -420,13 +479,7 @@ impl StepSolver {
             if reach.met() {
                 stop.store(true, Ordering::Relaxed);
             }
-            (
-                reach.best_q,
-                reach.best_residual,
-                s,
-                reach.iterations,
-                reach.met(),
-            )
+            Found::of(&reach, s)
         };
         let (a, b) = std::thread::scope(|sc| {
             let other = sc.spawn(|| branch(Strategy::Strategy2));
@@ -434,19 +487,18 @@ impl StepSolver {
             let b = other.join();
             (a, b)
         });
-        let b = match b {
-            Ok(b) => b,
-            // A panicking branch is a bug; the other branch's answer still stands.
-            Err(_) => return (a.0, a.1, a.2, a.3),
+        // A panicking branch is a bug; the other branch's answer still stands.
+        let Ok(b) = b else { return a };
+        let iterations = a.iterations + b.iterations;
+        // The earliest candidate below the threshold of either branch.
+        let first_met = match (a.first_met, b.first_met) {
+            (Some(x), Some(y)) => Some(if x.1 <= y.1 { x } else { y }),
+            (x, y) => x.or(y),
         };
-        let iterations = a.3 + b.3;
-        let pick = match (a.4, b.4) {
-            (true, false) => a,
-            (false, true) => b,
-            _ if a.1 <= b.1 => a,
-            _ => b,
-        };
-        (pick.0, pick.1, pick.2, iterations)
+        let mut pick = if a.residual <= b.residual { a } else { b };
+        pick.iterations = iterations;
+        pick.first_met = first_met;
+        pick
     }
 
     fn run(&self, strategy: Strategy, q: &Joints, reach: &mut Reach, rep: &mut Replica) {
@@ -454,7 +506,7 @@ impl StepSolver {
         match strategy {
             Strategy::BaselineNoUpdate => {
                 while !reach.done() {
-                    if !self.simulate(&mut state, reach, rep) {
+                    if !self.simulate(&mut state, reach, rep, f64::INFINITY) {
                         break;
                     }
                 }
@@ -463,9 +515,10 @@ impl StepSolver {
                 self.online(&state, reach, rep, usize::MAX);
             }
             Strategy::Strategy1 | Strategy::Strategy2 => {
+                let growth = self.settings.simulation_max_growth;
                 if strategy == Strategy::Strategy2 {
                     for _ in 0..self.settings.initial_simulation_steps {
-                        if reach.done() || !self.simulate(&mut state, reach, rep) {
+                        if reach.done() || !self.simulate(&mut state, reach, rep, growth) {
                             break;
                         }
                     }
@@ -475,7 +528,7 @@ impl StepSolver {
                     if reach.done() {
                         break;
                     }
-                    self.simulate(&mut state, reach, rep);
+                    self.simulate(&mut state, reach, rep, growth);
                 }
             }
             Strategy::Parallel | Strategy::ParallelLattice => {}
@@ -495,14 +548,20 @@ impl StepSolver {
     }
 
     /// One forward-simulation step: IM proposes a move from the mental state, the FM says
-    /// where it lands, and the mental state moves there. Returns false when the step did
-    /// not move (a fixed point).
-    fn simulate(&self, state: &mut Joints, reach: &mut Reach, rep: &mut Replica) -> bool {
+    /// where it lands, and the mental state moves there unless that is more than
+    /// `max_growth` times farther from the target. Returns false when the state did not move.
+    fn simulate(
+        &self,
+        state: &mut Joints,
+        reach: &mut Reach,
+        rep: &mut Replica,
+        max_growth: f64,
+    ) -> bool {
         let remaining = reach.target - reach.fm.arm().tip_position(state);
         let dq = self.infer(rep, state, &remaining);
-        let (next, _) = reach.consider(state, &dq);
+        let (next, r) = reach.consider(state, &dq);
         reach.iterations += 1;
-        if !reach.limits.contains(&next) {
+        if !reach.limits.contains(&next) || r > max_growth * remaining.norm() {
             return false;
         }
         let moved = next.iter().zip(state.iter()).any(|(a, b)| a != b);
@@ -510,7 +569,9 @@ impl StepSolver {
         moved
     }
 
-    /// Algorithm 2 at mental state `s` for at most `rounds` iterations.
+    /// Algorithm 2 at mental state `s` for at most `rounds` iterations. The parameters go on
+    /// from the last iteration, not the paper's θ_best: restoring θ_best (the parameters of
+    /// the round's best candidate) measured worse at 0.01° (98.0 % against 99.0 % success).
     fn online(&self, s: &Joints, reach: &mut Reach, rep: &mut Replica, rounds: usize) {
         let remaining = reach.target - reach.fm.arm().tip_position(s);
         let norm = *self.model.normalisation();

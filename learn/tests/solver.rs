@@ -125,3 +125,72 @@ fn a_set_cancel_flag_returns_at_once_with_a_valid_move() {
     assert!(out.compute_time < Duration::from_secs(5));
     assert!(!out.met_threshold);
 }
+
+/// Seeded 1° targets, their threshold and a cancel flag that stays clear.
+fn one_degree_targets(count: usize) -> (Resolution, f64, Vec<bench::Target>) {
+    let res = Resolution::from_deg(1.0).unwrap();
+    let fm = KinematicForwardModel::new(Arm::default(), res);
+    (
+        res,
+        res.min_displacement_m(DEFAULT_LEVER_M),
+        bench::targets(&fm, count, 21),
+    )
+}
+
+#[test]
+fn the_polish_keeps_a_candidate_no_worse_than_the_first_under_the_threshold() {
+    let solver = solver();
+    let (res, threshold, targets) = one_degree_targets(6);
+    let cancel = AtomicBool::new(false);
+    let (mut first_sum, mut final_sum) = (0.0, 0.0);
+    for t in &targets {
+        let out = solver
+            .solve(
+                &t.q,
+                &t.dp,
+                res,
+                threshold,
+                Strategy::Parallel,
+                Duration::from_secs(10),
+                &cancel,
+            )
+            .unwrap();
+        let first = out.first_met_residual_m.expect("threshold met");
+        assert!(first < threshold, "{out:?}");
+        assert!(out.predicted_residual_m <= first, "{out:?}");
+        first_sum += first;
+        final_sum += out.predicted_residual_m;
+    }
+    // The first candidate under the threshold is any point under it; the polish must find
+    // better ones on average.
+    assert!(
+        final_sum < 0.9 * first_sum,
+        "polished {final_sum} m against first {first_sum} m"
+    );
+}
+
+#[test]
+fn without_polish_a_strategy_returns_its_first_candidate_under_the_threshold() {
+    let settings = OnlineSettings {
+        polish_iterations: 0,
+        ..OnlineSettings::default()
+    };
+    let solver = StepSolver::new(Arc::new(shipped()), Arm::default(), settings).unwrap();
+    let (res, threshold, targets) = one_degree_targets(3);
+    let cancel = AtomicBool::new(false);
+    for t in &targets {
+        let out = solver
+            .solve(
+                &t.q,
+                &t.dp,
+                res,
+                threshold,
+                Strategy::Strategy1,
+                Duration::from_secs(10),
+                &cancel,
+            )
+            .unwrap();
+        assert!(out.met_threshold, "{out:?}");
+        assert_eq!(out.first_met_residual_m, Some(out.predicted_residual_m));
+    }
+}

@@ -125,6 +125,17 @@ struct BenchStrategiesArgs {
     /// Algorithm 2 iterations per round before a forward simulation.
     #[arg(long)]
     round_iterations: Option<usize>,
+    /// Iterations a branch keeps searching after its first candidate below the threshold
+    /// (0 = return at once, as the paper).
+    #[arg(long)]
+    polish_iterations: Option<usize>,
+    /// The polish ends once the residual is at most this fraction of the threshold.
+    #[arg(long)]
+    polish_goal_fraction: Option<f64>,
+    /// A forward simulation moves the mental state at most this many times farther from
+    /// the target (inf = always).
+    #[arg(long)]
+    simulation_max_growth: Option<f64>,
     /// Time budget per target (ms).
     #[arg(long, default_value_t = 2000)]
     time_budget_ms: u64,
@@ -308,6 +319,15 @@ fn bench_strategies(args: BenchStrategiesArgs) -> Result<()> {
     }
     if let Some(v) = args.round_iterations {
         online.round_iterations = v;
+    }
+    if let Some(v) = args.simulation_max_growth {
+        online.simulation_max_growth = v;
+    }
+    if let Some(v) = args.polish_iterations {
+        online.polish_iterations = v;
+    }
+    if let Some(v) = args.polish_goal_fraction {
+        online.polish_goal_fraction = v;
     }
     let solver = StepSolver::new(std::sync::Arc::new(model), arm, online)?;
     let min_disp = resolution.min_displacement_m(hp_arm::DEFAULT_LEVER_M);
