@@ -156,6 +156,40 @@ fn adam_update(k: &StepScale, w: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [
     }
 }
 
+/// Below this magnitude a gradient, or a moment after its update, is taken as zero in the
+/// batch-1 kernel. The moment of a weight whose gradient has turned zero decays by β1 per
+/// step and becomes subnormal after some 700 steps (70 Algorithm 2 iterations of 10
+/// epochs); arithmetic on subnormals takes a slow microcode path on x86 and made a step 3×
+/// slower (1.39 ms against 0.41 ms measured). A moment under 1e-30 moves a weight by at
+/// most lr·1e-30/ε = 1e-26 per step; a gradient under 1e-16 keeps (1 − β2)·g² normal.
+const FLUSH_MOMENT: f32 = 1e-30;
+const FLUSH_GRADIENT: f32 = 1e-16;
+
+/// Adam on one weight row with gradient `scale · x` (one output unit's δ times the row's
+/// inputs), moments and gradients flushed to zero below [`FLUSH_MOMENT`] and
+/// [`FLUSH_GRADIENT`] so that no subnormal number enters the arithmetic.
+#[inline(always)]
+fn adam_update_flushed(
+    k: &StepScale,
+    w: &mut [f32],
+    x: &[f32],
+    scale: f32,
+    m: &mut [f32],
+    v: &mut [f32],
+) {
+    let (b1, b2) = (k.beta1, k.beta2);
+    let (o1, o2) = (1.0 - b1, 1.0 - b2);
+    let flush = |z: f32, tiny: f32| if z.abs() < tiny { 0.0 } else { z };
+    for (((wi, mi), vi), xi) in w.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(x) {
+        let g = flush(scale * xi, FLUSH_GRADIENT);
+        let mn = flush(b1 * *mi + o1 * g, FLUSH_MOMENT);
+        let vn = flush(b2 * *vi + o2 * g * g, FLUSH_MOMENT);
+        *mi = mn;
+        *vi = vn;
+        *wi -= k.a * mn / (k.c * vn.sqrt() + k.eps);
+    }
+}
+
 /// Buffers for the batched path, sized for a largest batch.
 #[derive(Debug, Clone)]
 pub struct BatchWorkspace {
@@ -453,8 +487,10 @@ impl Mlp {
     }
 
     /// One fused Adam step on one sample (forward, backward and update in one pass over
-    /// each weight row). Gives the same result as [`Mlp::train_batch`] with batch 1.
-    /// Returns the loss before the step. Allocation-free.
+    /// each weight row). Gives the same result as [`Mlp::train_batch`] with batch 1, except
+    /// that gradients and moments too small to matter are flushed to zero (they would
+    /// become subnormal numbers, which are slow). Returns the loss before the step.
+    /// Allocation-free.
     ///
     /// # Panics
     /// When `x` or `target` have the wrong length.
@@ -545,8 +581,6 @@ impl Mlp {
             loss += e * e;
             *d = e * (1.0 - u * u);
         }
-        let (b1, b2) = (k.beta1, k.beta2);
-        let (o1, o2) = (1.0 - b1, 1.0 - b2);
         for l in (first..count).rev() {
             let layer = &mut self.layers[l];
             let (m, v) = (&mut adam.m[l], &mut adam.v[l]);
@@ -573,16 +607,9 @@ impl Mlp {
                         *acc += d * wi;
                     }
                 }
-                for (((wi, mi), vi), xi) in w.iter_mut().zip(mw).zip(vw).zip(input) {
-                    let g = d * xi;
-                    let mn = b1 * *mi + o1 * g;
-                    let vn = b2 * *vi + o2 * g * g;
-                    *mi = mn;
-                    *vi = vn;
-                    *wi -= k.a * mn / (k.c * vn.sqrt() + k.eps);
-                }
+                adam_update_flushed(k, w, input, d, mw, vw);
             }
-            adam_update(k, &mut layer.b, delta, &mut m.b, &mut v.b);
+            adam_update_flushed(k, &mut layer.b, delta, 1.0, &mut m.b, &mut v.b);
             if propagate {
                 let act = &ws.acts[l - 1];
                 dx.iter_mut()
@@ -806,6 +833,33 @@ mod tests {
             }
         }
         assert_ne!(a, mlp, "the steps changed nothing");
+    }
+
+    #[test]
+    fn batch1_moments_never_become_subnormal() {
+        let (mut mlp, x, t, _) = small();
+        let mut adam = Adam::new(&mlp, AdamSettings::with_lr(1e-3));
+        let mut ws = OneWorkspace::new(&mlp);
+        for _ in 0..20 {
+            mlp.train_one(&mut adam, &x[..5], &t[..3], &mut ws);
+        }
+        // Zero inputs: the first layer's gradients are zero from now on and its first
+        // moments decay by β1 per step, through the subnormal range after 700-900 steps.
+        let zeros = [0.0f32; 5];
+        let mut nonzero = 0usize;
+        for step in 0..1000 {
+            mlp.train_one(&mut adam, &zeros, &t[..3], &mut ws);
+            let (m, v) = (&adam.m[0].w, &adam.v[0].w);
+            assert!(
+                m.iter().chain(v).all(|z| !z.is_subnormal()),
+                "subnormal moment after {step} steps"
+            );
+            if step == 100 {
+                nonzero = m.iter().filter(|z| **z != 0.0).count();
+            }
+        }
+        assert!(nonzero > 20, "the moments were zero before the decay");
+        assert!(mlp.layers.iter().all(|l| l.w.iter().all(|w| w.is_finite())));
     }
 
     #[test]
