@@ -255,15 +255,35 @@ pub fn detect_cross_near(
     cfg: &DetectorConfig,
     hint: Option<((f64, f64), f64)>,
 ) -> Result<CrossDetection> {
+    let mut found = detect_cross_candidates(img, coarse, eye, cfg, hint)?;
+    match found.len() {
+        1 => Ok(found.remove(0)),
+        count => Err(StereoError::Ambiguous {
+            feature: Feature::Target,
+            eye,
+            count,
+        }),
+    }
+}
+
+/// Every cross mark within `hint.1` px of `hint.0` (all of the image without a hint),
+/// refined; faces side by side in the image may give several. Stereo association picks
+/// among them. An error when there is none says why the likeliest one failed.
+pub fn detect_cross_candidates(
+    img: &GrayView,
+    coarse: &Coarse,
+    eye: Eye,
+    cfg: &DetectorConfig,
+    hint: Option<((f64, f64), f64)>,
+) -> Result<Vec<CrossDetection>> {
     let f = Feature::Target;
     let mut found = Vec::new();
+    // Within the hint's radius, if there is one.
+    let near = |p: &(f64, f64)| match hint {
+        Some(((hx, hy), r)) => (p.0 - hx).powi(2) + (p.1 - hy).powi(2) <= r * r,
+        None => true,
+    };
     for blob in &coarse.bright {
-        if let Some(((hx, hy), r)) = hint {
-            let c = coarse.small.to_full(blob.centroid.0, blob.centroid.1);
-            if (c.0 - hx).powi(2) + (c.1 - hy).powi(2) > r * r {
-                continue;
-            }
-        }
         let ((_, _), elong) = blob.principal_axis();
         let (bw, bh) = (blob.bbox.2 - blob.bbox.0 + 1, blob.bbox.3 - blob.bbox.1 + 1);
         let fill = blob.area as f64 / (bw * bh) as f64;
@@ -290,52 +310,82 @@ pub fn detect_cross_near(
             })
             .map(|d| coarse.small.to_full(d.centroid.0, d.centroid.1))
             .collect();
+        // Faces side by side merge into one bright region with several marks: with a
+        // hint, the marks nearest to it come first and only those near it count.
+        let from = hint.map(|h| h.0).unwrap_or(c);
+        starts.push(c);
+        starts.retain(|p| near(p));
         starts.sort_by(|a, b| {
-            let d = |p: &(f64, f64)| (p.0 - c.0).powi(2) + (p.1 - c.1).powi(2);
+            let d = |p: &(f64, f64)| (p.0 - from.0).powi(2) + (p.1 - from.1).powi(2);
             d(a).total_cmp(&d(b))
         });
-        starts.push(c);
-        let ring = starts.iter().find_map(|&c| {
-            RING_FRACTIONS
+        // Every mark of the region, once: rings from starts on the same mark meet.
+        let mut rings: Vec<((f64, f64), Ring)> = Vec::new();
+        for &start in &starts {
+            let ring = RING_FRACTIONS
                 .iter()
-                .find_map(|k| ring_search(img, c, k * side, coarse.background))
-        });
-        if let Some((c, ring)) = ring {
+                .find_map(|k| ring_search(img, start, k * side, coarse.background))
+                .filter(|(centre, _)| near(centre));
+            // Rings from starts on the same mark meet; refinement tells the rest apart.
+            if let Some((c, ring)) = ring {
+                let new = rings
+                    .iter()
+                    .all(|(o, _)| (o.0 - c.0).powi(2) + (o.1 - c.1).powi(2) > 1.0);
+                if new {
+                    rings.push((c, ring));
+                }
+            }
+        }
+        for (c, ring) in rings {
             found.push((blob, c, side, ring));
         }
     }
-    let (blob, c, side, ring) = match found.len() {
-        0 => return Err(StereoError::NotSeen { feature: f, eye }),
-        1 => found.remove(0),
-        count => {
-            return Err(StereoError::Ambiguous {
-                feature: f,
-                eye,
-                count,
-            })
-        }
-    };
-    // A face merged with its neighbours in the image may touch the border while its
-    // mark is well inside: only a mark that cannot be refined there is refused.
-    let reach = arm_reach(img, c, &ring, 0.45 * side);
-    let det = match refine_cross(img, c, side, reach, ring.dirs, eye) {
-        Err(_) if blob.touches_border => {
-            return Err(StereoError::OutsideOverlap {
+    if found.is_empty() {
+        return Err(StereoError::NotSeen { feature: f, eye });
+    }
+    let mut out = Vec::new();
+    let mut first_error = None;
+    for (blob, c, side, ring) in found {
+        // A face merged with its neighbours in the image may touch the border while its
+        // mark is well inside: only a mark that cannot be refined there is refused.
+        let reach = arm_reach(img, c, &ring, 0.45 * side);
+        let det = match refine_cross(img, c, side, reach, ring.dirs, eye) {
+            Err(_) if blob.touches_border => Err(StereoError::OutsideOverlap {
                 feature: f,
                 detail: format!("the block is cut by the {eye} image border"),
-            })
-        }
-        r => r?,
-    };
-    let m = cfg.border_margin_px;
-    let (x, y) = det.centre;
-    if x < m || y < m || x > img.width as f64 - 1.0 - m || y > img.height as f64 - 1.0 - m {
-        return Err(StereoError::OutsideOverlap {
-            feature: f,
-            detail: format!("the cross is at the {eye} image border ({x:.1}, {y:.1})"),
+            }),
+            r => r,
+        };
+        let m = cfg.border_margin_px;
+        let det = det.and_then(|det| {
+            let (x, y) = det.centre;
+            if x < m || y < m || x > img.width as f64 - 1.0 - m || y > img.height as f64 - 1.0 - m {
+                Err(StereoError::OutsideOverlap {
+                    feature: f,
+                    detail: format!("the cross is at the {eye} image border ({x:.1}, {y:.1})"),
+                })
+            } else {
+                Ok(det)
+            }
         });
+        match det {
+            Ok(d) => {
+                let seen = out.iter().any(|o: &CrossDetection| {
+                    (o.centre.0 - d.centre.0).powi(2) + (o.centre.1 - d.centre.1).powi(2) < 9.0
+                });
+                if !seen {
+                    out.push(d);
+                }
+            }
+            Err(e) => {
+                first_error.get_or_insert(e);
+            }
+        }
     }
-    Ok(det)
+    match (out.is_empty(), first_error) {
+        (true, Some(e)) => Err(e),
+        _ => Ok(out),
+    }
 }
 
 /// Ring radii tried around a face's centre, as fractions of the face side.
@@ -448,10 +498,21 @@ fn ring_directions(
         return None;
     }
     picks.sort_unstable();
-    let ang = |k: usize| k as f64 * std::f64::consts::TAU / N as f64;
+    // A dip between samples: the vertex of the parabola through its three samples. The
+    // centre found from whole samples would hop between positions a pixel apart.
+    let fine = |k: usize| {
+        let (a, b, c) = (smooth[(k + N - 1) % N], smooth[k], smooth[(k + 1) % N]);
+        let den = a - 2.0 * b + c;
+        let off = if den > 1e-9 {
+            (0.5 * (a - c) / den).clamp(-0.5, 0.5)
+        } else {
+            0.0
+        };
+        (k as f64 + off) * std::f64::consts::TAU / N as f64
+    };
     // Dips 0 and 2 are one line, 1 and 3 the other.
     let pair = |a: usize, b: usize| {
-        let (x, y) = (ang(a).cos() - ang(b).cos(), ang(a).sin() - ang(b).sin());
+        let (x, y) = (fine(a).cos() - fine(b).cos(), fine(a).sin() - fine(b).sin());
         y.atan2(x)
     };
     let a = pair(picks[0], picks[2]);
@@ -459,7 +520,7 @@ fn ring_directions(
     let diff = (a - b).sin().abs();
     (diff > 0.5).then_some(Ring {
         dirs: [a, b],
-        dips: picks.map(ang),
+        dips: picks.map(fine),
         radius: r,
         threshold: 0.5 * (face + sorted[0]),
     })
@@ -540,13 +601,16 @@ fn refine_cross(
                 }
             }
         }
-        // The two halves of a line are alike; one the needle lies along is darker and
-        // wider over its length: it is left out (the other half still carries the line).
+        // The two halves of a line are alike. Where the needle lies along one or crosses
+        // it, that half's profiles vary (darker where the needle is inside the window,
+        // lighter where it darkens the window's edge): the steadier half is the
+        // reference, and the other half is left out when its typical mass differs.
         let median = |mut v: Vec<f64>| {
             v.sort_by(f64::total_cmp);
             v.get(v.len() / 2).copied().unwrap_or(0.0)
         };
-        let mut half_mass = [[0.0f64; 2]; 2];
+        // Per half: (median mass, median absolute deviation over the median).
+        let mut half_mass = [[(0.0f64, f64::INFINITY); 2]; 2];
         for (li, fl) in found.iter().enumerate() {
             for (side_ix, m) in half_mass[li].iter_mut().enumerate() {
                 let masses: Vec<f64> = fl
@@ -555,19 +619,18 @@ fn refine_cross(
                     .map(|x| x.1.mass)
                     .collect();
                 // A half out of the image or hidden has no say.
-                *m = if masses.len() >= 5 {
-                    median(masses)
-                } else {
-                    f64::INFINITY
-                };
+                if masses.len() >= 5 {
+                    let mid = median(masses.clone());
+                    let mad = median(masses.iter().map(|v| (v - mid).abs()).collect());
+                    *m = (mid, mad / mid.max(1e-9));
+                }
             }
         }
         let mut fits = Vec::with_capacity(2);
         for (li, fl) in found.iter().enumerate() {
-            // Perspective makes the halves differ by a few per cent; a needle adds
-            // darkness, never removes it.
-            let reference = half_mass[li][0].min(half_mass[li][1]);
-            if !reference.is_finite() {
+            let [a, b] = half_mass[li];
+            let (reference, spread) = if a.1 <= b.1 { a } else { b };
+            if !spread.is_finite() {
                 return Err(err(f, eye, format!("line {li} is not seen")));
             }
             let peak = median(fl.iter().map(|x| x.1.peak).collect());
@@ -579,9 +642,22 @@ fn refine_cross(
             } else {
                 (0.2, (0.1 * peak).max(3.0))
             };
-            let usable = |side_ix: usize| {
-                pass == 0 || (half_mass[li][side_ix] - reference).abs() < 0.15 * reference
-            };
+            // Both halves of a line are there, even the one left out: the needle ending at
+            // the centre is no line through it.
+            if pass >= 1 {
+                for side_ix in 0..2 {
+                    let present = fl
+                        .iter()
+                        .filter(|x| x.2 == side_ix && x.1.mass > 0.5 * reference)
+                        .count();
+                    if present < 5 {
+                        return Err(err(f, eye, format!("line {li} ends at the centre")));
+                    }
+                }
+            }
+            // Perspective makes the halves differ by a few per cent.
+            let usable =
+                |side_ix: usize| (half_mass[li][side_ix].0 - reference).abs() < 0.15 * reference;
             let kept: Vec<(f64, f64)> = fl
                 .iter()
                 .filter(|(_, pr, side_ix)| {

@@ -11,7 +11,7 @@ use nalgebra::{Isometry3, Matrix2, Matrix3, Matrix3x4, Matrix4, Vector3};
 use serde::Serialize;
 
 use crate::detect::{
-    detect_cross_near, detect_tip, Coarse, CrossDetection, DetectorConfig, LineFit,
+    detect_cross_candidates, detect_tip, Coarse, CrossDetection, DetectorConfig, LineFit,
 };
 use crate::image::GrayView;
 use crate::source::FrameSource;
@@ -323,8 +323,8 @@ impl StereoMeasurer {
             }
         };
         let cross = [
-            detect_cross_near(&views[0], &coarse[0], Eye::Left, d, hints[0]),
-            detect_cross_near(&views[1], &coarse[1], Eye::Right, d, hints[1]),
+            detect_cross_candidates(&views[0], &coarse[0], Eye::Left, d, hints[0]),
+            detect_cross_candidates(&views[1], &coarse[1], Eye::Right, d, hints[1]),
         ];
         let tip = [
             detect_tip(&views[0], &coarse[0], Eye::Left, d),
@@ -332,6 +332,7 @@ impl StereoMeasurer {
         ];
         let [cl, cr] = cross;
         let (cl, cr) = both(Feature::Target, cl, cr)?;
+        let (cl, cr) = self.associate(cl, cr, hint.map(|h| h.0))?;
         let [tl, tr] = tip;
         let live = both(Feature::Tip, tl, tr);
         let tip = match (&self.calibrated_tip, live) {
@@ -361,16 +362,85 @@ impl StereoMeasurer {
                 }
             }
         };
-        let target = StereoPoint {
-            left: (0.0, 0.0),
-            right: (0.0, 0.0),
-            cov_left: Matrix2::zeros(),
-            cov_right: Matrix2::zeros(),
-        };
-        let mut target = target;
-        (target.left, target.cov_left) = self.rectified_cross(Eye::Left, &cl.lines)?;
-        (target.right, target.cov_right) = self.rectified_cross(Eye::Right, &cr.lines)?;
+        let target = self.cross_point(&cl, &cr)?;
         Ok(FrameDetections { target, tip })
+    }
+
+    fn cross_point(&self, cl: &CrossDetection, cr: &CrossDetection) -> Result<StereoPoint> {
+        let (left, cov_left) = self.rectified_cross(Eye::Left, &cl.lines)?;
+        let (right, cov_right) = self.rectified_cross(Eye::Right, &cr.lines)?;
+        Ok(StereoPoint {
+            left,
+            right,
+            cov_left,
+            cov_right,
+        })
+    }
+
+    /// The one mark both eyes see: of the candidate pairs on the same rectified row with a
+    /// positive disparity, the one nearest the expected point (or the best row match
+    /// without a hint). Several marks in one eye are not an error while only one pairs up.
+    fn associate(
+        &self,
+        left: Vec<CrossDetection>,
+        right: Vec<CrossDetection>,
+        expected: Option<Vector3<f64>>,
+    ) -> Result<(CrossDetection, CrossDetection)> {
+        if left.len() == 1 && right.len() == 1 {
+            return Ok((left[0].clone(), right[0].clone()));
+        }
+        let mut best: Option<(f64, usize, usize)> = None;
+        let mut consistent = 0;
+        for (i, l) in left.iter().enumerate() {
+            for (j, r) in right.iter().enumerate() {
+                let Ok(p) = self.cross_point(l, r) else {
+                    continue;
+                };
+                let Ok(est) = self.triangulate(Feature::Target, &p) else {
+                    continue;
+                };
+                consistent += 1;
+                let score = match expected {
+                    Some(e) => (est.position_m - e).norm(),
+                    None => est.epipolar_px.abs(),
+                };
+                if best.is_none_or(|(b, _, _)| score < b) {
+                    best = Some((score, i, j));
+                }
+            }
+        }
+        match best {
+            Some((_, i, j)) if expected.is_some() || consistent == 1 => {
+                Ok((left[i].clone(), right[j].clone()))
+            }
+            Some(_) => Err(StereoError::Ambiguous {
+                feature: Feature::Target,
+                eye: if left.len() >= right.len() {
+                    Eye::Left
+                } else {
+                    Eye::Right
+                },
+                count: left.len().max(right.len()),
+            }),
+            // No pair agrees: the closest rows, for the triangulation to report.
+            None => {
+                let mut closest: Option<(f64, usize, usize)> = None;
+                for (i, l) in left.iter().enumerate() {
+                    for (j, r) in right.iter().enumerate() {
+                        let p = self.cross_point(l, r)?;
+                        let dv = (p.left.1 - p.right.1).abs();
+                        if closest.is_none_or(|(b, _, _)| dv < b) {
+                            closest = Some((dv, i, j));
+                        }
+                    }
+                }
+                let (_, i, j) = closest.ok_or(StereoError::NotSeen {
+                    feature: Feature::Target,
+                    eye: Eye::Left,
+                })?;
+                Ok((left[i].clone(), right[j].clone()))
+            }
+        }
     }
 
     /// Whether the needle near its tip (the tip and the shaft the refinement reads behind

@@ -289,7 +289,9 @@ fn tip_of(q_deg: &[f64; 6]) -> [f64; 3] {
 fn stereo_reach(cell: &Cell, truth_mm: [f64; 3], resolution_deg: f64) -> (f64, serde_json::Value) {
     let placed = cell.mock(json!({"cmd": "place_target", "id": "a1", "position_mm": truth_mm}));
     assert_eq!(placed["ok"], true, "{placed}");
-    let estimate = [truth_mm[0] + 1.8, truth_mm[1] - 1.2, truth_mm[2] + 1.5];
+    // The requested target is 8.8 mm from the real one (a rough estimate, as a user gives):
+    // the camera has to correct it, not the coarse approach.
+    let estimate = [truth_mm[0] + 6.0, truth_mm[1] - 5.0, truth_mm[2] + 4.0];
     let out = cell.hpctl(&[
         "reach",
         &s(estimate[0]),
@@ -310,7 +312,6 @@ fn stereo_reach(cell: &Cell, truth_mm: [f64; 3], resolution_deg: f64) -> (f64, s
 }
 
 #[test]
-#[ignore = "hp-stereo does not detect the mock world's 40 mm target faces (its ring search at 0.2 x face side falls on the 8 mm cross arms' ends) nor the tip within a few mm of a face; run with --ignored once it does"]
 fn stereo_reach_calibrated_on_the_mock_ends_below_the_minimum_displacement_at_1_deg() {
     let cell = Cell::start_stereo(1.0);
     // A target at the model tip of a configuration inside the working ranges with the
@@ -318,6 +319,7 @@ fn stereo_reach_calibrated_on_the_mock_ends_below_the_minimum_displacement_at_1_
     let truth_mm = tip_of(&[-35.0, -125.0, -55.0, -90.0, 90.0, 135.0]);
     let (true_error, r) = stereo_reach(&cell, truth_mm, 1.0);
     assert_eq!(r["ok"], true, "{r}");
+    assert!(r["iterations"].as_u64() >= Some(1), "{r}");
     // The camera measures the true target − tip: the calibration error of the model is gone.
     assert!(true_error < 2.91, "true error {true_error} mm at 1°");
     let journal = std::fs::read_to_string(&cell.journal).expect("journal");

@@ -160,9 +160,10 @@ impl Cell {
         cell
     }
 
-    /// Records stereo and hand-eye views of the simulated ZED Mini and runs the calibration
-    /// pipeline on them (`hpctl calib record-mock`, `calib stereo`, `calib handeye`); few
-    /// views, so it takes seconds. Returns the calibration file.
+    /// Records stereo, hand-eye and needle views of the simulated ZED Mini and runs the
+    /// calibration pipeline on them (`hpctl calib record-mock`, `calib stereo`,
+    /// `calib handeye`, `calib tip`); few views, so it takes seconds. Returns the
+    /// calibration file.
     pub fn calibrate(&self) -> PathBuf {
         let dir = self.dir.path();
         let calib = dir.join("calibration.json");
@@ -179,9 +180,10 @@ impl Cell {
             );
         };
         let path = |p: &Path| p.to_str().expect("UTF-8 temp path").to_string();
-        let (st, he, c) = (
+        let (st, he, tip, c) = (
             path(&dir.join("stereo")),
             path(&dir.join("handeye")),
+            path(&dir.join("tip")),
             path(&calib),
         );
         run(&[
@@ -206,8 +208,20 @@ impl Cell {
             "--seed",
             "4",
         ]);
+        run(&[
+            "calib",
+            "record-mock",
+            "tip",
+            "--dir",
+            &tip,
+            "--views",
+            "8",
+            "--seed",
+            "4",
+        ]);
         run(&["calib", "stereo", "--dir", &st, "--calib", &c, "--json"]);
         run(&["calib", "handeye", "--dir", &he, "--calib", &c, "--json"]);
+        run(&["calib", "tip", "--dir", &tip, "--calib", &c, "--json"]);
         calib
     }
 

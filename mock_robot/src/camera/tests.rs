@@ -388,3 +388,50 @@ fn a_live_tip_clear_of_the_mark_is_used_and_checked_against_the_calibration() {
         })
         .is_err());
 }
+
+/// The pose where a stereo reach on the mock ended, its tip 0.44 mm from the mark and the
+/// needle crossing the lower arm near the centre in the right eye; the other blocks of
+/// the default world touch this face in the image.
+#[test]
+fn the_cross_is_found_with_the_needle_at_its_centre_and_faces_side_by_side() {
+    let mut world = crate::world::World::default_world();
+    let q = hp_arm::joints_from_deg(&[-35.0, -127.0, -51.0, -94.0, 90.0, 134.0]);
+    let truth = Vector3::new(0.294636, -0.343460, 0.184786);
+    world.place_target("a1", truth).unwrap();
+    let needle_m = world.tool.needle_length_mm * 1e-3;
+    let arm = hp_arm::Arm::new(hp_arm::DhParams::ur3(), hp_arm::Tool::needle(needle_m));
+    let flange = Isometry3::from_parts(
+        Vector3::new(0.297234, -0.344960, 0.269687).into(),
+        arm.flange_pose(&q).rotation,
+    );
+    let scene = crate::camera_link::scene(&world, &flange, 3);
+    let frame = Renderer::new(&scene.rig).render(&scene);
+    // As hpd asks: the target expected where the user said, 8.8 mm off, within 25 mm.
+    let expected = scene.to_camera(&(truth + Vector3::new(0.006, -0.005, 0.004)));
+    let measurer = StereoMeasurer::new(&scene.rig, MeasureConfig::default())
+        .unwrap()
+        .with_calibrated_tip(CalibratedTip {
+            position_m: scene.needle.unwrap().tip_camera_m,
+            sigma_m: 10e-6,
+        })
+        .unwrap();
+    let m = measurer
+        .measure_near(std::slice::from_ref(&frame), (expected, 0.025))
+        .unwrap();
+    let err = (m.target.position_m - scene.to_camera(&truth)).norm();
+    assert!(err < 50e-6, "target {err} m from the truth");
+    // Several candidates in one eye: only the pair on one rectified row is the mark.
+    let d = DetectorConfig::default();
+    let v = GrayView::new(frame.width as usize, frame.height as usize, &frame.left).unwrap();
+    let (hl, _) = scene.rig.project_both(&expected).unwrap();
+    let px = 0.025 * scene.rig.left.fx / expected.z;
+    let found = hp_stereo::detect::detect_cross_candidates(
+        &v,
+        &Coarse::new(&v, &d),
+        Eye::Left,
+        &d,
+        Some(((hl.x, hl.y), px)),
+    )
+    .unwrap();
+    assert!(!found.is_empty());
+}
