@@ -62,7 +62,7 @@ pub struct BenchReachArgs {
     #[arg(long)]
     model: Option<PathBuf>,
     /// Stereo mode with --spawn: hpd's calibration file. Default: one made in the temp dir
-    /// by `hpctl calib record-mock` + `calib stereo` + `calib handeye` on mock renders.
+    /// by `hpctl calib record-mock` + `calib stereo` + `calib handeye` + `calib tip` on mock renders.
     #[arg(long)]
     calibration: Option<PathBuf>,
     /// The mock's control port (without --spawn).
@@ -221,12 +221,13 @@ fn spawn_cell(args: &BenchReachArgs) -> Result<(Spawned, u16, PathBuf)> {
     Ok((spawned, control, socket))
 }
 
-/// A calibration file from the real pipeline on recorded mock renders (8 views each).
+/// A calibration file from the real pipeline on recorded mock renders (8 views each):
+/// stereo, hand-eye and the needle tip.
 fn calibrate_on_mock(root: &Path) -> Result<PathBuf> {
     let hpctl = std::env::current_exe().context("hpctl's path")?;
     let calib = root.join("calibration.json");
-    let (st, he) = (root.join("stereo"), root.join("handeye"));
-    let steps: [Vec<std::ffi::OsString>; 4] = [
+    let (st, he, tip) = (root.join("stereo"), root.join("handeye"), root.join("tip"));
+    let steps: [Vec<std::ffi::OsString>; 6] = [
         vec![
             "calib".into(),
             "record-mock".into(),
@@ -247,6 +248,15 @@ fn calibrate_on_mock(root: &Path) -> Result<PathBuf> {
         ],
         vec![
             "calib".into(),
+            "record-mock".into(),
+            "tip".into(),
+            "--dir".into(),
+            tip.clone().into(),
+            "--views".into(),
+            "8".into(),
+        ],
+        vec![
+            "calib".into(),
             "stereo".into(),
             "--dir".into(),
             st.into(),
@@ -259,6 +269,15 @@ fn calibrate_on_mock(root: &Path) -> Result<PathBuf> {
             "handeye".into(),
             "--dir".into(),
             he.into(),
+            "--calib".into(),
+            calib.clone().into(),
+            "--json".into(),
+        ],
+        vec![
+            "calib".into(),
+            "tip".into(),
+            "--dir".into(),
+            tip.into(),
             "--calib".into(),
             calib.clone().into(),
             "--json".into(),
