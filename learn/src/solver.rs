@@ -33,7 +33,8 @@ pub enum Strategy {
     Strategy1,
     /// Forward simulation first, then Strategy 1's loop.
     Strategy2,
-    /// Strategies 1 and 2 on two threads; the first to meet the threshold wins.
+    /// Strategies 1 and 2 on two threads; the first to meet the threshold cancels the other
+    /// and polishes its answer; the better candidate of both is returned.
     Parallel,
     /// Parallel, then lattice refinement around its solution.
     ParallelLattice,
@@ -126,7 +127,9 @@ pub struct OnlineSettings {
     /// always). Without a bound the mental state can run away along the self-motion
     /// manifold (measured: hundreds of mm from the target after a few dozen rounds at
     /// 0.01°, the network saturated) and the rest of the budget is lost; with 1 (descent
-    /// only) it stalls where no proposal is better and success drops.
+    /// only) it stalls where no proposal is better and success drops. 3 measured best of
+    /// 1, 1.5, 3, 10 and ∞ at 0.01° (parallel: 100 % success, worst 0.029 mm, against
+    /// 99.0 % and 0.044 mm unbounded).
     pub simulation_max_growth: f64,
     /// Iterations (Algorithm 2 iterations and forward-simulation steps) a branch keeps
     /// running after its first candidate below the threshold, keeping the candidate with
@@ -134,9 +137,12 @@ pub struct OnlineSettings {
     /// first candidate below the threshold is any point under it, so with an early return
     /// the mean error sits just under the threshold (2.0 mm of 2.91 at 1°); the search
     /// goes on in the "virtual brain" only, so it costs compute time and no motion.
+    /// 20 measured (parallel, 200 targets, seed 1): mean 2.00 → 1.51 mm at 1°,
+    /// 0.021 → 0.017 mm at 0.01°.
     pub polish_iterations: usize,
     /// The polish ends early once the best predicted residual is at most this fraction
-    /// of the threshold: a candidate that good is not worth more compute.
+    /// of the threshold: a candidate that good is not worth more compute (0.5 measured
+    /// as precise as 0.25 and faster).
     pub polish_goal_fraction: f64,
     /// The lattice search of [`Strategy::ParallelLattice`].
     pub lattice: LatticeSettings,
@@ -154,7 +160,7 @@ impl Default for OnlineSettings {
             round_iterations: 5,
             initial_simulation_steps: 3,
             simulation_max_growth: 3.0,
-            polish_iterations: 10,
+            polish_iterations: 20,
             polish_goal_fraction: 0.5,
             lattice: LatticeSettings::default(),
             limits: JointLimits::hardware(),
@@ -237,13 +243,11 @@ impl Reach<'_> {
             self.best_q = q;
             if self.first_met.is_none() && r < self.threshold {
                 self.first_met = Some((self.iterations, r, Instant::now()));
+                // The first to meet the threshold cancels the other branch (it polishes alone).
+                self.stop.store(true, Ordering::Relaxed);
             }
         }
         (q, r)
-    }
-
-    fn met(&self) -> bool {
-        self.best_residual < self.threshold
     }
 
     /// Whether the threshold is met and the polish after it is over.
@@ -260,7 +264,9 @@ impl Reach<'_> {
     fn done(&self) -> bool {
         self.polished()
             || self.iterations >= self.max_iterations
-            || self.stop.load(Ordering::Relaxed)
+            // A stop from the other branch, once it met the threshold; this one, had it met
+            // the threshold too, polishes on.
+            || (self.first_met.is_none() && self.stop.load(Ordering::Relaxed))
             || self.cancel.load(Ordering::Relaxed)
             || Instant::now() >= self.deadline
     }
@@ -346,8 +352,9 @@ impl StepSolver {
     /// Computes the move from `q` towards the relative target `dp_target` (target − tip,
     /// base frame, m) on `resolution`'s grid.
     ///
-    /// Returns as soon as the predicted residual is below `threshold_m`, or with the best
-    /// move found when the iteration budget or `time_budget` is spent or `cancel` is set.
+    /// Returns once the predicted residual is below `threshold_m` and the polish
+    /// ([`OnlineSettings::polish_iterations`]) is over, or with the best move found when the
+    /// iteration budget or `time_budget` is spent or `cancel` is set.
     /// Any finite q (also off the grid or outside the working range) and any finite Δp,
     /// zero included, are accepted; `dq = 0` is always a candidate.
     ///
@@ -464,9 +471,9 @@ impl StepSolver {
         })
     }
 
-    /// Strategies 1 and 2 on two threads with their own replicas. A branch that meets the
-    /// threshold (and has polished its answer) stops the other; the candidate with the
-    /// lowest predicted residual of both is kept.
+    /// Strategies 1 and 2 on two threads with their own replicas. The first branch to meet
+    /// the threshold stops the other (through `stop`, see [`Reach::consider`]) and polishes;
+    /// the candidate with the lowest predicted residual of both is kept.
     fn parallel<'a, F>(&self, q: &Joints, new_reach: &F, stop: &'a AtomicBool) -> Found
     where
         F: Fn(&'a AtomicBool) -> Reach<'a> + Sync,
@@ -476,9 +483,6 @@ impl StepSolver {
             let mut rep = self.take_replica();
             self.run(s, q, &mut reach, &mut rep);
             self.give_back(rep);
-            if reach.met() {
-                stop.store(true, Ordering::Relaxed);
-            }
             Found::of(&reach, s)
         };
         let (a, b) = std::thread::scope(|sc| {
