@@ -496,13 +496,16 @@ fn run_clock(shared: &Shared, state: watch::Sender<Snapshot>, stop: &AtomicBool)
             let mut c = shared.controller();
             c.step();
             c.drain_events(&mut events);
-            // Sent under the lock, so events keep their order with the commands' events.
+            // The state first: whoever reacts to an event (a program's end) reads a state
+            // at least as new. Events are sent under the lock, so they keep their order
+            // with the commands' events.
+            let snapshot = c.snapshot();
+            state.send_replace(snapshot);
             for e in events.drain(..) {
                 let _ = shared.events.send(e);
             }
-            c.snapshot()
+            snapshot
         };
-        state.send_replace(snapshot);
         let _ = shared.ticks.send(snapshot);
         if let Ok(mut stats) = shared.clock.try_lock() {
             stats.ticks += 1;

@@ -255,7 +255,7 @@ pub fn detect_cross_near(
     cfg: &DetectorConfig,
     hint: Option<((f64, f64), f64)>,
 ) -> Result<CrossDetection> {
-    let mut found = detect_cross_candidates(img, coarse, eye, cfg, hint)?;
+    let mut found = detect_cross_candidates(img, coarse, eye, cfg, hint, &[])?;
     match found.len() {
         1 => Ok(found.remove(0)),
         count => Err(StereoError::Ambiguous {
@@ -268,13 +268,16 @@ pub fn detect_cross_near(
 
 /// Every cross mark within `hint.1` px of `hint.0` (all of the image without a hint),
 /// refined; faces side by side in the image may give several. Stereo association picks
-/// among them. An error when there is none says why the likeliest one failed.
+/// among them. `seeds` are raw points where a mark may be (the needle's point, which
+/// near contact is on the mark while its dark shaft hides the mark's own dark region).
+/// An error when there is none says why the likeliest one failed.
 pub fn detect_cross_candidates(
     img: &GrayView,
     coarse: &Coarse,
     eye: Eye,
     cfg: &DetectorConfig,
     hint: Option<((f64, f64), f64)>,
+    seeds: &[(f64, f64)],
 ) -> Result<Vec<CrossDetection>> {
     let f = Feature::Target;
     let mut found = Vec::new();
@@ -314,11 +317,33 @@ pub fn detect_cross_candidates(
         // hint, the marks nearest to it come first and only those near it count.
         let from = hint.map(|h| h.0).unwrap_or(c);
         starts.push(c);
+        let (fx0, fy0) = coarse.small.to_full(x0 as f64, y0 as f64);
+        let (fx1, fy1) = coarse.small.to_full(x1 as f64 + 1.0, y1 as f64 + 1.0);
+        let in_face = |p: &(f64, f64)| p.0 > fx0 && p.0 < fx1 && p.1 > fy0 && p.1 < fy1;
+        // The expected place itself: the mark's own dark region may have merged with
+        // the needle's, which reaches the border and is no start.
+        if let Some((h, _)) = hint {
+            // And a few points around it: the hint is millimetres off, and a ring must
+            // cross all four arms, of which one may be short in a slanted view.
+            for (dx, dy) in [(0.0, 0.0), (-1.0, 0.0), (1.0, 0.0), (0.0, -1.0), (0.0, 1.0)] {
+                let p = (h.0 + 16.0 * dx, h.1 + 16.0 * dy);
+                if in_face(&p) {
+                    starts.push(p);
+                }
+            }
+        }
         starts.retain(|p| near(p));
         starts.sort_by(|a, b| {
             let d = |p: &(f64, f64)| (p.0 - from.0).powi(2) + (p.1 - from.1).powi(2);
             d(a).total_cmp(&d(b))
         });
+        // The seeds first.
+        let seeded: Vec<(f64, f64)> = seeds
+            .iter()
+            .copied()
+            .filter(|p| in_face(p) && near(p))
+            .collect();
+        starts.splice(0..0, seeded);
         // Every mark of the region, once: rings from starts on the same mark meet.
         let mut rings: Vec<((f64, f64), Ring)> = Vec::new();
         for &start in &starts {
@@ -642,19 +667,6 @@ fn refine_cross(
             } else {
                 (0.2, (0.1 * peak).max(3.0))
             };
-            // Both halves of a line are there, even the one left out: the needle ending at
-            // the centre is no line through it.
-            if pass >= 1 {
-                for side_ix in 0..2 {
-                    let present = fl
-                        .iter()
-                        .filter(|x| x.2 == side_ix && x.1.mass > 0.5 * reference)
-                        .count();
-                    if present < 5 {
-                        return Err(err(f, eye, format!("line {li} ends at the centre")));
-                    }
-                }
-            }
             // Perspective makes the halves differ by a few per cent.
             let usable =
                 |side_ix: usize| (half_mass[li][side_ix].0 - reference).abs() < 0.15 * reference;

@@ -322,9 +322,17 @@ impl StereoMeasurer {
                 [Some(((l.x, l.y), px)), Some(((r.x, r.y), px))]
             }
         };
+        // Near contact the mark is where the needle's point is.
+        let seeds = match self
+            .calibrated_tip
+            .and_then(|t| rig.project_both(&t.position_m))
+        {
+            Some((l, r)) => [vec![(l.x, l.y)], vec![(r.x, r.y)]],
+            None => [Vec::new(), Vec::new()],
+        };
         let cross = [
-            detect_cross_candidates(&views[0], &coarse[0], Eye::Left, d, hints[0]),
-            detect_cross_candidates(&views[1], &coarse[1], Eye::Right, d, hints[1]),
+            detect_cross_candidates(&views[0], &coarse[0], Eye::Left, d, hints[0], &seeds[0]),
+            detect_cross_candidates(&views[1], &coarse[1], Eye::Right, d, hints[1], &seeds[1]),
         ];
         let tip = [
             detect_tip(&views[0], &coarse[0], Eye::Left, d),

@@ -431,7 +431,60 @@ fn the_cross_is_found_with_the_needle_at_its_centre_and_faces_side_by_side() {
         Eye::Left,
         &d,
         Some(((hl.x, hl.y), px)),
+        &[],
     )
     .unwrap();
     assert!(!found.is_empty());
+}
+
+/// Where stereo reaches on the mock stopped with a camera error before: the tip within
+/// 1 mm of the mark, the needle tilted by wrist 2 so the face is seen at a slant, its
+/// shaft along or across an arm, a short foreshortened arm. (At a 70° slant, with the
+/// point past the centre and collinear with its shaft, the mark is still not found.)
+#[test]
+fn slanted_faces_with_the_needle_at_the_mark_are_measured() {
+    let cases: [([f64; 6], [f64; 3], [f64; 3]); 3] = [
+        (
+            [-63.0, -131.0, -54.0, -114.0, 110.0, 136.0],
+            [110.487, -403.305, 207.267],
+            [118.982, -354.573, 137.864],
+        ),
+        (
+            [-66.0, -140.0, -36.0, -89.0, 113.0, 135.0],
+            [126.197, -481.673, 254.609],
+            [158.858, -474.980, 177.159],
+        ),
+        (
+            [-67.0, -113.0, -54.0, -102.0, 123.0, 134.0],
+            [89.895, -385.405, 355.775],
+            [132.096, -368.392, 284.397],
+        ),
+    ];
+    for (n, (q, flange_mm, target_mm)) in cases.iter().enumerate() {
+        let mut world = crate::world::World::default_world();
+        let truth = Vector3::from(*target_mm) * 1e-3;
+        world.place_target("a1", truth).unwrap();
+        let needle_m = world.tool.needle_length_mm * 1e-3;
+        let arm = hp_arm::Arm::new(hp_arm::DhParams::ur3(), hp_arm::Tool::needle(needle_m));
+        let flange = Isometry3::from_parts(
+            (Vector3::from(*flange_mm) * 1e-3).into(),
+            arm.flange_pose(&hp_arm::joints_from_deg(q)).rotation,
+        );
+        let scene = crate::camera_link::scene(&world, &flange, 3);
+        let frame = Renderer::new(&scene.rig).render(&scene);
+        let measurer = StereoMeasurer::new(&scene.rig, MeasureConfig::default())
+            .unwrap()
+            .with_calibrated_tip(CalibratedTip {
+                position_m: scene.needle.unwrap().tip_camera_m,
+                sigma_m: 10e-6,
+            })
+            .unwrap();
+        // Expected 3 mm off, as from a user's estimate.
+        let expected = scene.to_camera(&(truth + Vector3::new(0.002, -0.002, 0.001)));
+        let m = measurer
+            .measure_near(std::slice::from_ref(&frame), (expected, 0.025))
+            .unwrap_or_else(|e| panic!("case {n}: {e}"));
+        let err = (m.target.position_m - scene.to_camera(&truth)).norm();
+        assert!(err < 0.1e-3, "case {n}: target {err} m from the truth");
+    }
 }

@@ -421,6 +421,16 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
             other => bail!("target {k}: unexpected reply {other:?}"),
         }
         let truth = mock(control, json!({"cmd": "truth"}))?;
+        if !args.json && matches!(replies.last(), Some(Reply::Error { .. })) {
+            // Where it stopped, to replay the failed measurement on a mock render.
+            eprintln!(
+                "target {:>3}: stopped at q_deg {} flange_mm {} with the target at {:?} mm",
+                k + 1,
+                truth["q_deg"],
+                truth["flange_mm"],
+                truth_mm
+            );
+        }
         let tip = vec3(&truth["tip_mm"])?;
         let err = (0..3)
             .map(|i| (tip[i] - truth_mm[i]).powi(2))
