@@ -102,8 +102,10 @@ impl FromStr for Strategy {
     }
 }
 
-/// The knobs of online learning (Algorithm 2) and forward simulation.
+/// The knobs of online learning (Algorithm 2) and forward simulation. A knob missing from a
+/// stored copy takes its default.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct OnlineSettings {
     /// Learning rate of online iterative learning (paper: 0.0001).
     pub lr: f32,
@@ -137,12 +139,13 @@ pub struct OnlineSettings {
     /// first candidate below the threshold is any point under it, so with an early return
     /// the mean error sits just under the threshold (2.0 mm of 2.91 at 1°); the search
     /// goes on in the "virtual brain" only, so it costs compute time and no motion.
-    /// 20 measured (parallel, 200 targets, seed 1): mean 2.00 → 1.51 mm at 1°,
-    /// 0.021 → 0.017 mm at 0.01°.
+    /// 20 measured (parallel, 200 targets, seed 1): mean 2.00 → 1.55 mm at 1°,
+    /// 0.021 → 0.017 mm at 0.01° (12: 1.66 mm and 0.018 mm).
     pub polish_iterations: usize,
     /// The polish ends early once the best predicted residual is at most this fraction
-    /// of the threshold: a candidate that good is not worth more compute (0.5 measured
-    /// as precise as 0.25 and faster).
+    /// of the threshold: a candidate that good is not worth more compute. 0.6 measured
+    /// (1°, 0.01°, seed 1): mean 1.55 mm and 0.0173 mm with 17 and 41 iterations per
+    /// target, against 1.52 mm and 0.0171 mm with 21 and 45 iterations for 0.5.
     pub polish_goal_fraction: f64,
     /// The lattice search of [`Strategy::ParallelLattice`].
     pub lattice: LatticeSettings,
@@ -161,7 +164,7 @@ impl Default for OnlineSettings {
             initial_simulation_steps: 3,
             simulation_max_growth: 3.0,
             polish_iterations: 20,
-            polish_goal_fraction: 0.5,
+            polish_goal_fraction: 0.6,
             lattice: LatticeSettings::default(),
             limits: JointLimits::hardware(),
         }
@@ -412,7 +415,13 @@ impl StepSolver {
                 best_residual: f64::INFINITY,
                 iterations: 0,
                 max_iterations: self.settings.iterations,
-                polish_iterations: self.settings.polish_iterations,
+                // The lattice search supersedes the polish, and starts worse from a
+                // polished candidate (1°, seed 1: mean 0.53 mm against 0.45 mm).
+                polish_iterations: if strategy == Strategy::ParallelLattice {
+                    0
+                } else {
+                    self.settings.polish_iterations
+                },
                 polish_goal: threshold_m * self.settings.polish_goal_fraction,
                 first_met: None,
                 deadline,

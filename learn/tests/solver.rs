@@ -194,3 +194,40 @@ fn without_polish_a_strategy_returns_its_first_candidate_under_the_threshold() {
         assert_eq!(out.first_met_residual_m, Some(out.predicted_residual_m));
     }
 }
+
+#[test]
+fn bounded_forward_simulation_reaches_a_target_where_the_mental_state_ran_away() {
+    // Target 170 of seed 1 at 0.01°: with unbounded forward simulation Strategy 1's mental
+    // state drifts hundreds of mm away and ends at 0.044 mm, above the 0.029 mm threshold.
+    let res = Resolution::from_deg(0.01).unwrap();
+    let fm = KinematicForwardModel::new(Arm::default(), res);
+    let t = bench::targets(&fm, 171, 1)[170];
+    let threshold = res.min_displacement_m(DEFAULT_LEVER_M);
+    let cancel = AtomicBool::new(false);
+    let reach = |growth: f64| {
+        let settings = OnlineSettings {
+            simulation_max_growth: growth,
+            polish_iterations: 0,
+            ..OnlineSettings::default()
+        };
+        let solver = StepSolver::new(Arc::new(shipped()), Arm::default(), settings).unwrap();
+        solver
+            .solve(
+                &t.q,
+                &t.dp,
+                res,
+                threshold,
+                Strategy::Strategy1,
+                Duration::from_secs(20),
+                &cancel,
+            )
+            .unwrap()
+    };
+    let bounded = reach(OnlineSettings::default().simulation_max_growth);
+    assert!(bounded.met_threshold, "{bounded:?}");
+    let free = reach(f64::INFINITY);
+    assert!(
+        free.predicted_residual_m > bounded.predicted_residual_m,
+        "unbounded {free:?}"
+    );
+}

@@ -136,6 +136,9 @@ struct BenchStrategiesArgs {
     /// the target (inf = always).
     #[arg(long)]
     simulation_max_growth: Option<f64>,
+    /// Walk points of the lattice search of parallel+lattice.
+    #[arg(long)]
+    lattice_seeds: Option<usize>,
     /// Time budget per target (ms).
     #[arg(long, default_value_t = 2000)]
     time_budget_ms: u64,
@@ -322,6 +325,9 @@ fn bench_strategies(args: BenchStrategiesArgs) -> Result<()> {
     }
     if let Some(v) = args.simulation_max_growth {
         online.simulation_max_growth = v;
+    }
+    if let Some(v) = args.lattice_seeds {
+        online.lattice.seeds = v;
     }
     if let Some(v) = args.polish_iterations {
         online.polish_iterations = v;
