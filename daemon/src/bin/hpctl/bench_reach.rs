@@ -55,6 +55,11 @@ pub struct BenchReachArgs {
     /// Largest error of the coarse target estimate (mm).
     #[arg(long, default_value_t = 3.0)]
     estimate_error_mm: f64,
+    /// Largest tilt of the needle from straight down at the targets (degrees): the marks
+    /// face up on their blocks, as on a table, and the needle comes at them from above.
+    /// 180 samples the whole working range.
+    #[arg(long, default_value_t = 20.0)]
+    tilt_deg: f64,
     /// Start an isolated mock-ur3, hp-learner serve and hpd, and stop them afterwards.
     #[arg(long)]
     spawn: bool,
@@ -118,6 +123,26 @@ fn first_line(child: &mut Child, what: &str) -> Result<String> {
         .with_context(|| format!("{what} did not start within 60 s"))
 }
 
+/// The mock world of the reach bench: the default start pose and tool, one 40 mm block
+/// with a cross mark (placed at each target), no board.
+const BENCH_WORLD: &str = r#"
+[tool]
+needle_length_mm = 84.8
+
+[start]
+q_deg = [-45.0, -135.0, -45.0, -90.0, 90.0, 135.0]
+
+[[blocks]]
+id = "block-a"
+top_center_mm = [356.6, -249.4, 196.2]
+size_mm = [40.0, 40.0, 196.2]
+[[blocks.targets]]
+id = "a1"
+offset_mm = [0.0, 0.0]
+cross_arm_mm = 8.0
+line_width_mm = 1.0
+"#;
+
 fn spawn_cell(args: &BenchReachArgs) -> Result<(Spawned, u16, PathBuf)> {
     let model = args
         .model
@@ -130,6 +155,10 @@ fn spawn_cell(args: &BenchReachArgs) -> Result<(Spawned, u16, PathBuf)> {
     };
     let root = spawned._dir.path().to_path_buf();
     let prefix = format!("bench{}", std::process::id());
+    // One block, moved to each target in turn: the default world's other blocks would
+    // stand in its way wherever a target falls into them.
+    let world = root.join("world.toml");
+    std::fs::write(&world, BENCH_WORLD).context("write the bench world")?;
     let mut mock = Command::new(sibling("mock-ur3")?)
         .args([
             "--ports",
@@ -139,6 +168,8 @@ fn spawn_cell(args: &BenchReachArgs) -> Result<(Spawned, u16, PathBuf)> {
             "--resolution",
             &args.resolution.to_string(),
         ])
+        .arg("--world")
+        .arg(&world)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
@@ -371,11 +402,39 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
         std::array::from_fn(|i| wr.upper()[i] - 10f64.to_radians()),
     )
     .context("inner working range")?;
+    if !(args.tilt_deg.is_finite() && args.tilt_deg >= 0.0) {
+        bail!("--tilt-deg must be a finite number >= 0");
+    }
+    // A configuration whose needle is at most --tilt-deg from straight down.
+    let down = -nalgebra::Vector3::z();
+    let tilt =
+        |q: &hp_arm::Joints| (arm.tip_pose(q).rotation * nalgebra::Vector3::z()).angle(&down);
+    let max_tilt = args.tilt_deg.to_radians();
+    let sample = |rng: &mut ChaCha8Rng| -> Result<hp_arm::Joints> {
+        for _ in 0..100_000 {
+            let mut q = sample_configuration(rng, &inner);
+            if tilt(&q) <= max_tilt {
+                return Ok(q);
+            }
+            // Most samples point elsewhere: wrists 1 and 2 turn the needle down
+            // (q2 + q3 + q4 = -270°, q5 = 90°), give or take the tilt.
+            let t = args.tilt_deg.min(30.0);
+            q[3] = (-270f64 + rng.gen_range(-t..=t)).to_radians() - q[1] - q[2];
+            q[4] = (90f64 + rng.gen_range(-t..=t)).to_radians();
+            if inner.contains(&q) && tilt(&q) <= max_tilt {
+                return Ok(q);
+            }
+        }
+        bail!(
+            "no configuration with the needle within {}° of straight down",
+            args.tilt_deg
+        )
+    };
     let (mut errors, mut times, mut iterations, mut ok) =
         (Vec::new(), Vec::new(), Vec::new(), 0usize);
     let mut failed = 0usize;
     for k in 0..args.targets {
-        let q = sample_configuration(&mut rng, &inner);
+        let q = sample(&mut rng)?;
         let p = arm.tip_position(&q) * 1e3;
         let truth_mm = [p.x, p.y, p.z];
         mock(
