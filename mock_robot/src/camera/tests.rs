@@ -488,4 +488,3 @@ fn slanted_faces_with_the_needle_at_the_mark_are_measured() {
         assert!(err < 0.1e-3, "case {n}: target {err} m from the truth");
     }
 }
-
