@@ -13,49 +13,7 @@ use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
 use tokio::net::TcpStream;
 
 /// The ur_rtde RTDEReceiveInterface default recipe (5.11), the heaviest common client.
-const RECIPE: &[&str] = &[
-    "timestamp",
-    "target_q",
-    "target_qd",
-    "target_qdd",
-    "target_current",
-    "target_moment",
-    "actual_q",
-    "actual_qd",
-    "actual_current",
-    "joint_control_output",
-    "actual_TCP_pose",
-    "actual_TCP_speed",
-    "actual_TCP_force",
-    "target_TCP_pose",
-    "target_TCP_speed",
-    "actual_digital_input_bits",
-    "joint_temperatures",
-    "actual_execution_time",
-    "robot_mode",
-    "joint_mode",
-    "safety_mode",
-    "actual_tool_accelerometer",
-    "speed_scaling",
-    "target_speed_fraction",
-    "actual_momentum",
-    "actual_main_voltage",
-    "actual_robot_voltage",
-    "actual_robot_current",
-    "actual_joint_voltage",
-    "actual_digital_output_bits",
-    "runtime_state",
-    "standard_analog_input0",
-    "standard_analog_input1",
-    "standard_analog_output0",
-    "standard_analog_output1",
-    "robot_status_bits",
-    "safety_status_bits",
-    "payload",
-    "payload_cog",
-    "payload_inertia",
-    "output_int_register_2",
-];
+const RECIPE: &[&str] = &rtde::UR_RTDE_RECEIVE_RECIPE;
 
 /// Arguments of `mock-ur3 bench`.
 #[derive(Debug, Clone, clap::Args)]
@@ -232,6 +190,19 @@ pub async fn run(args: BenchArgs) -> Result<()> {
             .unwrap_or(0.0)
     };
     let expected = (wall * frequency).round() as u64;
+    // What this machine's scheduler allows anyone: a bare thread sleeping to absolute
+    // deadlines at the same period with the clock thread's priority, 5 s, nothing else
+    // to do.
+    let (late_p99_us, late_max_us) = tokio::task::spawn_blocking(move || {
+        std::thread::spawn(move || {
+            hp_mock_robot::set_realtime_priority();
+            sleep_lateness(period, Duration::from_secs(5))
+        })
+        .join()
+        .unwrap_or((u64::MAX, u64::MAX))
+    })
+    .await
+    .context("the sleep baseline thread")?;
     let result = serde_json::json!({
         "model": args.model,
         "frequency_hz": frequency,
@@ -248,6 +219,8 @@ pub async fn run(args: BenchArgs) -> Result<()> {
         "clock_interval_p50_us": clock["interval_p50_us"],
         "clock_interval_p99_us": clock["interval_p99_us"],
         "clock_interval_max_us": clock["interval_max_us"],
+        "machine_sleep_late_p99_us": late_p99_us,
+        "machine_sleep_late_max_us": late_max_us,
     });
     if args.json {
         println!("{result}");
@@ -255,4 +228,49 @@ pub async fn run(args: BenchArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&result)?);
     }
     Ok(())
+}
+
+/// How late a thread wakes from `clock_nanosleep(TIMER_ABSTIME)` at `period_s` over
+/// `duration`: (p99, max) in µs. A controller clock cannot hold its period better than this.
+fn sleep_lateness(period_s: f64, duration: Duration) -> (u64, u64) {
+    let now = || {
+        let mut ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: clock_gettime writes into the timespec we own.
+        unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+        ts
+    };
+    #[allow(clippy::unnecessary_cast)]
+    let ns = |ts: &libc::timespec| ts.tv_sec as i64 * 1_000_000_000 + ts.tv_nsec as i64;
+    let period_ns = (period_s * 1e9).round() as i64;
+    let start = Instant::now();
+    let mut deadline = ns(&now());
+    let mut late = Vec::new();
+    while start.elapsed() < duration {
+        deadline += period_ns;
+        #[allow(clippy::unnecessary_cast)]
+        let ts = libc::timespec {
+            tv_sec: (deadline / 1_000_000_000) as libc::time_t,
+            tv_nsec: (deadline % 1_000_000_000) as _,
+        };
+        // SAFETY: an absolute sleep on CLOCK_MONOTONIC with a valid timespec; EINTR only
+        // shortens it, which the lateness then shows as early (counted as 0).
+        unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
+        };
+        late.push(((ns(&now()) - deadline).max(0) / 1000) as u64);
+    }
+    late.sort_unstable();
+    let p99 = late
+        .get(((late.len() as f64 - 1.0) * 0.99) as usize)
+        .copied()
+        .unwrap_or(0);
+    (p99, late.last().copied().unwrap_or(0))
 }

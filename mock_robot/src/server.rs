@@ -525,7 +525,7 @@ fn run_clock(shared: &Shared, state: watch::Sender<Snapshot>, stop: &AtomicBool)
 }
 
 /// Asks for SCHED_FIFO on the calling thread; without the privilege the clock runs normally.
-fn set_realtime_priority() {
+pub fn set_realtime_priority() {
     let param = libc::sched_param { sched_priority: 20 };
     // SAFETY: sets the scheduling policy of the calling thread with a valid parameter.
     let r = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
