@@ -159,6 +159,11 @@ pub struct ReachConfig {
     pub blind: bool,
     /// Coarse approach: bring the target within this distance of the tip (m).
     pub coarse_distance_m: f64,
+    /// Stereo mode: moves still tried once the measured residual is below the threshold,
+    /// when the learner predicts less than half of it. The threshold says when a reach
+    /// succeeded, not how close a camera-measured grid point can come; a polish that
+    /// measures worse returns to the best pose measured.
+    pub polish_steps: u32,
 }
 
 /// The iceoryx2 link.
@@ -249,6 +254,7 @@ struct RawReach {
     strategy: Option<String>,
     blind: Option<bool>,
     coarse_distance_mm: Option<f64>,
+    polish_steps: Option<u32>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -474,6 +480,10 @@ impl Config {
                 0.0,
                 220.0,
             )? / 1e3,
+            polish_steps: match re.polish_steps.unwrap_or(2) {
+                n @ 0..=20 => n,
+                n => return Err(bad("reach.polish_steps", n, "must be in 0..=20")),
+            },
         };
 
         let prefix = raw

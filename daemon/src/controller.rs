@@ -248,13 +248,32 @@ async fn fine_loop(
     // Coarse approach.
     let mut q = move_to(ctx, gate, q_goal).await?;
     let mut reports = Vec::new();
+    // Below the threshold a camera-measured reach may still come closer: a few polish
+    // steps, keeping the best pose measured. Blind residuals are the model's own guess.
+    let mut polish_left = if ctx.measure.mode() == "stereo" {
+        ctx.reach.polish_steps
+    } else {
+        0
+    };
+    let mut best: Option<(Joints, f64)> = None;
     for iteration in 0..=max_iterations {
         if ctx.cancel.is_cancelled() {
             return Err(DaemonError::Stopped(format!(
                 "reach {reach_id} was stopped"
             )));
         }
-        let dp = ctx.measure.relative(target, &q).await?;
+        let dp = match ctx.measure.relative(target, &q).await {
+            Ok(dp) => dp,
+            // A polish step that cannot be measured: back to the best pose measured.
+            Err(e) => match best {
+                Some((best_q, best_residual)) => {
+                    tracing::warn!(reach_id, error = %e, "no measurement after a polish step; back to the best pose");
+                    move_to(ctx, gate, &best_q).await?;
+                    return Ok((reports, best_residual));
+                }
+                None => return Err(e),
+            },
+        };
         let residual = dp.norm();
         let mut report = IterationReport {
             iteration,
@@ -267,7 +286,20 @@ async fn fine_loop(
         if let Some(tx) = &ctx.progress {
             let _ = tx.try_send(Reply::Progress(report.clone()));
         }
-        if residual < threshold_m || iteration == max_iterations {
+        if let Some((best_q, best_residual)) = best {
+            if residual >= best_residual {
+                // The polish measured worse: back to the best pose measured.
+                record(ctx, reach_id, &report).await?;
+                reports.push(report);
+                move_to(ctx, gate, &best_q).await?;
+                return Ok((reports, best_residual));
+            }
+        }
+        let below = residual < threshold_m;
+        if below {
+            best = Some((q, residual));
+        }
+        if (below && polish_left == 0) || iteration == max_iterations {
             record(ctx, reach_id, &report).await?;
             reports.push(report);
             return Ok((reports, residual));
@@ -316,9 +348,13 @@ async fn fine_loop(
         report.compute_s = Some(response.compute_s);
         record(ctx, reach_id, &report).await?;
         reports.push(report);
-        if no_motion {
-            // The learner sees no better grid point: more iterations would repeat this one.
+        if no_motion || (below && response.predicted_residual_m >= 0.5 * residual) {
+            // The learner sees no better grid point (or, below the threshold, none much
+            // better): more iterations would repeat this one.
             return Ok((reports, residual));
+        }
+        if below {
+            polish_left -= 1;
         }
         let live = ctx.robot.live();
         let mv = gate.check(

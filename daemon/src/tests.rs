@@ -295,3 +295,95 @@ async fn a_second_client_during_a_reach_gets_busy_and_stop_cancels_it() {
     let r = rig.daemon.execute(Command::Home, None).await;
     assert!(matches!(r, Reply::Done { .. }), "{r:?}");
 }
+
+/// A true camera that fails from its `fail_from`-th measurement on (counting from 0).
+struct FailingCamera<'a> {
+    inner: TrueCamera<'a>,
+    fail_from: usize,
+    taken: std::sync::atomic::AtomicUsize,
+}
+
+impl crate::robot::Measure for FailingCamera<'_> {
+    fn mode(&self) -> &'static str {
+        "stereo"
+    }
+
+    fn relative(
+        &self,
+        target: &hp_arm::Vector3<f64>,
+        q: &hp_arm::Joints,
+    ) -> crate::robot::BoxFut<'_, Result<hp_arm::Vector3<f64>, DaemonError>> {
+        if self.taken.fetch_add(1, Ordering::SeqCst) >= self.fail_from {
+            return Box::pin(async { Err(DaemonError::Camera("lost the mark".into())) });
+        }
+        self.inner.relative(target, q)
+    }
+}
+
+/// One stereo reach at 0.1°, threshold 5 mm, with `polish_steps`, the camera failing from measurement
+/// `fail_from` on. Returns the result and the robot's final joints.
+async fn polished_reach(
+    polish_steps: u32,
+    fail_from: usize,
+) -> (
+    Result<crate::protocol::ReachResult, DaemonError>,
+    hp_arm::Joints,
+) {
+    let robot = SimRobot::new();
+    let learner = JacobianLearner::new();
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = Config::default();
+    config.reach.polish_steps = polish_steps;
+    let gate = SafetyGate::from_config(&config.motion);
+    let journal = tokio::sync::Mutex::new(Journal::open(&dir.path().join("j.jsonl")).unwrap());
+    let camera = FailingCamera {
+        inner: TrueCamera(&robot),
+        fail_from,
+        taken: std::sync::atomic::AtomicUsize::new(0),
+    };
+    let ctx = ReachContext {
+        robot: &robot,
+        learner: &learner,
+        measure: &camera,
+        arm: hp_arm::Arm::default(),
+        gate: &gate,
+        motion: &config.motion,
+        reach: &config.reach,
+        journal: &journal,
+        progress: None,
+        cancel: CancellationToken::new(),
+    };
+    let req = ReachRequest {
+        target_m: target_of(&robot, [-40.0, -120.3, -60.0, -85.0, 95.0, 130.0]),
+        resolution: Some(hp_arm::Resolution::from_deg(0.1).unwrap()),
+        // Loose, so that the reach is below it from the coarse approach on.
+        threshold_m: Some(0.005),
+        blind: Some(false),
+        max_iterations: None,
+    };
+    let r = controller::reach(&ctx, 1, &req).await;
+    (r, robot.q())
+}
+
+#[tokio::test]
+async fn below_the_threshold_polish_steps_never_end_worse_than_the_best_pose_measured() {
+    let (plain, plain_q) = polished_reach(0, usize::MAX).await;
+    let plain = plain.unwrap();
+    assert!(plain.ok, "{plain:?}");
+    let (polished, _) = polished_reach(3, usize::MAX).await;
+    let polished = polished.unwrap();
+    assert!(polished.ok, "{polished:?}");
+    assert!(
+        polished.measured_residual_mm < 0.5 * plain.measured_residual_mm,
+        "{polished:?} vs {plain:?}"
+    );
+    // The first polish measurement fails: the reach still succeeds, at the best pose.
+    let measured = plain.per_iteration.len();
+    let (lost, lost_q) = polished_reach(3, measured).await;
+    let lost = lost.unwrap();
+    assert!(lost.ok, "{lost:?}");
+    assert_eq!(lost.measured_residual_mm, plain.measured_residual_mm);
+    for (a, b) in lost_q.iter().zip(&plain_q) {
+        assert!((a - b).abs() < 1e-9, "{lost_q:?} vs {plain_q:?}");
+    }
+}

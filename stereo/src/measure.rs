@@ -44,7 +44,7 @@ impl Default for MeasureConfig {
     fn default() -> Self {
         MeasureConfig {
             detector: DetectorConfig::default(),
-            max_epipolar_px: 1.0,
+            max_epipolar_px: 1.5,
             cross_check_m: 1e-6,
             hand_eye_sigma_rad: 0.05f64.to_radians(),
             tip_clearance_px: 12.0,
