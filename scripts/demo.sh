@@ -9,7 +9,12 @@ echo "== The arm model: a nominal UR3 with the default 84.8 mm needle"
 "$bin/hpctl" kin fk -45 -135 -45 -90 90 135
 for r in 1 0.1 0.01; do "$bin/hpctl" kin min-displacement --resolution "$r"; done
 echo
-echo "== One reach on the mock UR3 (1° joint resolution, calibration error and repeatability on)"
-echo "   mock-ur3, hp-learner serve and hpd start isolated; the target is placed through the"
+echo "== Three reaches on the mock UR3 with the stereo camera closing the loop"
+echo "   (1° joint resolution, calibration error and repeatability on). The camera is"
+echo "   calibrated first on mock renders (hpctl calib record-mock, calib stereo, handeye, tip);"
+echo "   mock-ur3, hp-learner serve and hpd start isolated; each target is placed through the"
 echo "   mock's control port; the true final error is read back from the mock."
-"$bin/hpctl" bench reach --spawn --targets 1 --resolution 1 --seed 1 --blind --model "$model"
+"$bin/hpctl" bench reach --spawn --targets 3 --resolution 1 --seed 1 --model "$model"
+echo
+echo "== The same three targets blind: the model kinematics alone close the loop"
+"$bin/hpctl" bench reach --spawn --targets 3 --resolution 1 --seed 1 --blind --model "$model"
