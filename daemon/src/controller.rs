@@ -234,6 +234,10 @@ pub async fn reach(
     }
 }
 
+/// Largest last camera residual (m) that may be carried over a move with the model when
+/// the camera then loses the mark: the model's relative motion is trusted over millimetres.
+const CARRY_MAX_M: f64 = 0.010;
+
 #[allow(clippy::too_many_arguments)]
 async fn fine_loop(
     ctx: &ReachContext<'_>,
@@ -256,6 +260,8 @@ async fn fine_loop(
         0
     };
     let mut best: Option<(Joints, f64)> = None;
+    // The last camera measurement: (q, Δp).
+    let mut last: Option<(Joints, Vector3<f64>)> = None;
     for iteration in 0..=max_iterations {
         if ctx.cancel.is_cancelled() {
             return Err(DaemonError::Stopped(format!(
@@ -264,16 +270,48 @@ async fn fine_loop(
         }
         let dp = match ctx.measure.relative(target, &q).await {
             Ok(dp) => dp,
-            // A polish step that cannot be measured: back to the best pose measured.
-            Err(e) => match best {
-                Some((best_q, best_residual)) => {
-                    tracing::warn!(reach_id, error = %e, "no measurement after a polish step; back to the best pose");
-                    move_to(ctx, gate, &best_q).await?;
-                    return Ok((reports, best_residual));
+            Err(e) => {
+                // Near contact the needle may hide the mark. The last camera measurement,
+                // carried over the one move since with the model kinematics, is as good
+                // as the model's relative motion (a few µm over millimetres): it may end
+                // a reach below the threshold, never start another move.
+                let carried = match (&e, last) {
+                    (DaemonError::Camera(_), Some((q_m, dp_m)))
+                        if ctx.measure.mode() == "stereo" && dp_m.norm() <= CARRY_MAX_M =>
+                    {
+                        Some(dp_m - (ctx.arm.tip_position(&q) - ctx.arm.tip_position(&q_m)))
+                    }
+                    _ => None,
+                };
+                if let Some(dp) = carried
+                    .filter(|dp| dp.norm() < threshold_m && best.is_none_or(|(_, b)| dp.norm() < b))
+                {
+                    tracing::warn!(reach_id, error = %e, "the camera lost the mark; the last measurement carried over the move ends the reach");
+                    let report = IterationReport {
+                        iteration,
+                        measured_residual_mm: dp.norm() * 1e3,
+                        predicted_residual_mm: None,
+                        strategy: None,
+                        dq_deg: None,
+                        compute_s: None,
+                        source: Some("camera+model".into()),
+                    };
+                    record(ctx, reach_id, &report).await?;
+                    reports.push(report);
+                    return Ok((reports, dp.norm()));
                 }
-                None => return Err(e),
-            },
+                // A polish step that cannot be measured: back to the best pose measured.
+                match best {
+                    Some((best_q, best_residual)) => {
+                        tracing::warn!(reach_id, error = %e, "no measurement after a polish step; back to the best pose");
+                        move_to(ctx, gate, &best_q).await?;
+                        return Ok((reports, best_residual));
+                    }
+                    None => return Err(e),
+                }
+            }
         };
+        last = Some((q, dp));
         let residual = dp.norm();
         let mut report = IterationReport {
             iteration,
@@ -282,6 +320,7 @@ async fn fine_loop(
             strategy: None,
             dq_deg: None,
             compute_s: None,
+            source: None,
         };
         if let Some(tx) = &ctx.progress {
             let _ = tx.try_send(Reply::Progress(report.clone()));

@@ -197,6 +197,11 @@ pub struct IterationReport {
     /// Learner compute time (s).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub compute_s: Option<f64>,
+    /// Where the residual came from when not from this measurement alone: `"camera+model"`
+    /// when the camera lost the mark and the last camera measurement was carried over the
+    /// move with the model kinematics.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
 }
 
 /// The result of a reach: what `hpctl reach --json` prints.
@@ -399,6 +404,7 @@ mod tests {
             strategy: Some("lattice".into()),
             dq_deg: None,
             compute_s: Some(0.1),
+            source: Some("camera+model".into()),
         });
         let line = r.to_line();
         assert!(

@@ -320,11 +320,12 @@ impl crate::robot::Measure for FailingCamera<'_> {
     }
 }
 
-/// One stereo reach at 0.1°, threshold 5 mm, with `polish_steps`, the camera failing from measurement
+/// One stereo reach at 0.1° with `polish_steps`, the camera failing from measurement
 /// `fail_from` on. Returns the result and the robot's final joints.
 async fn polished_reach(
     polish_steps: u32,
     fail_from: usize,
+    threshold_m: f64,
 ) -> (
     Result<crate::protocol::ReachResult, DaemonError>,
     hp_arm::Joints,
@@ -356,8 +357,7 @@ async fn polished_reach(
     let req = ReachRequest {
         target_m: target_of(&robot, [-40.0, -120.3, -60.0, -85.0, 95.0, 130.0]),
         resolution: Some(hp_arm::Resolution::from_deg(0.1).unwrap()),
-        // Loose, so that the reach is below it from the coarse approach on.
-        threshold_m: Some(0.005),
+        threshold_m: Some(threshold_m),
         blind: Some(false),
         max_iterations: None,
     };
@@ -366,24 +366,58 @@ async fn polished_reach(
 }
 
 #[tokio::test]
-async fn below_the_threshold_polish_steps_never_end_worse_than_the_best_pose_measured() {
-    let (plain, plain_q) = polished_reach(0, usize::MAX).await;
+async fn below_the_threshold_polish_steps_improve_and_a_lost_mark_keeps_the_carried_measurement() {
+    // A loose threshold, so that the reach is below it from the coarse approach on.
+    let (plain, plain_q) = polished_reach(0, usize::MAX, 0.005).await;
     let plain = plain.unwrap();
     assert!(plain.ok, "{plain:?}");
-    let (polished, _) = polished_reach(3, usize::MAX).await;
+    let (polished, _) = polished_reach(3, usize::MAX, 0.005).await;
     let polished = polished.unwrap();
     assert!(polished.ok, "{polished:?}");
     assert!(
         polished.measured_residual_mm < 0.5 * plain.measured_residual_mm,
         "{polished:?} vs {plain:?}"
     );
-    // The first polish measurement fails: the reach still succeeds, at the best pose.
+    // The first polish measurement fails: the reach still succeeds, on the last camera
+    // measurement carried over the polish move, no worse than before it.
     let measured = plain.per_iteration.len();
-    let (lost, lost_q) = polished_reach(3, measured).await;
+    let (lost, lost_q) = polished_reach(3, measured, 0.005).await;
     let lost = lost.unwrap();
     assert!(lost.ok, "{lost:?}");
-    assert_eq!(lost.measured_residual_mm, plain.measured_residual_mm);
-    for (a, b) in lost_q.iter().zip(&plain_q) {
-        assert!((a - b).abs() < 1e-9, "{lost_q:?} vs {plain_q:?}");
-    }
+    assert!(
+        lost.measured_residual_mm < plain.measured_residual_mm,
+        "{lost:?}"
+    );
+    assert_eq!(
+        lost.per_iteration.last().unwrap().source.as_deref(),
+        Some("camera+model")
+    );
+    assert_ne!(lost_q, plain_q);
+}
+
+#[tokio::test]
+async fn a_mark_lost_after_the_last_move_ends_the_reach_on_the_carried_measurement_only_below_the_threshold(
+) {
+    let threshold_m = 0.0005;
+    // The camera sees the first measurement (above the threshold), then never again.
+    let (r, q) = polished_reach(0, 1, threshold_m).await;
+    let r = r.unwrap();
+    assert!(r.ok, "{r:?}");
+    let end = r.per_iteration.last().unwrap();
+    assert_eq!(end.source.as_deref(), Some("camera+model"), "{r:?}");
+    assert!(r.per_iteration[0].measured_residual_mm > threshold_m * 1e3);
+    // The estimate is honest: the true tip is where it says.
+    let robot = SimRobot::new();
+    let target = target_of(&robot, [-40.0, -120.3, -60.0, -85.0, 95.0, 130.0]);
+    let tip = robot.truth.tip_position(&q);
+    let true_mm = (hp_arm::Vector3::from(target) - tip).norm() * 1e3;
+    assert!(true_mm < threshold_m * 1e3, "true {true_mm} mm");
+    assert!(
+        (true_mm - end.measured_residual_mm).abs() < 0.05,
+        "{true_mm} vs {end:?}"
+    );
+    // Never a move on a carried estimate: with a threshold it does not meet, the camera
+    // error ends the reach.
+    let (r, _) = polished_reach(0, 1, 1e-6).await;
+    assert!(matches!(r, Err(DaemonError::Camera(_))), "{r:?}");
 }
