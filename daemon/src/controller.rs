@@ -24,76 +24,33 @@ use crate::DaemonError;
 pub const REACHABLE_TOLERANCE_M: f64 = 0.5e-3;
 
 /// A joint configuration in the working ranges whose model tip is nearest `target`
-/// (damped least squares from several seeds). With `needle_axis` (a unit vector, base
-/// frame) the needle also keeps that direction where it can: the camera beside it then
-/// sees the target as it saw it from the seed, and a mark facing the needle stays facing
-/// it. `None` when the best tip is farther than [`REACHABLE_TOLERANCE_M`].
+/// (damped least squares from several seeds). `None` when the best is farther than
+/// [`REACHABLE_TOLERANCE_M`].
 pub fn inverse_kinematics(
     arm: &Arm,
     target: &Vector3<f64>,
     seeds: &[Joints],
-    needle_axis: Option<Vector3<f64>>,
 ) -> Option<(Joints, f64)> {
     let limits = JointLimits::working_range();
     let mid: Joints = std::array::from_fn(|i| 0.5 * (limits.lower()[i] + limits.upper()[i]));
-    let axis_of = |q: &Joints| arm.tip_pose(q).rotation * Vector3::z();
-    // An angle error of 1 rad weighs like 0.1 m of position error.
-    const AXIS_WEIGHT_M: f64 = 0.1;
-    let solve = |seed: &Joints, axis: Option<Vector3<f64>>| {
+    let mut best: Option<(Joints, f64)> = None;
+    for seed in seeds.iter().chain(std::iter::once(&mid)) {
         let mut q = limits.clamp(seed);
         for _ in 0..200 {
             let e = target - arm.tip_position(&q);
-            let jp = arm.position_jacobian(&q);
-            let dq = match axis {
-                None => {
-                    if e.norm() < 1e-7 {
-                        break;
-                    }
-                    let jjt: Matrix3<f64> = jp * jp.transpose() + Matrix3::identity() * 1e-4;
-                    let inv = jjt.try_inverse()?;
-                    jp.transpose() * (inv * e)
-                }
-                Some(want) => {
-                    let have = axis_of(&q);
-                    let ea = (want - have) * AXIS_WEIGHT_M;
-                    if e.norm() < 1e-7 && ea.norm() < 1e-7 {
-                        break;
-                    }
-                    // The axis rows by finite differences: six forward kinematics.
-                    let mut j = nalgebra::Matrix6::zeros();
-                    for i in 0..6 {
-                        let mut qh = q;
-                        qh[i] += 1e-6;
-                        let da = (axis_of(&qh) - have) / 1e-6 * AXIS_WEIGHT_M;
-                        for r in 0..3 {
-                            j[(r, i)] = jp[(r, i)];
-                            j[(r + 3, i)] = da[r];
-                        }
-                    }
-                    let err = nalgebra::Vector6::new(e.x, e.y, e.z, ea.x, ea.y, ea.z);
-                    let jjt = j * j.transpose() + nalgebra::Matrix6::identity() * 1e-4;
-                    let inv = jjt.try_inverse()?;
-                    j.transpose() * (inv * err)
-                }
-            };
+            if e.norm() < 1e-7 {
+                break;
+            }
+            let j = arm.position_jacobian(&q);
+            let jjt: Matrix3<f64> = j * j.transpose() + Matrix3::identity() * 1e-4;
+            let Some(inv) = jjt.try_inverse() else { break };
+            let dq = j.transpose() * (inv * e);
             let step: Joints = std::array::from_fn(|i| dq[i].clamp(-0.2, 0.2));
             q = limits.clamp(&joints_add(&q, &step));
         }
-        Some((q, (target - arm.tip_position(&q)).norm()))
-    };
-    let mut best: Option<(Joints, f64)> = None;
-    for seed in seeds.iter().chain(std::iter::once(&mid)) {
-        // With the axis kept first; position alone where that cannot reach the target.
-        let kept = needle_axis
-            .and_then(|a| solve(seed, Some(a)))
-            .filter(|(_, r)| *r <= REACHABLE_TOLERANCE_M);
-        if let Some(found) = kept {
-            return Some(found);
-        }
-        if let Some((q, r)) = solve(seed, None) {
-            if best.is_none_or(|(_, b)| r < b) {
-                best = Some((q, r));
-            }
+        let r = (target - arm.tip_position(&q)).norm();
+        if best.is_none_or(|(_, b)| r < b) {
+            best = Some((q, r));
         }
     }
     best.filter(|(_, r)| *r <= REACHABLE_TOLERANCE_M)
@@ -198,19 +155,14 @@ pub async fn reach(
         .map(|l| l.q)
         .chain(std::iter::once(ctx.motion.home_rad))
         .collect();
-    // The needle keeps the direction it has now.
-    let needle_axis = live
-        .as_ref()
-        .map(|l| ctx.arm.tip_pose(&l.q).rotation * Vector3::z());
-    let (q_goal, _) =
-        inverse_kinematics(&ctx.arm, &target, &seeds, needle_axis).ok_or_else(|| {
-            DaemonError::Unreachable(format!(
+    let (q_goal, _) = inverse_kinematics(&ctx.arm, &target, &seeds).ok_or_else(|| {
+        DaemonError::Unreachable(format!(
             "no configuration inside the working ranges puts the tip at ({:.1}, {:.1}, {:.1}) mm",
             target.x * 1e3,
             target.y * 1e3,
             target.z * 1e3
         ))
-        })?;
+    })?;
     let q_goal = resolution.quantize_within(&q_goal, &gate.working);
     // The first segment passes the gate or nothing moves.
     let first = gate.segments(&live.map(|l| l.q).unwrap_or(q_goal), &q_goal)[0];

@@ -249,8 +249,7 @@ async fn a_second_client_during_a_reach_gets_busy_and_stop_cancels_it() {
         "{{\"cmd\":\"reach\",\"target_mm\":[{},{},{}]}}\n",
         t[0], t[1], t[2]
     );
-    // A threshold no grid point meets: the loop asks the (hanging) learner.
-    let line = line.replace("}\n", ",\"blind\":true,\"threshold_mm\":0.001}\n");
+    let line = line.replace("}\n", ",\"blind\":true}\n");
     a.get_mut().write_all(line.as_bytes()).await.unwrap();
     // Wait until the reach is in its fine loop (first progress line).
     let Reply::Progress(p) = next(&mut a).await else {
@@ -421,22 +420,4 @@ async fn a_mark_lost_after_the_last_move_ends_the_reach_on_the_carried_measureme
     // error ends the reach.
     let (r, _) = polished_reach(0, 1, 1e-6).await;
     assert!(matches!(r, Err(DaemonError::Camera(_))), "{r:?}");
-}
-
-#[test]
-fn the_coarse_approach_keeps_the_needle_direction() {
-    let arm = hp_arm::Arm::default();
-    let start = joints_from_deg(&crate::testutil::START_DEG);
-    let axis = |q: &hp_arm::Joints| arm.tip_pose(q).rotation * hp_arm::Vector3::z();
-    // The tip of another needle-down configuration inside the working ranges.
-    let target = arm.tip_position(&joints_from_deg(&[
-        -45.0, -115.0, -70.0, -85.0, 90.0, 135.0,
-    ]));
-    let (kept, r) = controller::inverse_kinematics(&arm, &target, &[start], Some(axis(&start)))
-        .expect("reachable");
-    assert!(r < 1e-6, "{r}");
-    assert!(axis(&kept).angle(&axis(&start)) < 0.5f64.to_radians());
-    // Position alone lets the needle turn.
-    let (free, _) = controller::inverse_kinematics(&arm, &target, &[start], None).unwrap();
-    assert!(axis(&free).angle(&axis(&start)) > 2f64.to_radians());
 }
