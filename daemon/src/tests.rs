@@ -249,7 +249,8 @@ async fn a_second_client_during_a_reach_gets_busy_and_stop_cancels_it() {
         "{{\"cmd\":\"reach\",\"target_mm\":[{},{},{}]}}\n",
         t[0], t[1], t[2]
     );
-    let line = line.replace("}\n", ",\"blind\":true}\n");
+    // A threshold no grid point meets: the loop asks the (hanging) learner.
+    let line = line.replace("}\n", ",\"blind\":true,\"threshold_mm\":0.001}\n");
     a.get_mut().write_all(line.as_bytes()).await.unwrap();
     // Wait until the reach is in its fine loop (first progress line).
     let Reply::Progress(p) = next(&mut a).await else {
