@@ -327,6 +327,15 @@ fn stereo_reach_calibrated_on_the_mock_ends_below_the_minimum_displacement_at_1_
 }
 
 #[test]
+fn stereo_reach_calibrated_on_the_mock_ends_below_the_minimum_displacement_at_0_1_deg() {
+    let cell = Cell::start_stereo(0.1);
+    let truth_mm = tip_of(&[-35.0, -125.0, -55.0, -90.0, 90.0, 135.0]);
+    let (true_error, r) = stereo_reach(&cell, truth_mm, 0.1);
+    assert_eq!(r["ok"], true, "{r}");
+    assert!(true_error < 0.291, "true error {true_error} mm at 0.1°");
+}
+
+#[test]
 fn stereo_reach_to_a_target_the_camera_cannot_see_ends_with_a_camera_error_and_no_more_motion() {
     let cell = Cell::start_stereo(1.0);
     // The real target is 85 mm from the requested one: nothing inside the search radius.
