@@ -387,6 +387,18 @@ async fn fine_loop(
         report.compute_s = Some(response.compute_s);
         record(ctx, reach_id, &report).await?;
         reports.push(report);
+        // A move that would carry the tip (by the model) far past the measured target is no
+        // correction of it: a wrong measurement or a confused learner. Stop there.
+        let carry_m = (ctx.arm.tip_position(&target_q) - ctx.arm.tip_position(&q)).norm();
+        let carry_limit_m = 2.0 * residual + 2.0 * resolution.min_displacement_m(ctx.reach.lever_m);
+        if carry_m > carry_limit_m {
+            return Err(DaemonError::Aborted(format!(
+                "the learner's move would carry the tip {:.2} mm for a measured residual of {:.2} mm (limit {:.2} mm)",
+                carry_m * 1e3,
+                residual * 1e3,
+                carry_limit_m * 1e3
+            )));
+        }
         if no_motion || (below && response.predicted_residual_m >= 0.5 * residual) {
             // The learner sees no better grid point (or, below the threshold, none much
             // better): more iterations would repeat this one.

@@ -422,3 +422,22 @@ async fn a_mark_lost_after_the_last_move_ends_the_reach_on_the_carried_measureme
     let (r, _) = polished_reach(0, 1, 1e-6).await;
     assert!(matches!(r, Err(DaemonError::Camera(_))), "{r:?}");
 }
+
+#[tokio::test]
+async fn a_learner_move_that_would_carry_the_tip_far_past_the_target_stops_the_reach() {
+    let robot = SimRobot::new();
+    let learner = JacobianLearner::new();
+    learner.wild.store(true, Ordering::SeqCst);
+    let (r, _dir) = run_reach(&robot, &learner, false, 1.0).await;
+    let Err(DaemonError::Aborted(m)) = r else {
+        panic!("{r:?}")
+    };
+    assert!(m.contains("would carry the tip"), "{m}");
+    // Only the coarse approach moved the arm.
+    let moves = robot.moves.load(Ordering::SeqCst);
+    let tame = SimRobot::new();
+    let (ok, _d) = run_reach(&tame, &JacobianLearner::new(), false, 1.0).await;
+    let ok = ok.unwrap();
+    assert!(ok.ok, "{ok:?}");
+    assert!(moves < tame.moves.load(Ordering::SeqCst), "{moves}");
+}

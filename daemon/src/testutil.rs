@@ -97,6 +97,8 @@ impl Measure for TrueCamera<'_> {
 pub struct JacobianLearner {
     pub alive: AtomicBool,
     pub hang: AtomicBool,
+    /// Answers 8° on every joint whatever it is asked.
+    pub wild: AtomicBool,
     pub nominal: Arm,
 }
 
@@ -105,6 +107,7 @@ impl JacobianLearner {
         JacobianLearner {
             alive: AtomicBool::new(true),
             hang: AtomicBool::new(false),
+            wild: AtomicBool::new(false),
             nominal: Arm::default(),
         }
     }
@@ -162,7 +165,11 @@ impl StepSource for JacobianLearner {
                     node: "test".into(),
                 });
             }
-            Ok(self.solve(&request))
+            let mut r = self.solve(&request);
+            if self.wild.load(Ordering::SeqCst) {
+                r.dq = [8f64.to_radians(); 6];
+            }
+            Ok(r)
         })
     }
 }
