@@ -32,6 +32,8 @@ pub struct StereoMeasure {
     flange_from_camera: Isometry3<f64>,
     arm: Arm,
     hint_radius_m: f64,
+    /// σ of the last measurement (m), as f64 bits; NaN before the first.
+    last_sigma_bits: Arc<std::sync::atomic::AtomicU64>,
 }
 
 struct Inner {
@@ -85,6 +87,7 @@ impl StereoMeasure {
             flange_from_camera,
             arm,
             hint_radius_m: config.search_radius_m,
+            last_sigma_bits: Arc::new(std::sync::atomic::AtomicU64::new(f64::NAN.to_bits())),
         })
     }
 
@@ -169,6 +172,7 @@ impl Measure for StereoMeasure {
         let base_from_flange = self.arm.flange_pose(q);
         let inner = Arc::clone(&self.inner);
         let flange_from_camera = self.flange_from_camera;
+        let last_sigma = Arc::clone(&self.last_sigma_bits);
         Box::pin(async move {
             let m = tokio::task::spawn_blocking(move || {
                 let mut inner = inner
@@ -185,8 +189,17 @@ impl Measure for StereoMeasure {
                 sigma_mm = m.sigma_m() * 1e3,
                 "stereo measurement"
             );
+            last_sigma.store(m.sigma_m().to_bits(), std::sync::atomic::Ordering::Relaxed);
             Ok(m.delta_m)
         })
+    }
+
+    fn last_sigma_m(&self) -> Option<f64> {
+        let s = f64::from_bits(
+            self.last_sigma_bits
+                .load(std::sync::atomic::Ordering::Relaxed),
+        );
+        s.is_finite().then_some(s)
     }
 }
 
@@ -275,7 +288,11 @@ mod tests {
         assert!((expected - truth_cam).norm() < 1e-12);
         // A coarse estimate 5 mm off still finds it; the result is the true vector.
         let estimate = target + Vector3::new(0.003, 0.004, 0.0);
+        assert_eq!(m.last_sigma_m(), None, "no measurement yet");
         let dp = m.relative(&estimate, &q).await.unwrap();
+        // It says how sure it is: hundredths of a millimetre over 2 frames at 50 mm.
+        let sigma = m.last_sigma_m().expect("a σ after a measurement");
+        assert!(sigma > 0.0 && sigma < 0.2e-3, "σ {sigma}");
         let err = (dp - (target - tip)).norm();
         assert!(
             err < 0.1e-3,

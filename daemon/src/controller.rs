@@ -290,6 +290,7 @@ async fn fine_loop(
                     let report = IterationReport {
                         iteration,
                         measured_residual_mm: dp.norm() * 1e3,
+                        measured_sigma_mm: None,
                         predicted_residual_mm: None,
                         strategy: None,
                         dq_deg: None,
@@ -316,6 +317,7 @@ async fn fine_loop(
         let mut report = IterationReport {
             iteration,
             measured_residual_mm: residual * 1e3,
+            measured_sigma_mm: ctx.measure.last_sigma_m().map(|s| s * 1e3),
             predicted_residual_mm: None,
             strategy: None,
             dq_deg: None,

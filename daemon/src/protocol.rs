@@ -185,6 +185,10 @@ pub struct IterationReport {
     pub iteration: u32,
     /// Measured residual before this iteration's move (mm).
     pub measured_residual_mm: f64,
+    /// 1-σ uncertainty of the measured Δp (mm, √trace of its covariance in the base frame,
+    /// hand-eye rotation included); none in blind mode.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub measured_sigma_mm: Option<f64>,
     /// The learner's predicted residual after the move (mm), if a move was made.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub predicted_residual_mm: Option<f64>,
@@ -400,6 +404,7 @@ mod tests {
         let r = Reply::Progress(IterationReport {
             iteration: 2,
             measured_residual_mm: 1.5,
+            measured_sigma_mm: Some(0.02),
             predicted_residual_mm: Some(0.2),
             strategy: Some("lattice".into()),
             dq_deg: None,

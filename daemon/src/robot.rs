@@ -71,6 +71,12 @@ pub trait Measure: Send + Sync {
         target_estimate: &Vector3<f64>,
         q: &Joints,
     ) -> BoxFut<'_, Result<Vector3<f64>, DaemonError>>;
+
+    /// 1-σ uncertainty (m, √trace of the covariance) of the last successful
+    /// [`Self::relative`], when the measurement has one: a camera does, the model does not.
+    fn last_sigma_m(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// Blind mode: Δp from the model kinematics alone (no camera). What the arm does is only as

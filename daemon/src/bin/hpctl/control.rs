@@ -138,8 +138,12 @@ pub fn reach(args: ReachArgs) -> Result<ExitCode> {
         match c.next()? {
             Reply::Progress(p) => {
                 if !json {
+                    let sigma = p
+                        .measured_sigma_mm
+                        .map(|s| format!(" ± {s:.4}"))
+                        .unwrap_or_default();
                     let line = format!(
-                        "iteration {:>3}: measured residual {:.4} mm",
+                        "iteration {:>3}: measured residual {:.4}{sigma} mm",
                         p.iteration, p.measured_residual_mm
                     );
                     if live {
