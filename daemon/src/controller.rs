@@ -234,6 +234,9 @@ pub async fn reach(
     }
 }
 
+/// How far the needle backs off along its shaft (m) when the camera cannot see the mark.
+const LIFT_M: f64 = 0.010;
+
 /// Largest last camera residual (m) that may be carried over a move with the model when
 /// the camera then loses the mark: the model's relative motion is trusted over millimetres.
 const CARRY_MAX_M: f64 = 0.010;
@@ -262,6 +265,8 @@ async fn fine_loop(
     let mut best: Option<(Joints, f64)> = None;
     // The last camera measurement: (q, Δp).
     let mut last: Option<(Joints, Vector3<f64>)> = None;
+    // Whether the arm backed off once already because the camera lost the mark.
+    let mut lifted = false;
     for iteration in 0..=max_iterations {
         if ctx.cancel.is_cancelled() {
             return Err(DaemonError::Stopped(format!(
@@ -307,6 +312,29 @@ async fn fine_loop(
                         tracing::warn!(reach_id, error = %e, "no measurement after a polish step; back to the best pose");
                         move_to(ctx, gate, &best_q).await?;
                         return Ok((reports, best_residual));
+                    }
+                    None if matches!(e, DaemonError::Camera(_))
+                        && ctx.measure.mode() == "stereo"
+                        && !lifted =>
+                    {
+                        // Near contact the needle's shaft may hide the mark from one eye:
+                        // back off along the shaft once and look again from there.
+                        lifted = true;
+                        let axis = ctx.arm.tip_pose(&q).rotation * Vector3::z();
+                        let away = ctx.arm.tip_position(&q) - axis * LIFT_M;
+                        let Some((q_away, _)) = inverse_kinematics(&ctx.arm, &away, &[q]) else {
+                            return Err(e);
+                        };
+                        let q_away = resolution.quantize_within(&q_away, &gate.working);
+                        tracing::warn!(reach_id, error = %e, "the camera does not see the mark; backing off along the needle");
+                        journal(
+                            ctx,
+                            json!({"type": "back_off", "reach_id": reach_id, "iteration": iteration,
+                                   "distance_mm": LIFT_M * 1e3, "reason": e.to_string()}),
+                        )
+                        .await?;
+                        q = move_to(ctx, gate, &q_away).await?;
+                        continue;
                     }
                     None => return Err(e),
                 }

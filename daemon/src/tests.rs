@@ -297,10 +297,11 @@ async fn a_second_client_during_a_reach_gets_busy_and_stop_cancels_it() {
     assert!(matches!(r, Reply::Done { .. }), "{r:?}");
 }
 
-/// A true camera that fails from its `fail_from`-th measurement on (counting from 0).
+/// A true camera that fails its measurements `fail_from..fail_until` (counting from 0).
 struct FailingCamera<'a> {
     inner: TrueCamera<'a>,
     fail_from: usize,
+    fail_until: usize,
     taken: std::sync::atomic::AtomicUsize,
 }
 
@@ -314,7 +315,8 @@ impl crate::robot::Measure for FailingCamera<'_> {
         target: &hp_arm::Vector3<f64>,
         q: &hp_arm::Joints,
     ) -> crate::robot::BoxFut<'_, Result<hp_arm::Vector3<f64>, DaemonError>> {
-        if self.taken.fetch_add(1, Ordering::SeqCst) >= self.fail_from {
+        let k = self.taken.fetch_add(1, Ordering::SeqCst);
+        if (self.fail_from..self.fail_until).contains(&k) {
             return Box::pin(async { Err(DaemonError::Camera("lost the mark".into())) });
         }
         self.inner.relative(target, q)
@@ -331,6 +333,21 @@ async fn polished_reach(
     Result<crate::protocol::ReachResult, DaemonError>,
     hp_arm::Joints,
 ) {
+    let (r, q, _) = reach_with_failures(polish_steps, fail_from..usize::MAX, threshold_m).await;
+    (r, q)
+}
+
+/// One stereo reach at 0.1° with `polish_steps`, the camera failing the measurements in
+/// `fail`. Returns the result, the robot's final joints and the journal's records.
+async fn reach_with_failures(
+    polish_steps: u32,
+    fail: std::ops::Range<usize>,
+    threshold_m: f64,
+) -> (
+    Result<crate::protocol::ReachResult, DaemonError>,
+    hp_arm::Joints,
+    Vec<serde_json::Value>,
+) {
     let robot = SimRobot::new();
     let learner = JacobianLearner::new();
     let dir = tempfile::tempdir().unwrap();
@@ -340,7 +357,8 @@ async fn polished_reach(
     let journal = tokio::sync::Mutex::new(Journal::open(&dir.path().join("j.jsonl")).unwrap());
     let camera = FailingCamera {
         inner: TrueCamera(&robot),
-        fail_from,
+        fail_from: fail.start,
+        fail_until: fail.end,
         taken: std::sync::atomic::AtomicUsize::new(0),
     };
     let ctx = ReachContext {
@@ -363,7 +381,8 @@ async fn polished_reach(
         max_iterations: None,
     };
     let r = controller::reach(&ctx, 1, &req).await;
-    (r, robot.q())
+    let records = read_records(&dir.path().join("j.jsonl")).unwrap();
+    (r, robot.q(), records)
 }
 
 #[tokio::test]
@@ -440,4 +459,29 @@ async fn a_learner_move_that_would_carry_the_tip_far_past_the_target_stops_the_r
     let ok = ok.unwrap();
     assert!(ok.ok, "{ok:?}");
     assert!(moves < tame.moves.load(Ordering::SeqCst), "{moves}");
+}
+
+#[tokio::test]
+async fn a_mark_not_seen_at_the_first_look_is_looked_for_again_once_after_backing_off() {
+    let threshold_m = 0.0005;
+    // The first measurement fails: back off 10 mm along the needle, look again, reach.
+    let (r, q, records) = reach_with_failures(0, 0..1, threshold_m).await;
+    let r = r.unwrap();
+    assert!(r.ok, "{r:?}");
+    let back = records
+        .iter()
+        .find(|l| l["type"] == "back_off")
+        .expect("a back_off line");
+    assert_eq!(back["distance_mm"], 10.0);
+    let robot = SimRobot::new();
+    let target = target_of(&robot, [-40.0, -120.3, -60.0, -85.0, 95.0, 130.0]);
+    let true_mm = (hp_arm::Vector3::from(target) - robot.truth.tip_position(&q)).norm() * 1e3;
+    assert!(true_mm < threshold_m * 1e3, "true {true_mm} mm");
+    // Once only: two failures in a row end the reach with the camera error.
+    let (r, _, records) = reach_with_failures(0, 0..2, threshold_m).await;
+    assert!(matches!(r, Err(DaemonError::Camera(_))), "{r:?}");
+    assert_eq!(
+        records.iter().filter(|l| l["type"] == "back_off").count(),
+        1
+    );
 }
