@@ -354,19 +354,34 @@ impl StereoMeasurer {
             }
             (Some(cal), Ok((tl, tr))) => {
                 let clear = self.clear_of_mark(&tl, &cl) && self.clear_of_mark(&tr, &cr);
-                if clear {
-                    let p = self.tip_point(&tl, &tr)?;
-                    let seen = self.triangulate(Feature::Tip, &p)?;
-                    let off = (seen.position_m - cal.position_m).norm();
-                    if off > self.cfg.tip_tolerance_m {
-                        return Err(StereoError::TipMoved {
-                            distance_m: off,
-                            tolerance_m: self.cfg.tip_tolerance_m,
-                        });
-                    }
-                    Some(p)
+                let live = if clear {
+                    self.tip_point(&tl, &tr).and_then(|p| {
+                        let seen = self.triangulate(Feature::Tip, &p)?;
+                        Ok((p, seen))
+                    })
                 } else {
-                    None
+                    Err(StereoError::NotSeen {
+                        feature: Feature::Tip,
+                        eye: Eye::Left,
+                    })
+                };
+                match live {
+                    Ok((p, seen)) => {
+                        let off = (seen.position_m - cal.position_m).norm();
+                        if off > self.cfg.tip_tolerance_m {
+                            return Err(StereoError::TipMoved {
+                                distance_m: off,
+                                tolerance_m: self.cfg.tip_tolerance_m,
+                            });
+                        }
+                        Some(p)
+                    }
+                    // Over the mark, or the two eyes' tips do not triangulate (one eye
+                    // took something else for it): the calibrated tip stands in.
+                    Err(e) => {
+                        tracing::debug!(error = %e, "live tip not used; the calibrated tip stands in");
+                        None
+                    }
                 }
             }
         };
