@@ -196,7 +196,7 @@ pub async fn run(args: BenchArgs) -> Result<()> {
     let (late_p99_us, late_max_us) = tokio::task::spawn_blocking(move || {
         std::thread::spawn(move || {
             hp_mock_robot::set_realtime_priority();
-            sleep_lateness(period, Duration::from_secs(5))
+            hp_mock_robot::sleep_lateness(period, Duration::from_secs(5))
         })
         .join()
         .unwrap_or((u64::MAX, u64::MAX))
@@ -228,49 +228,4 @@ pub async fn run(args: BenchArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&result)?);
     }
     Ok(())
-}
-
-/// How late a thread wakes from `clock_nanosleep(TIMER_ABSTIME)` at `period_s` over
-/// `duration`: (p99, max) in µs. A controller clock cannot hold its period better than this.
-fn sleep_lateness(period_s: f64, duration: Duration) -> (u64, u64) {
-    let now = || {
-        let mut ts = libc::timespec {
-            tv_sec: 0,
-            tv_nsec: 0,
-        };
-        // SAFETY: clock_gettime writes into the timespec we own.
-        unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-        ts
-    };
-    #[allow(clippy::unnecessary_cast)]
-    let ns = |ts: &libc::timespec| ts.tv_sec as i64 * 1_000_000_000 + ts.tv_nsec as i64;
-    let period_ns = (period_s * 1e9).round() as i64;
-    let start = Instant::now();
-    let mut deadline = ns(&now());
-    let mut late = Vec::new();
-    while start.elapsed() < duration {
-        deadline += period_ns;
-        #[allow(clippy::unnecessary_cast)]
-        let ts = libc::timespec {
-            tv_sec: (deadline / 1_000_000_000) as libc::time_t,
-            tv_nsec: (deadline % 1_000_000_000) as _,
-        };
-        // SAFETY: an absolute sleep on CLOCK_MONOTONIC with a valid timespec; EINTR only
-        // shortens it, which the lateness then shows as early (counted as 0).
-        unsafe {
-            libc::clock_nanosleep(
-                libc::CLOCK_MONOTONIC,
-                libc::TIMER_ABSTIME,
-                &ts,
-                std::ptr::null_mut(),
-            )
-        };
-        late.push(((ns(&now()) - deadline).max(0) / 1000) as u64);
-    }
-    late.sort_unstable();
-    let p99 = late
-        .get(((late.len() as f64 - 1.0) * 0.99) as usize)
-        .copied()
-        .unwrap_or(0);
-    (p99, late.last().copied().unwrap_or(0))
 }

@@ -68,6 +68,6 @@ pub use dashboard::{polyscope_version, SERIAL_NUMBER};
 pub use error::MockError;
 pub use primary::{FramingError, ScriptFramer};
 pub use server::{
-    set_realtime_priority, urcontrol_version, ClockStats, MockConfig, MockUr3, PortMode, Ports,
-    DEFAULT_CAMERA_PORT, DEFAULT_CONTROL_PORT,
+    set_realtime_priority, sleep_lateness, urcontrol_version, ClockStats, MockConfig, MockUr3,
+    PortMode, Ports, DEFAULT_CAMERA_PORT, DEFAULT_CONTROL_PORT,
 };

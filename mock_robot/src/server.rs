@@ -524,6 +524,27 @@ fn run_clock(shared: &Shared, state: watch::Sender<Snapshot>, stop: &AtomicBool)
     }
 }
 
+/// How late the calling thread wakes from the clock's own absolute sleeps at `period_s`
+/// over `duration`: (p99, max) in µs. The controller clock cannot hold its period better
+/// than this machine lets any thread.
+pub fn sleep_lateness(period_s: f64, duration: Duration) -> (u64, u64) {
+    let period_ns = (period_s * 1e9).round() as i64;
+    let start = Instant::now();
+    let mut deadline = now_monotonic();
+    let mut late = Vec::new();
+    while start.elapsed() < duration {
+        add_ns(&mut deadline, period_ns);
+        sleep_until(&deadline);
+        late.push((diff_ns(&now_monotonic(), &deadline).max(0) / 1000) as u64);
+    }
+    late.sort_unstable();
+    let p99 = late
+        .get(((late.len() as f64 - 1.0) * 0.99) as usize)
+        .copied()
+        .unwrap_or(0);
+    (p99, late.last().copied().unwrap_or(0))
+}
+
 /// Asks for SCHED_FIFO on the calling thread; without the privilege the clock runs normally.
 pub fn set_realtime_priority() {
     let param = libc::sched_param { sched_priority: 20 };
