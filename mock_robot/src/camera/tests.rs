@@ -389,25 +389,22 @@ fn a_live_tip_clear_of_the_mark_is_used_and_checked_against_the_calibration() {
         .is_err());
 }
 
-/// The pose where a stereo reach on the mock ended, its tip 0.44 mm from the mark and the
-/// needle crossing the lower arm near the centre in the right eye; the other blocks of
-/// the default world touch this face in the image.
-#[test]
-fn the_cross_is_found_with_the_needle_at_its_centre_and_faces_side_by_side() {
+/// A pose where a reach stopped, replayed: the default world with target a1 at `target_m`,
+/// the flange at `flange_m` turned as the nominal arm at `q_deg` turns it; its render, and
+/// a measurer whose calibrated tip is the true one.
+fn replay_pose(
+    q_deg: &[f64; 6],
+    flange_m: Vector3<f64>,
+    target_m: Vector3<f64>,
+) -> (Scene, hp_stereo::StereoFrame, StereoMeasurer) {
     let mut world = crate::world::World::default_world();
-    let q = hp_arm::joints_from_deg(&[-35.0, -127.0, -51.0, -94.0, 90.0, 134.0]);
-    let truth = Vector3::new(0.294636, -0.343460, 0.184786);
-    world.place_target("a1", truth).unwrap();
+    world.place_target("a1", target_m).unwrap();
     let needle_m = world.tool.needle_length_mm * 1e-3;
     let arm = hp_arm::Arm::new(hp_arm::DhParams::ur3(), hp_arm::Tool::needle(needle_m));
-    let flange = Isometry3::from_parts(
-        Vector3::new(0.297234, -0.344960, 0.269687).into(),
-        arm.flange_pose(&q).rotation,
-    );
-    let scene = crate::camera_link::scene(&world, &flange, 3);
+    let rotation = arm.flange_pose(&hp_arm::joints_from_deg(q_deg)).rotation;
+    let scene =
+        crate::camera_link::scene(&world, &Isometry3::from_parts(flange_m.into(), rotation), 3);
     let frame = Renderer::new(&scene.rig).render(&scene);
-    // As hpd asks: the target expected where the user said, 8.8 mm off, within 25 mm.
-    let expected = scene.to_camera(&(truth + Vector3::new(0.006, -0.005, 0.004)));
     let measurer = StereoMeasurer::new(&scene.rig, MeasureConfig::default())
         .unwrap()
         .with_calibrated_tip(CalibratedTip {
@@ -415,6 +412,22 @@ fn the_cross_is_found_with_the_needle_at_its_centre_and_faces_side_by_side() {
             sigma_m: 10e-6,
         })
         .unwrap();
+    (scene, frame, measurer)
+}
+
+/// The pose where a stereo reach on the mock ended, its tip 0.44 mm from the mark and the
+/// needle crossing the lower arm near the centre in the right eye; the other blocks of
+/// the default world touch this face in the image.
+#[test]
+fn the_cross_is_found_with_the_needle_at_its_centre_and_faces_side_by_side() {
+    let truth = Vector3::new(0.294636, -0.343460, 0.184786);
+    let (scene, frame, measurer) = replay_pose(
+        &[-35.0, -127.0, -51.0, -94.0, 90.0, 134.0],
+        Vector3::new(0.297234, -0.344960, 0.269687),
+        truth,
+    );
+    // As hpd asks: the target expected where the user said, 8.8 mm off, within 25 mm.
+    let expected = scene.to_camera(&(truth + Vector3::new(0.006, -0.005, 0.004)));
     let m = measurer
         .measure_near(std::slice::from_ref(&frame), (expected, 0.025))
         .unwrap();
@@ -461,24 +474,8 @@ fn slanted_faces_with_the_needle_at_the_mark_are_measured() {
         ),
     ];
     for (n, (q, flange_mm, target_mm)) in cases.iter().enumerate() {
-        let mut world = crate::world::World::default_world();
         let truth = Vector3::from(*target_mm) * 1e-3;
-        world.place_target("a1", truth).unwrap();
-        let needle_m = world.tool.needle_length_mm * 1e-3;
-        let arm = hp_arm::Arm::new(hp_arm::DhParams::ur3(), hp_arm::Tool::needle(needle_m));
-        let flange = Isometry3::from_parts(
-            (Vector3::from(*flange_mm) * 1e-3).into(),
-            arm.flange_pose(&hp_arm::joints_from_deg(q)).rotation,
-        );
-        let scene = crate::camera_link::scene(&world, &flange, 3);
-        let frame = Renderer::new(&scene.rig).render(&scene);
-        let measurer = StereoMeasurer::new(&scene.rig, MeasureConfig::default())
-            .unwrap()
-            .with_calibrated_tip(CalibratedTip {
-                position_m: scene.needle.unwrap().tip_camera_m,
-                sigma_m: 10e-6,
-            })
-            .unwrap();
+        let (scene, frame, measurer) = replay_pose(q, Vector3::from(*flange_mm) * 1e-3, truth);
         // Expected 3 mm off, as from a user's estimate.
         let expected = scene.to_camera(&(truth + Vector3::new(0.002, -0.002, 0.001)));
         let m = measurer
