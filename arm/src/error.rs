@@ -45,6 +45,14 @@ pub enum ArmError {
     /// An unknown robot model name.
     #[error("unknown robot model {0:?} (known: ur3, ur3e)")]
     UnknownModel(String),
+    /// A pose the inverse kinematics could not reach from its seed.
+    #[error("pose not reached: {:.3} mm and {:.4}° off", position_error_m * 1e3, rotation_error_rad.to_degrees())]
+    Unreachable {
+        /// Position residual (m).
+        position_error_m: f64,
+        /// Rotation residual (rad).
+        rotation_error_rad: f64,
+    },
     /// A limit interval whose lower bound exceeds the upper one, or holds no grid point.
     #[error("{joint}: empty interval [{lower_deg}°, {upper_deg}°]")]
     EmptyInterval {

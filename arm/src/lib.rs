@@ -3,7 +3,8 @@
 //! # Layout
 //! - [`DhParams`], [`RobotModel`]: nominal DH tables, a controller's calibration
 //!   (KINEMATICS_INFO) and seeded calibration errors (the mock's "true" arm).
-//! - [`Arm`], [`Tool`]: forward kinematics of flange and tip, the position Jacobian.
+//! - [`Arm`], [`Tool`]: forward kinematics of flange and tip, the position Jacobian, and
+//!   the inverse kinematics of a flange pose near a seed.
 //! - [`JointLimits`]: the working ranges of the paper's Table I and the hardware limits.
 //! - [`Resolution`]: the joint grid the controller executes on, and the minimum displacement.
 //! - [`ForwardModel`], [`KinematicForwardModel`]: FM(q, Δq) → Δp with quantization inside.
@@ -26,6 +27,7 @@
 mod dh;
 mod error;
 mod forward_model;
+mod inverse;
 mod joint;
 mod kinematics;
 mod limits;
@@ -36,6 +38,7 @@ mod tool;
 pub use dh::{DhParams, RobotModel};
 pub use error::ArmError;
 pub use forward_model::{ForwardModel, KinematicForwardModel};
+pub use inverse::POSE_TOLERANCE;
 pub use joint::{
     joints_add, joints_from_deg, joints_sub, joints_to_deg, Joint, Joints, JOINT_COUNT,
 };
