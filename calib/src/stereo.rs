@@ -27,6 +27,8 @@ pub struct StereoCalibration {
     pub views_used: usize,
     /// Pairs offered.
     pub views_offered: usize,
+    /// Pairs left out, by index, with the eyes the board was not found in.
+    pub skipped: Vec<(usize, &'static str)>,
 }
 
 /// Calibrates a rig from frames showing `board`. The lens model is OpenCV's plumb_bob
@@ -41,6 +43,7 @@ pub fn calibrate_stereo(frames: &[StereoFrame], board: &BoardSpec) -> Result<Ste
     let mut obj: Vector<Vector<Point3f>> = Vector::new();
     let mut left: Vector<Vector<Point2f>> = Vector::new();
     let mut right: Vector<Vector<Point2f>> = Vector::new();
+    let mut skipped = Vec::new();
     for (i, f) in frames.iter().enumerate() {
         if (f.width, f.height) != (w, h) {
             return Err(CalibError::Degenerate {
@@ -56,7 +59,15 @@ pub fn calibrate_stereo(frames: &[StereoFrame], board: &BoardSpec) -> Result<Ste
                 left.push(l);
                 right.push(r);
             }
-            _ => tracing::info!(frame = i, "board not found in both eyes; pair skipped"),
+            (l, r) => {
+                let eyes = match (l.is_some(), r.is_some()) {
+                    (true, false) => "right",
+                    (false, true) => "left",
+                    _ => "both",
+                };
+                tracing::info!(frame = i, eyes, "board not found; pair skipped");
+                skipped.push((i, eyes));
+            }
         }
     }
     let used = obj.len();
@@ -124,5 +135,6 @@ pub fn calibrate_stereo(frames: &[StereoFrame], board: &BoardSpec) -> Result<Ste
         right_rms_px: right_rms,
         views_used: used,
         views_offered: frames.len(),
+        skipped,
     })
 }

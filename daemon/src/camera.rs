@@ -18,91 +18,58 @@ use std::time::Duration;
 
 use hp_arm::{Arm, Isometry3, Joints, Vector3};
 use hp_stereo::{
-    CalibrationFile, FrameSource, MeasureConfig, MockCameraSource, StereoError, StereoMeasurer,
-    UvcZedSource, ZedResolution,
+    CalibrationFile, FrameSource, MeasureConfig, MockCameraSource, StereoError, StereoFrame,
+    StereoMeasurer, UvcZedSource, ZedResolution,
 };
 
 use crate::config::{CameraConfig, CameraSource};
 use crate::robot::{BoxFut, Measure};
 use crate::DaemonError;
 
-/// The stereo measurement of hpd: a camera, its calibration and the model kinematics.
-pub struct StereoMeasure {
-    inner: Arc<Mutex<Inner>>,
-    flange_from_camera: Isometry3<f64>,
-    arm: Arm,
-    hint_radius_m: f64,
-    /// σ of the last measurement (m), as f64 bits; NaN before the first.
-    last_sigma_bits: Arc<std::sync::atomic::AtomicU64>,
-}
-
-struct Inner {
-    measurer: StereoMeasurer,
-    source: Option<Box<dyn FrameSource>>,
+/// The camera link: connected at first use and again after a transport error, one grab at a
+/// time. It serves the stereo measurement and, without any calibration, the frames
+/// `hpctl calib` records.
+pub struct Camera {
+    link: Mutex<Link>,
     config: CameraConfig,
-    camera_size: (u32, u32),
 }
 
-impl std::fmt::Debug for StereoMeasure {
+struct Link {
+    source: Option<Box<dyn FrameSource>>,
+    size: (u32, u32),
+}
+
+impl std::fmt::Debug for Camera {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("StereoMeasure").finish_non_exhaustive()
+        f.debug_struct("Camera")
+            .field("source", &self.config.source)
+            .finish_non_exhaustive()
     }
 }
 
-fn camera_error(e: StereoError) -> DaemonError {
-    DaemonError::Camera(e.to_string())
-}
+/// The eye size assumed before a calibration says otherwise (HD720, the ZED Mini's mode
+/// for calibration and reaching).
+pub const DEFAULT_EYE_SIZE: (u32, u32) = (1280, 720);
 
-impl StereoMeasure {
-    /// Loads the calibration (it needs a stereo and a hand-eye section). The camera is
-    /// connected at the first measurement and again after a transport error, so hpd starts
-    /// even when the camera is not up yet.
-    pub fn new(config: &CameraConfig, calibration: &Path, arm: Arm) -> Result<Self, DaemonError> {
-        let file = CalibrationFile::load(calibration).map_err(|e| DaemonError::Config {
-            key: "camera.calibration".into(),
-            value: calibration.display().to_string(),
-            reason: e.to_string(),
-        })?;
-        let bad = |reason: &str| DaemonError::Config {
-            key: "camera.calibration".into(),
-            value: calibration.display().to_string(),
-            reason: reason.into(),
-        };
-        let flange_from_camera = file
-            .flange_from_camera()
-            .ok_or_else(|| bad("has no hand-eye section: run `hpctl calib handeye` on it first"))?;
-        let rig =
-            file.stereo.as_ref().map(|s| s.rig).ok_or_else(|| {
-                bad("has no stereo section: run `hpctl calib stereo` on it first")
-            })?;
-        let measurer = StereoMeasurer::from_calibration(&file, MeasureConfig::default())
-            .map_err(|e| bad(&e.to_string()))?;
-        Ok(StereoMeasure {
-            inner: Arc::new(Mutex::new(Inner {
-                measurer,
+impl Camera {
+    /// A link to the configured source; `eye_size` picks the V4L2 mode (the mock's frames
+    /// carry their own size).
+    pub fn new(config: &CameraConfig, eye_size: (u32, u32)) -> Self {
+        Camera {
+            link: Mutex::new(Link {
                 source: None,
-                config: config.clone(),
-                camera_size: (rig.size.width, rig.size.height),
-            })),
-            flange_from_camera,
-            arm,
-            hint_radius_m: config.search_radius_m,
-            last_sigma_bits: Arc::new(std::sync::atomic::AtomicU64::new(f64::NAN.to_bits())),
-        })
+                size: eye_size,
+            }),
+            config: config.clone(),
+        }
     }
 
-    /// Where the requested target should appear in the left camera frame with the arm at
-    /// `q` (model kinematics and hand-eye): the centre of the detector's search.
-    pub fn expected_in_camera(&self, target: &Vector3<f64>, q: &Joints) -> Vector3<f64> {
-        let base_from_camera = self.arm.flange_pose(q) * self.flange_from_camera;
-        base_from_camera
-            .inverse_transform_point(&(*target).into())
-            .coords
+    /// The configuration (frames per measurement, frames discarded).
+    pub fn config(&self) -> &CameraConfig {
+        &self.config
     }
-}
 
-impl Inner {
-    fn connect(&self) -> Result<Box<dyn FrameSource>, DaemonError> {
+    fn connect(&self, size: (u32, u32)) -> Result<Box<dyn FrameSource>, DaemonError> {
         let timeout = Duration::from_secs_f64(self.config.timeout_s);
         match &self.config.source {
             None => Err(DaemonError::Camera("no camera is configured".into())),
@@ -118,7 +85,7 @@ impl Inner {
                 ))
             }
             Some(CameraSource::V4l2(device)) => {
-                let (w, h) = self.camera_size;
+                let (w, h) = size;
                 let resolution = ZedResolution::from_side_by_side(2 * w, h).ok_or_else(|| {
                     DaemonError::Camera(format!(
                         "the calibration is for {w}x{h} per eye, which is no ZED resolution"
@@ -131,27 +98,95 @@ impl Inner {
         }
     }
 
-    fn measure(
-        &mut self,
-        hint: (Vector3<f64>, f64),
-    ) -> Result<hp_stereo::Measurement, DaemonError> {
-        let mut source = match self.source.take() {
+    /// Drops `discard` frames (the ones queued during a motion), then returns `n`. Blocks:
+    /// call it from a blocking task.
+    pub fn grab(&self, discard: usize, n: usize) -> Result<Vec<StereoFrame>, DaemonError> {
+        let mut link = self
+            .link
+            .lock()
+            .map_err(|_| DaemonError::Camera("camera lock poisoned".into()))?;
+        let mut source = match link.source.take() {
             Some(s) => s,
-            None => self.connect()?,
+            None => self.connect(link.size)?,
         };
-        let (n, discard) = (self.config.frames, self.config.discard);
-        let grabbed: Result<Vec<_>, StereoError> = (0..discard + n)
-            .map(|_| source.grab())
-            .collect::<Result<Vec<_>, _>>();
-        let frames = match grabbed {
-            Ok(f) => f,
-            // A broken link is reconnected at the next measurement.
-            Err(e) => return Err(camera_error(e)),
+        let grabbed: Result<Vec<_>, StereoError> =
+            (0..discard + n).map(|_| source.grab()).collect();
+        // A broken link is dropped here and reconnected at the next grab.
+        let mut frames = grabbed.map_err(camera_error)?;
+        link.source = Some(source);
+        Ok(frames.split_off(discard.min(frames.len())))
+    }
+}
+
+/// The stereo measurement of hpd: a camera, its calibration and the model kinematics.
+pub struct StereoMeasure {
+    camera: Arc<Camera>,
+    measurer: Arc<Mutex<StereoMeasurer>>,
+    flange_from_camera: Isometry3<f64>,
+    arm: Arm,
+    hint_radius_m: f64,
+    /// σ of the last measurement (m), as f64 bits; NaN before the first.
+    last_sigma_bits: Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl std::fmt::Debug for StereoMeasure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("StereoMeasure").finish_non_exhaustive()
+    }
+}
+
+fn camera_error(e: StereoError) -> DaemonError {
+    DaemonError::Camera(e.to_string())
+}
+
+/// The eye size of a calibration file's stereo section, if it has one (for [`Camera::new`]).
+pub fn calibrated_eye_size(calibration: &Path) -> Option<(u32, u32)> {
+    let file = CalibrationFile::load(calibration).ok()?;
+    file.stereo.map(|s| (s.rig.size.width, s.rig.size.height))
+}
+
+impl StereoMeasure {
+    /// Loads the calibration (it needs a stereo and a hand-eye section) for frames of
+    /// `camera`.
+    pub fn new(camera: Arc<Camera>, calibration: &Path, arm: Arm) -> Result<Self, DaemonError> {
+        let file = CalibrationFile::load(calibration).map_err(|e| DaemonError::Config {
+            key: "camera.calibration".into(),
+            value: calibration.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        let bad = |reason: &str| DaemonError::Config {
+            key: "camera.calibration".into(),
+            value: calibration.display().to_string(),
+            reason: reason.into(),
         };
-        self.source = Some(source);
-        self.measurer
-            .measure_near(&frames[discard..], hint)
-            .map_err(camera_error)
+        let flange_from_camera = file
+            .flange_from_camera()
+            .ok_or_else(|| bad("has no hand-eye section: run `hpctl calib handeye` on it first"))?;
+        if file.stereo.is_none() {
+            return Err(bad(
+                "has no stereo section: run `hpctl calib stereo` on it first",
+            ));
+        }
+        let measurer = StereoMeasurer::from_calibration(&file, MeasureConfig::default())
+            .map_err(|e| bad(&e.to_string()))?;
+        let hint_radius_m = camera.config.search_radius_m;
+        Ok(StereoMeasure {
+            camera,
+            measurer: Arc::new(Mutex::new(measurer)),
+            flange_from_camera,
+            arm,
+            hint_radius_m,
+            last_sigma_bits: Arc::new(std::sync::atomic::AtomicU64::new(f64::NAN.to_bits())),
+        })
+    }
+
+    /// Where the requested target should appear in the left camera frame with the arm at
+    /// `q` (model kinematics and hand-eye): the centre of the detector's search.
+    pub fn expected_in_camera(&self, target: &Vector3<f64>, q: &Joints) -> Vector3<f64> {
+        let base_from_camera = self.arm.flange_pose(q) * self.flange_from_camera;
+        base_from_camera
+            .inverse_transform_point(&(*target).into())
+            .coords
     }
 }
 
@@ -170,16 +205,19 @@ impl Measure for StereoMeasure {
             self.hint_radius_m,
         );
         let base_from_flange = self.arm.flange_pose(q);
-        let inner = Arc::clone(&self.inner);
+        let camera = Arc::clone(&self.camera);
+        let measurer = Arc::clone(&self.measurer);
         let flange_from_camera = self.flange_from_camera;
         let last_sigma = Arc::clone(&self.last_sigma_bits);
         Box::pin(async move {
             let m = tokio::task::spawn_blocking(move || {
-                let mut inner = inner
+                let config = camera.config();
+                let frames = camera.grab(config.discard, config.frames)?;
+                let measurer = measurer
                     .lock()
-                    .map_err(|_| DaemonError::Camera("camera lock poisoned".into()))?;
-                let m = inner.measure(hint)?;
-                let sigma = inner.measurer.config().hand_eye_sigma_rad;
+                    .map_err(|_| DaemonError::Camera("measurer lock poisoned".into()))?;
+                let m = measurer.measure_near(&frames, hint).map_err(camera_error)?;
+                let sigma = measurer.config().hand_eye_sigma_rad;
                 Ok::<_, DaemonError>(m.in_base(&base_from_flange, &flange_from_camera, sigma))
             })
             .await
@@ -279,7 +317,12 @@ mod tests {
         let tip = arm.tip_position(&q);
         let target = tip + Vector3::new(0.03, -0.03, -0.03);
         let (config, _stop) = camera(&q, target).await;
-        let m = StereoMeasure::new(&config, &calibration(dir.path()), arm).unwrap();
+        let m = StereoMeasure::new(
+            Arc::new(Camera::new(&config, DEFAULT_EYE_SIZE)),
+            &calibration(dir.path()),
+            arm,
+        )
+        .unwrap();
         // The search starts where the target really is (same model, same hand-eye).
         let expected = m.expected_in_camera(&target, &q);
         let truth_cam = (arm.flange_pose(&q) * default_hand_eye())
@@ -309,7 +352,12 @@ mod tests {
         let q = hp_arm::joints_from_deg(&Q_DEG);
         let target = arm.tip_position(&q) + Vector3::new(0.03, -0.03, -0.03);
         let (config, _stop) = camera(&q, target).await;
-        let m = StereoMeasure::new(&config, &calibration(dir.path()), arm).unwrap();
+        let m = StereoMeasure::new(
+            Arc::new(Camera::new(&config, DEFAULT_EYE_SIZE)),
+            &calibration(dir.path()),
+            arm,
+        )
+        .unwrap();
         let far = target + Vector3::new(0.06, 0.0, 0.0);
         match m.relative(&far, &q).await {
             Err(DaemonError::Camera(msg)) => assert!(msg.contains("not seen"), "{msg}"),
@@ -323,7 +371,11 @@ mod tests {
         let path = dir.path().join("c.json");
         CalibrationFile::default().save(&path).unwrap();
         let config = default_camera();
-        match StereoMeasure::new(&config, &path, Arm::default()) {
+        match StereoMeasure::new(
+            Arc::new(Camera::new(&config, DEFAULT_EYE_SIZE)),
+            &path,
+            Arm::default(),
+        ) {
             Err(DaemonError::Config { key, reason, .. }) => {
                 assert_eq!(key, "camera.calibration");
                 assert!(reason.contains("hand-eye"), "{reason}");

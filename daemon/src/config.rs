@@ -64,15 +64,11 @@ impl CameraConfig {
         self.source.is_some() && self.calibration.is_some()
     }
 
-    /// Checks the combination: a source without a calibration (or the reverse) is an error
-    /// naming the missing key.
+    /// Checks the combination: a calibration without a source is an error naming the
+    /// missing key. A source without a calibration is allowed: hpd then serves captures for
+    /// `hpctl calib` and reaches blind only.
     pub fn validate(&self) -> Result<(), DaemonError> {
         match (&self.source, &self.calibration) {
-            (Some(_), None) => Err(bad(
-                "camera.calibration",
-                "",
-                "must be set when camera.address or camera.device is",
-            )),
             (None, Some(c)) => Err(bad(
                 "camera.address",
                 c.display(),
@@ -735,11 +731,13 @@ mod tests {
             key_of("[camera]\naddress = \"h:1\"\ndevice = \"/dev/video0\""),
             "camera.device"
         );
-        assert_eq!(key_of("[camera]\naddress = \"h:1\""), "camera.calibration");
         assert_eq!(
             key_of("[camera]\ncalibration = \"/c.json\""),
             "camera.address"
         );
+        // A camera without a calibration serves captures for `hpctl calib`.
+        let c = Config::from_toml("[camera]\naddress = \"h:1\"").unwrap();
+        assert!(c.camera.source.is_some() && !c.camera.enabled());
         assert_eq!(
             key_of("[camera]\naddress = \"h:1\"\ncalibration = \"c.json\""),
             "camera.calibration"

@@ -7,10 +7,11 @@ use hp_arm::{joints_to_deg, Arm};
 use tokio::sync::{mpsc, Mutex};
 use tokio_util::sync::CancellationToken;
 
+use crate::camera::Camera;
 use crate::config::Config;
 use crate::controller::{self, ReachContext};
 use crate::journal::Journal;
-use crate::protocol::{Command, Reply, StatusReport};
+use crate::protocol::{Command, FrameHeader, Reply, StatusReport};
 use crate::robot::{Measure, Robot, StepSource};
 use crate::safety::SafetyGate;
 use crate::DaemonError;
@@ -20,6 +21,7 @@ use crate::DaemonError;
 enum Activity {
     Reach(u64),
     Motion(&'static str),
+    Capture,
 }
 
 struct Running {
@@ -35,6 +37,7 @@ pub struct Daemon {
     robot: Arc<dyn Robot>,
     learner: Arc<dyn StepSource>,
     stereo: Option<Arc<dyn Measure>>,
+    camera: Option<Arc<Camera>>,
     blind: crate::robot::BlindMeasure,
     journal: Mutex<Journal>,
     running: std::sync::Mutex<Option<Running>>,
@@ -78,12 +81,20 @@ impl Daemon {
             robot,
             learner,
             stereo,
+            camera: None,
             blind: crate::robot::BlindMeasure { arm },
             journal: Mutex::new(journal),
             running: std::sync::Mutex::new(None),
             next_reach: AtomicU64::new(1),
             shutdown,
         }
+    }
+
+    /// The same daemon serving `capture` from `camera` (calibration frames need no
+    /// calibration, so this is independent of stereo mode).
+    pub fn with_camera(mut self, camera: Arc<Camera>) -> Self {
+        self.camera = Some(camera);
+        self
     }
 
     /// The configuration.
@@ -105,6 +116,7 @@ impl Daemon {
             let what = match &run.activity {
                 Activity::Reach(id) => format!("reach {id} is running"),
                 Activity::Motion(m) => format!("a {m} motion is running"),
+                Activity::Capture => "a capture is running".to_string(),
             };
             return Err(DaemonError::Busy(format!(
                 "{what}; one motion at a time (hpctl stop cancels it)"
@@ -185,6 +197,7 @@ impl Daemon {
                     q_deg: Some(joints_to_deg(&at)),
                 })
             }
+            Command::Capture => self.capture().await.map(Reply::Frame),
             Command::Reach(req) => {
                 let id = self.next_reach.fetch_add(1, Ordering::Relaxed);
                 let (_slot, cancel) = self.claim(Activity::Reach(id))?;
@@ -211,6 +224,67 @@ impl Daemon {
                 Ok(Reply::Reach(result))
             }
         }
+    }
+
+    /// One frame with the pose it was taken at. It holds the one-at-a-time slot, so no
+    /// motion of hpd's runs while the frame is grabbed.
+    async fn capture(&self) -> Result<FrameHeader, DaemonError> {
+        let camera = self.camera.clone().ok_or_else(|| {
+            DaemonError::Camera("no camera is configured (camera.address or camera.device)".into())
+        })?;
+        let (_slot, _cancel) = self.claim(Activity::Capture)?;
+        let live = self.robot.live().ok_or_else(|| {
+            DaemonError::Robot("no robot state: the pose of a frame is unknown".into())
+        })?;
+        let discard = camera.config().discard;
+        let mut frames = tokio::task::spawn_blocking(move || camera.grab(discard, 1))
+            .await
+            .map_err(|e| DaemonError::Camera(format!("camera task: {e}")))??;
+        let frame = frames
+            .pop()
+            .ok_or_else(|| DaemonError::Camera("the camera returned no frame".into()))?;
+        // The arm must not have moved while the frame was taken (someone at the pendant).
+        let after = self
+            .robot
+            .live()
+            .ok_or_else(|| DaemonError::Robot("lost the robot state during the capture".into()))?;
+        let moved = (0..6)
+            .map(|i| (after.q[i] - live.q[i]).abs())
+            .fold(0.0, f64::max);
+        if moved > 1e-4 {
+            return Err(DaemonError::Robot(format!(
+                "the arm moved {:.3}° during the capture; hold it still",
+                moved.to_degrees()
+            )));
+        }
+        let (pose, source) = match self.robot.controller_flange_pose() {
+            Some(p) => (p, "controller"),
+            None => (self.arm.flange_pose(&live.q), "model"),
+        };
+        let expected = 2 * frame.width as usize * frame.height as usize;
+        if frame.left.len() + frame.right.len() != expected {
+            return Err(DaemonError::Camera(format!(
+                "frame {} has {} + {} bytes for two {}x{} eyes",
+                frame.sequence,
+                frame.left.len(),
+                frame.right.len(),
+                frame.width,
+                frame.height
+            )));
+        }
+        let mut payload = frame.left;
+        payload.extend_from_slice(&frame.right);
+        Ok(FrameHeader {
+            width: frame.width,
+            height: frame.height,
+            sequence: frame.sequence,
+            timestamp_ns: frame.timestamp_ns,
+            q_deg: joints_to_deg(&live.q),
+            base_from_flange: hp_stereo::RigidTransform::from_isometry(&pose),
+            pose_source: source.into(),
+            payload_bytes: payload.len() as u64,
+            payload,
+        })
     }
 
     fn context(
@@ -249,6 +323,7 @@ impl Daemon {
             None => "idle".to_string(),
             Some(Activity::Reach(id)) => format!("reach {id}"),
             Some(Activity::Motion(m)) => format!("moving ({m})"),
+            Some(Activity::Capture) => "capturing".to_string(),
         };
         StatusReport {
             robot_connected: live.is_some(),

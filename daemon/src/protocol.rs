@@ -8,11 +8,16 @@
 //! {"cmd":"home"}
 //! {"cmd":"move_joints","q_deg":[q1,q2,q3,q4,q5,q6]}
 //! {"cmd":"reach","target_mm":[x,y,z],"resolution_deg":1.0,"threshold_mm":2.9,"blind":false}
+//! {"cmd":"capture"}
 //! ```
 //! Replies are lines with an `"event"`: `progress` (zero or more, during a reach), then
 //! exactly one of `done` or `error` (`{"event":"error","code":"busy","message":"…"}`), or
 //! `status`. A malformed line gets an `error` with code `bad_request`; the connection stays
 //! open. Both sides share these types, so the format exists once.
+//!
+//! `capture` answers with a `frame` line ([`FrameHeader`]) followed by `payload_bytes` raw
+//! bytes: the left eye's 8-bit luma, row-major, then the right eye's. Frames are megabytes;
+//! base64 in JSON would cost a third more and a pass over every byte on both sides.
 
 use serde::{Deserialize, Serialize};
 
@@ -53,6 +58,8 @@ pub enum Request {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         max_iterations: Option<u32>,
     },
+    /// One still frame of the camera with the flange pose it was taken at (calibration).
+    Capture,
 }
 
 /// A validated reach request, SI units.
@@ -83,6 +90,8 @@ pub enum Command {
     MoveJoints([f64; 6]),
     /// See [`ReachRequest`].
     Reach(ReachRequest),
+    /// See [`Request::Capture`].
+    Capture,
 }
 
 /// The farthest a reach target may be from the base origin (m): beyond the sum of a UR3's
@@ -110,6 +119,7 @@ impl Request {
             Request::Status => Ok(Command::Status),
             Request::Stop => Ok(Command::Stop),
             Request::Home => Ok(Command::Home),
+            Request::Capture => Ok(Command::Capture),
             Request::MoveJoints { q_deg } => {
                 let q: [f64; 6] = q_deg.as_slice().try_into().map_err(|_| {
                     DaemonError::BadRequest(format!(
@@ -256,7 +266,48 @@ pub enum Reply {
     },
     /// Daemon state.
     Status(StatusReport),
+    /// A captured frame; its pixels follow the line.
+    Frame(FrameHeader),
 }
+
+/// What a `capture` sends before the pixels.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FrameHeader {
+    /// Width of one eye (px).
+    pub width: u32,
+    /// Height (px).
+    pub height: u32,
+    /// The source's frame counter.
+    pub sequence: u64,
+    /// Capture time (ns, the source's clock).
+    pub timestamp_ns: u64,
+    /// Joint positions when the frame was taken (°).
+    pub q_deg: [f64; 6],
+    /// The flange pose when the frame was taken.
+    pub base_from_flange: hp_stereo::RigidTransform,
+    /// `"controller"` (the robot's own kinematics, TCP offset removed) or `"model"` (the
+    /// nominal kinematics, when the robot reports no pose).
+    pub pose_source: String,
+    /// Bytes that follow the line: 2 × width × height.
+    pub payload_bytes: u64,
+    /// The pixels (not in the JSON line: written after it).
+    #[serde(skip)]
+    pub payload: Vec<u8>,
+}
+
+impl Reply {
+    /// Bytes to write after the reply's line (a frame's pixels), if any.
+    pub fn payload(&self) -> Option<&[u8]> {
+        match self {
+            Reply::Frame(h) => Some(&h.payload),
+            _ => None,
+        }
+    }
+}
+
+/// The largest frame payload a client accepts (bytes): two eyes of the ZED's 2.2K mode
+/// with room to spare.
+pub const MAX_FRAME_PAYLOAD: u64 = 2 * 4416 * 1242 + 1024;
 
 impl Reply {
     /// The error reply of `err`.

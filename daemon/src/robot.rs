@@ -5,7 +5,7 @@ use std::future::Future;
 use std::pin::Pin;
 use std::time::Duration;
 
-use hp_arm::{Arm, Joints, Vector3};
+use hp_arm::{Arm, Isometry3, Joints, Vector3};
 use hp_ipc::{AsyncStepClient, IpcError, PeerState, StepRequest, StepResponse};
 
 use crate::safety::{ApprovedMove, LiveState};
@@ -30,6 +30,12 @@ pub trait Robot: Send + Sync {
 
     /// Stops any motion at once (stopj).
     fn stop(&self) -> BoxFut<'_, Result<(), DaemonError>>;
+
+    /// The flange pose as the controller computes it (its own calibrated kinematics), when
+    /// the robot reports one: hand-eye calibration wants it rather than the nominal model.
+    fn controller_flange_pose(&self) -> Option<Isometry3<f64>> {
+        None
+    }
 }
 
 /// The learner: one step per call.

@@ -121,9 +121,12 @@ async fn connection(
                 continue;
             }
         };
-        if matches!(command, Command::Status | Command::Stop) {
+        if matches!(command, Command::Status | Command::Stop | Command::Capture) {
             let reply = daemon.execute(command, None).await;
             write.write_all(reply.to_line().as_bytes()).await?;
+            if let Some(payload) = reply.payload() {
+                write.write_all(payload).await?;
+            }
             continue;
         }
         // A motion: run it while still listening to this connection.

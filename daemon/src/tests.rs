@@ -155,20 +155,28 @@ struct Rig {
 }
 
 fn rig(move_time: Duration) -> Rig {
+    rig_with_camera(move_time, None)
+}
+
+fn rig_with_camera(move_time: Duration, camera: Option<Arc<crate::camera::Camera>>) -> Rig {
     let dir = tempfile::tempdir().unwrap();
     let mut robot = SimRobot::new();
     robot.move_time = move_time;
     let robot = Arc::new(robot);
     let learner = Arc::new(JacobianLearner::new());
     let shutdown = crate::shutdown::Shutdown::new();
-    let daemon = Arc::new(Daemon::new(
+    let daemon = Daemon::new(
         Config::default(),
         robot.clone(),
         learner.clone() as Arc<dyn StepSource>,
         None,
         Journal::open(&dir.path().join("j.jsonl")).unwrap(),
         shutdown.token(),
-    ));
+    );
+    let daemon = Arc::new(match camera {
+        Some(c) => daemon.with_camera(c),
+        None => daemon,
+    });
     let socket = dir.path().join("hpd.sock");
     let listener = crate::server::bind(&socket).unwrap();
     tokio::spawn(crate::server::run(
@@ -202,6 +210,69 @@ async fn next(stream: &mut BufReader<UnixStream>) -> Reply {
         .unwrap()
         .unwrap();
     serde_json::from_str(&l).unwrap_or_else(|e| panic!("{l:?}: {e}"))
+}
+
+#[tokio::test]
+async fn a_capture_sends_the_frame_after_its_line_and_the_connection_stays_in_step() {
+    use tokio::io::AsyncReadExt;
+    // The mock's frame server, rendering a needle-only scene.
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    tokio::spawn(hp_mock_robot::camera::serve(
+        listener,
+        hp_mock_robot::camera::Scene::camera_only,
+        stop_rx,
+    ));
+    let mut config = Config::default().camera;
+    config.source = Some(crate::config::CameraSource::Mock(addr.to_string()));
+    config.discard = 0;
+    let camera = Arc::new(crate::camera::Camera::new(
+        &config,
+        crate::camera::DEFAULT_EYE_SIZE,
+    ));
+    let rig = rig_with_camera(Duration::ZERO, Some(camera));
+    let mut c = BufReader::new(UnixStream::connect(&rig.socket).await.unwrap());
+    for _ in 0..2 {
+        let Reply::Frame(h) = send(&mut c, r#"{"cmd":"capture"}"#).await else {
+            panic!("expected a frame")
+        };
+        assert_eq!((h.width, h.height), (1280, 720));
+        assert_eq!(h.payload_bytes, 2 * 1280 * 720);
+        // No controller pose from the double: the model's, at the arm's joints.
+        assert_eq!(h.pose_source, "model");
+        let q = hp_arm::joints_from_deg(&h.q_deg);
+        let model = hp_arm::Arm::default().flange_pose(&q);
+        let sent = h.base_from_flange.to_isometry();
+        assert!((sent.translation.vector - model.translation.vector).norm() < 1e-9);
+        let mut pixels = vec![0u8; h.payload_bytes as usize];
+        c.read_exact(&mut pixels).await.unwrap();
+        // A rendered frame: not blank, both eyes.
+        let (left, right) = pixels.split_at(1280 * 720);
+        assert!(left.iter().any(|&v| v != left[0]) && right.iter().any(|&v| v != right[0]));
+    }
+    // The next line is a reply again, not pixels.
+    let Reply::Status(s) = send(&mut c, r#"{"cmd":"status"}"#).await else {
+        panic!("expected status after the frames")
+    };
+    assert_eq!(s.activity, "idle");
+    assert_eq!(rig.robot.moves.load(Ordering::SeqCst), 0, "a capture never moves");
+    let _ = stop_tx.send(());
+    drop(rig.daemon);
+    rig.shutdown.complete().await;
+}
+
+#[tokio::test]
+async fn a_capture_without_a_camera_is_a_camera_error() {
+    let rig = rig(Duration::ZERO);
+    let mut c = BufReader::new(UnixStream::connect(&rig.socket).await.unwrap());
+    let Reply::Error { code, message, .. } = send(&mut c, r#"{"cmd":"capture"}"#).await else {
+        panic!("expected an error")
+    };
+    assert_eq!(code, "camera");
+    assert!(message.contains("no camera is configured"), "{message}");
+    drop(rig.daemon);
+    rig.shutdown.complete().await;
 }
 
 #[tokio::test]

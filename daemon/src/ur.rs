@@ -6,10 +6,11 @@
 use std::sync::{Arc, RwLock};
 use std::time::{Duration, Instant};
 
-use hp_arm::Joints;
+use hp_arm::{Isometry3, Joints, UnitQuaternion, Vector3};
 use hp_rtde::client::{LinkState, PrimaryClient, RtdeClient, RtdeConfig, Sample, WaitFor};
 use hp_rtde::rtde::Value;
 use hp_rtde::script::{MoveJ, Program, ScriptText};
+use nalgebra::Translation3;
 use tokio::sync::{watch, Mutex};
 
 use crate::config::RobotConfig;
@@ -18,7 +19,7 @@ use crate::safety::{ApprovedMove, LiveState};
 use crate::DaemonError;
 
 /// The RTDE outputs hpd subscribes to, in this order.
-pub const OUTPUTS: [&str; 8] = [
+pub const OUTPUTS: [&str; 9] = [
     "timestamp",
     "actual_q",
     "actual_qd",
@@ -27,6 +28,7 @@ pub const OUTPUTS: [&str; 8] = [
     "robot_mode",
     "safety_mode",
     "runtime_state",
+    "tcp_offset",
 ];
 
 /// A decoded RTDE sample.
@@ -40,8 +42,10 @@ pub struct UrState {
     pub qd: Joints,
     /// Target joint positions (rad).
     pub target_q: Joints,
-    /// TCP pose.
+    /// TCP pose (m, axis-angle), from the controller's own calibrated kinematics.
     pub tcp_pose: [f64; 6],
+    /// The TCP offset the pendant or a script set, in the flange frame (m, axis-angle).
+    pub tcp_offset: [f64; 6],
     /// Sample counter.
     pub seq: u64,
 }
@@ -74,6 +78,7 @@ fn decode(s: &Sample) -> Option<UrState> {
         qd: v6(&s.values[2])?,
         target_q: v6(&s.values[3])?,
         tcp_pose: v6(&s.values[4])?,
+        tcp_offset: v6(&s.values[8])?,
         seq: s.seq,
     })
 }
@@ -286,9 +291,28 @@ impl Drop for StopOnDrop {
 #[derive(Debug, Clone)]
 pub struct SharedUr(pub Arc<UrRobot>);
 
+/// A UR pose vector [x, y, z, rx, ry, rz] (m, axis-angle) as an isometry.
+fn pose_isometry(p: &[f64; 6]) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(p[0], p[1], p[2]),
+        UnitQuaternion::from_scaled_axis(Vector3::new(p[3], p[4], p[5])),
+    )
+}
+
+impl UrState {
+    /// The flange pose by the controller: the TCP pose with the TCP offset taken off.
+    pub fn flange_pose(&self) -> Isometry3<f64> {
+        pose_isometry(&self.tcp_pose) * pose_isometry(&self.tcp_offset).inverse()
+    }
+}
+
 impl Robot for SharedUr {
     fn live(&self) -> Option<LiveState> {
         self.0.state().map(|s| s.live)
+    }
+
+    fn controller_flange_pose(&self) -> Option<Isometry3<f64>> {
+        self.0.state().map(|s| s.flange_pose())
     }
 
     fn move_joints(
@@ -324,5 +348,46 @@ impl Robot for SharedUr {
 
     fn stop(&self) -> BoxFut<'_, Result<(), DaemonError>> {
         Box::pin(self.0.stop_now())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pose_vector(p: &Isometry3<f64>) -> [f64; 6] {
+        let r = p.rotation.scaled_axis();
+        let t = p.translation.vector;
+        [t.x, t.y, t.z, r.x, r.y, r.z]
+    }
+
+    #[test]
+    fn the_flange_pose_is_the_tcp_pose_without_the_tcp_offset() {
+        let flange = hp_arm::Arm::default().flange_pose(&hp_arm::joints_from_deg(&[
+            -45.0, -135.0, -45.0, -90.0, 90.0, 135.0,
+        ]));
+        // A needle TCP, tilted and offset, as a pendant might set it.
+        let offset = Isometry3::from_parts(
+            Translation3::new(0.01, -0.02, 0.0848),
+            UnitQuaternion::from_scaled_axis(Vector3::new(0.1, 0.0, -0.3)),
+        );
+        let state = UrState {
+            live: LiveState {
+                q: [0.0; 6],
+                robot_mode: 7,
+                safety_mode: 1,
+                runtime_state: 1,
+                received: Instant::now(),
+            },
+            timestamp_s: 0.0,
+            qd: [0.0; 6],
+            target_q: [0.0; 6],
+            tcp_pose: pose_vector(&(flange * offset)),
+            tcp_offset: pose_vector(&offset),
+            seq: 1,
+        };
+        let got = state.flange_pose();
+        assert!((got.translation.vector - flange.translation.vector).norm() < 1e-12);
+        assert!(got.rotation.angle_to(&flange.rotation) < 1e-12);
     }
 }

@@ -64,6 +64,7 @@ mod server;
 pub mod sim;
 pub mod world;
 
+pub use camera_link::scene as world_scene;
 pub use dashboard::{polyscope_version, SERIAL_NUMBER};
 pub use error::MockError;
 pub use primary::{FramingError, ScriptFramer};

@@ -25,7 +25,7 @@
 //! origin_mm = [150, -480, 40]   # the first inner corner
 //! rpy_deg = [0, 0, 0]           # board x along its columns, z up
 //! inner_corners = [9, 6]        # columns, rows
-//! square_mm = 10
+//! square_mm = 8
 //! ```
 
 use std::path::Path;

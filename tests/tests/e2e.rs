@@ -6,7 +6,7 @@ mod util;
 
 use std::time::Duration;
 
-use serde_json::json;
+use serde_json::{json, Value};
 use util::{json, q_of, wait_until, Cell};
 
 /// Block b1 of the mock's default world (its true position, mm).
@@ -385,4 +385,73 @@ fn reach_in_background(cell: &Cell) -> std::process::Child {
             .is_some_and(|a| a.starts_with("reach"))
     });
     reach
+}
+
+/// Angle between two row-major rotation matrices (°).
+fn rotation_diff_deg(a: &Value, b: &[[f64; 3]; 3]) -> f64 {
+    let m = |r: usize, c: usize| a[r][c].as_f64().expect("rotation entry");
+    // trace(Aᵀ B) = 1 + 2 cos θ
+    let tr: f64 = b
+        .iter()
+        .enumerate()
+        .flat_map(|(r, row)| row.iter().enumerate().map(move |(c, v)| m(r, c) * v))
+        .sum();
+    ((tr - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+#[test]
+fn live_calibration_through_hpd_recovers_the_mock_camera_and_its_mount() {
+    // The stereo cell calibrates through an uncalibrated hpd: the arm moves round the
+    // board for `calib stereo --live`, `calib handeye` reads the same folder, and
+    // `calib tip --live` takes still frames.
+    let cell = Cell::start_stereo(1.0);
+    let text =
+        std::fs::read_to_string(cell.dir.path().join("calibration.json")).expect("calibration");
+    let file: Value = serde_json::from_str(&text).expect("calibration JSON");
+    let stereo = &file["stereo"];
+    let rms = stereo["rms_px"].as_f64().expect("rms_px");
+    assert!(rms < 0.1, "stereo RMS {rms} px\n{text}");
+    let t = &stereo["rig"]["translation_m"];
+    let baseline_mm = (0..3)
+        .map(|i| t[i].as_f64().expect("t").powi(2))
+        .sum::<f64>()
+        .sqrt()
+        * 1e3;
+    assert!(
+        (baseline_mm - 63.0).abs() < 0.2,
+        "baseline {baseline_mm} mm"
+    );
+    // The mock's camera sits where the default mount puts it.
+    let truth = hp_mock_robot::camera::default_hand_eye();
+    let he = &file["hand_eye"]["flange_from_camera"];
+    let dt_mm = (0..3)
+        .map(|i| {
+            (he["translation_m"][i].as_f64().expect("t") - truth.translation.vector[i]).powi(2)
+        })
+        .sum::<f64>()
+        .sqrt()
+        * 1e3;
+    let rows: [[f64; 3]; 3] = std::array::from_fn(|r| {
+        std::array::from_fn(|c| truth.rotation.to_rotation_matrix().matrix()[(r, c)])
+    });
+    let dr_deg = rotation_diff_deg(&he["rotation"], &rows);
+    eprintln!("live calibration: RMS {rms:.4} px, baseline {baseline_mm:.4} mm, hand-eye {dt_mm:.3} mm {dr_deg:.4}°");
+    assert!(dt_mm < 0.5, "hand-eye translation {dt_mm} mm off\n{text}");
+    assert!(dr_deg < 0.1, "hand-eye rotation {dr_deg}° off\n{text}");
+    // The needle tip in the camera frame, as the renderer draws it.
+    let tip = &file["tip"]["in_camera_m"];
+    let tip_err_mm = [0.0315, 0.025, 0.090]
+        .iter()
+        .enumerate()
+        .map(|(i, v)| (tip[i].as_f64().expect("tip") - v).powi(2))
+        .sum::<f64>()
+        .sqrt()
+        * 1e3;
+    assert!(tip_err_mm < 0.2, "tip {tip_err_mm} mm off\n{text}");
+    // The arm is where the tip frames were taken, and hpd (restarted with the file) is up.
+    let out = cell.hpctl(&["status", "--json"]);
+    assert_eq!(json(&out)["robot_connected"], true);
+    let q = q_of(&cell.truth());
+    let tip_pose = [-10.0, -135.0, -45.0, -90.0, 90.0, 135.0];
+    assert!(dist(&q, &tip_pose) < 0.01, "the arm ended at {q:?}");
 }

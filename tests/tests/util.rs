@@ -69,6 +69,14 @@ pub fn wait_until(d: Duration, what: &str, mut f: impl FnMut() -> bool) {
     }
 }
 
+/// How hpd sees: no camera, the mock's camera without a calibration (captures only), or
+/// with one (stereo reaches).
+enum Camera<'a> {
+    None,
+    Uncalibrated,
+    Calibrated(&'a Path),
+}
+
 /// A running cell: mock-ur3, optionally hp-learner, and hpd.
 pub struct Cell {
     pub dir: tempfile::TempDir,
@@ -122,7 +130,8 @@ impl Cell {
     }
 
     /// [`Cell::start`] with hpd in stereo mode: the mock's camera, and a calibration made
-    /// in the cell's temp dir by `hpctl calib` from recorded mock renders.
+    /// in the cell's temp dir by `hpctl calib --live` through an uncalibrated hpd, which
+    /// is then restarted with it.
     pub fn start_stereo(resolution_deg: f64) -> Cell {
         Cell::start_with(resolution_deg, true)
     }
@@ -154,74 +163,50 @@ impl Cell {
             learner: None,
             hpd: None,
         };
-        let calibration = stereo.then(|| cell.calibrate());
         cell.start_learner();
-        cell.start_hpd(resolution_deg, calibration.as_deref());
+        if stereo {
+            cell.start_hpd(resolution_deg, Camera::Uncalibrated);
+            let calibration = cell.calibrate_live();
+            cell.terminate_hpd();
+            cell.start_hpd(resolution_deg, Camera::Calibrated(&calibration));
+        } else {
+            cell.start_hpd(resolution_deg, Camera::None);
+        }
         cell
     }
 
-    /// Records stereo, hand-eye and needle views of the simulated ZED Mini and runs the
-    /// calibration pipeline on them (`hpctl calib record-mock`, `calib stereo`,
-    /// `calib handeye`, `calib tip`); few views, so it takes seconds. Returns the
-    /// calibration file.
-    pub fn calibrate(&self) -> PathBuf {
+    /// Runs `hpctl calib stereo --live`, `calib handeye` on the same folder and
+    /// `calib tip --live` against this cell's hpd (camera on, no calibration yet); few
+    /// views, so it takes seconds. Returns the calibration file.
+    pub fn calibrate_live(&self) -> PathBuf {
         let dir = self.dir.path();
         let calib = dir.join("calibration.json");
-        let run = |args: &[&str]| {
-            let out = Command::new(bin("hpctl"))
-                .args(args)
-                .output()
-                .expect("run hpctl calib");
+        let path = |p: &Path| p.to_str().expect("UTF-8 temp path").to_string();
+        let (views, tip, c) = (
+            path(&dir.join("views")),
+            path(&dir.join("tip")),
+            path(&calib),
+        );
+        for args in [
+            &[
+                "calib", "stereo", "--live", "--views", "12", "--seed", "4", "--dir", &views,
+                "--calib", &c, "--json",
+            ][..],
+            &["calib", "handeye", "--dir", &views, "--calib", &c, "--json"][..],
+            // The needle against the bare table, away from the board and the blocks.
+            &["move-joints", "-10", "-135", "-45", "-90", "90", "135"][..],
+            &[
+                "calib", "tip", "--live", "--views", "4", "--dir", &tip, "--calib", &c, "--json",
+            ][..],
+        ] {
+            let out = self.hpctl(args);
             assert!(
                 out.status.success(),
                 "hpctl {args:?}: {}{}",
                 String::from_utf8_lossy(&out.stdout),
                 String::from_utf8_lossy(&out.stderr)
             );
-        };
-        let path = |p: &Path| p.to_str().expect("UTF-8 temp path").to_string();
-        let (st, he, tip, c) = (
-            path(&dir.join("stereo")),
-            path(&dir.join("handeye")),
-            path(&dir.join("tip")),
-            path(&calib),
-        );
-        run(&[
-            "calib",
-            "record-mock",
-            "stereo",
-            "--dir",
-            &st,
-            "--views",
-            "8",
-            "--seed",
-            "4",
-        ]);
-        run(&[
-            "calib",
-            "record-mock",
-            "handeye",
-            "--dir",
-            &he,
-            "--views",
-            "8",
-            "--seed",
-            "4",
-        ]);
-        run(&[
-            "calib",
-            "record-mock",
-            "tip",
-            "--dir",
-            &tip,
-            "--views",
-            "8",
-            "--seed",
-            "4",
-        ]);
-        run(&["calib", "stereo", "--dir", &st, "--calib", &c, "--json"]);
-        run(&["calib", "handeye", "--dir", &he, "--calib", &c, "--json"]);
-        run(&["calib", "tip", "--dir", &tip, "--calib", &c, "--json"]);
+        }
         calib
     }
 
@@ -246,7 +231,7 @@ impl Cell {
         self.learner = Some(learner);
     }
 
-    fn start_hpd(&mut self, resolution_deg: f64, calibration: Option<&Path>) {
+    fn start_hpd(&mut self, resolution_deg: f64, camera: Camera<'_>) {
         let config = self.dir.path().join("hpd.toml");
         std::fs::write(
             &config,
@@ -255,12 +240,13 @@ impl Cell {
         .expect("write config");
         let port = |k: &str| self.ports[k].as_u64().expect("port").to_string();
         let mut hpd = Command::new(bin("hpd"));
-        if let Some(c) = calibration {
+        if !matches!(camera, Camera::None) {
             // The mock renders the scene of the moment it is asked: no stale frames.
             hpd.args(["--camera", &format!("127.0.0.1:{}", port("camera"))])
-                .arg("--calibration")
-                .arg(c)
                 .args(["--camera-frames", "3", "--camera-discard", "0"]);
+        }
+        if let Camera::Calibrated(c) = camera {
+            hpd.arg("--calibration").arg(c);
         }
         let hpd = hpd
             .arg("--config")

@@ -1,10 +1,12 @@
-//! `hpctl calib stereo|handeye|tip`: calibrations from a folder of recorded data (offline),
-//! and `hpctl calib record-mock` to record such a folder from the simulated ZED Mini.
+//! `hpctl calib stereo|handeye|tip`: calibrations from a folder of recorded data, recorded
+//! first through hpd with `--live` (the arm moves round the board; see `calib_live.rs`) or
+//! earlier (offline), and `hpctl calib record-mock` to record such a folder straight from the
+//! simulated ZED Mini's renderer.
 //!
 //! Folder layout (see `hp_calib::Capture`): `capture.json` (board, frames, flange poses)
 //! beside side-by-side 8-bit PNG frames. Results go into one calibration file (JSON),
-//! written atomically, each section with its residuals. Driving the arm through the
-//! poses needs hpd and is not offered here yet: `--dir` is required.
+//! written atomically, each section with its residuals. A live board capture holds the
+//! flange poses too, so one folder serves `calib stereo` and then `calib handeye`.
 //!
 //! Exit codes: 0 done, 1 done but a residual is over its limit, 2 refused.
 
@@ -18,6 +20,8 @@ use hp_calib::{
     Capture, HandEyeConfig, PoseObservation, METHODS,
 };
 use hp_stereo::{CalibrationFile, MeasureConfig, StereoMeasurer, StereoSection};
+
+use crate::calib_live::{record_board_views, record_tip_frames, LiveArgs};
 use serde_json::json;
 
 /// `hpctl calib …`
@@ -37,7 +41,7 @@ pub enum CalibCommand {
 /// Where the data and the result live.
 #[derive(Debug, Args)]
 pub struct Common {
-    /// Folder with capture.json and the frames.
+    /// Folder with capture.json and the frames (with --live: where they are recorded).
     #[arg(long)]
     dir: Option<PathBuf>,
     /// Calibration file to update (created if missing).
@@ -49,10 +53,14 @@ pub struct Common {
 }
 
 impl Common {
+    fn dir(&self) -> Result<&PathBuf> {
+        self.dir.as_ref().context(
+            "--dir is required: the folder to read, or with --live the new folder to record into",
+        )
+    }
+
     fn capture(&self) -> Result<Capture> {
-        let Some(dir) = &self.dir else {
-            bail!("--dir is required: live calibration through hpd is not available yet");
-        };
+        let dir = self.dir()?;
         Capture::load(dir).with_context(|| format!("reading the capture in {}", dir.display()))
     }
 
@@ -67,17 +75,39 @@ impl Common {
     }
 }
 
-/// Arguments of `hpctl calib stereo`.
+/// The board, when the capture does not say (or to override it).
 #[derive(Debug, Args)]
-pub struct StereoArgs {
-    #[command(flatten)]
-    common: Common,
+pub struct BoardArgs {
     /// Inner corners of the board as COLSxROWS (default: the capture's, else 9x6).
     #[arg(long)]
     board: Option<String>,
     /// Square size in millimetres (default: the capture's, else 8).
     #[arg(long)]
     square_mm: Option<f64>,
+}
+
+/// Records a board capture through hpd when `--live` is given.
+fn record_board_if_live(common: &Common, board: &BoardArgs, live: &LiveArgs) -> Result<()> {
+    if !live.live {
+        return Ok(());
+    }
+    let dir = common.dir()?;
+    let spec = board_spec(&Capture::new(dir, None), &board.board, board.square_mm)?;
+    let file = common.load()?;
+    let n = record_board_views(live, dir, &spec, &file)?;
+    eprintln!("hpctl: recorded {n} views in {}", dir.display());
+    Ok(())
+}
+
+/// Arguments of `hpctl calib stereo`.
+#[derive(Debug, Args)]
+pub struct StereoArgs {
+    #[command(flatten)]
+    common: Common,
+    #[command(flatten)]
+    board: BoardArgs,
+    #[command(flatten)]
+    live: LiveArgs,
     /// Largest acceptable RMS reprojection error (px); above it the exit code is 1.
     #[arg(long, default_value_t = 0.3)]
     max_rms_px: f64,
@@ -109,8 +139,9 @@ fn board_spec(
 }
 
 fn stereo(args: StereoArgs) -> Result<ExitCode> {
+    record_board_if_live(&args.common, &args.board, &args.live)?;
     let capture = args.common.capture()?;
-    let spec = board_spec(&capture, &args.board, args.square_mm)?;
+    let spec = board_spec(&capture, &args.board.board, args.board.square_mm)?;
     let frames: Vec<_> = capture
         .entries()?
         .into_iter()
@@ -132,6 +163,7 @@ fn stereo(args: StereoArgs) -> Result<ExitCode> {
             json!({
                 "rms_px": cal.rms_px, "left_rms_px": cal.left_rms_px, "right_rms_px": cal.right_rms_px,
                 "views_used": cal.views_used, "views_offered": cal.views_offered,
+                "skipped": cal.skipped.iter().map(|(i, eyes)| json!({"frame": i, "board_not_found_in": eyes})).collect::<Vec<_>>(),
                 "baseline_mm": cal.rig.baseline_m() * 1e3,
                 "left": cal.rig.left, "right": cal.rig.right, "ok": ok,
                 "file": args.common.calib.display().to_string(),
@@ -147,6 +179,9 @@ fn stereo(args: StereoArgs) -> Result<ExitCode> {
             cal.right_rms_px,
             cal.rig.baseline_m() * 1e3
         );
+        for (i, eyes) in &cal.skipped {
+            println!("  frame {i} skipped: the board is not found in the {eyes} eye(s)");
+        }
         for (name, k) in [("left", cal.rig.left), ("right", cal.rig.right)] {
             println!(
                 "  {name}: fx {:.3} fy {:.3} cx {:.3} cy {:.3} px, dist {:?}",
@@ -188,6 +223,10 @@ pub enum Method {
 pub struct HandEyeArgs {
     #[command(flatten)]
     common: Common,
+    #[command(flatten)]
+    board: BoardArgs,
+    #[command(flatten)]
+    live: LiveArgs,
     /// The method whose result is kept; all five are run and compared.
     #[arg(long, value_enum, default_value = "park")]
     method: Method,
@@ -212,8 +251,9 @@ fn handeye(args: HandEyeArgs) -> Result<ExitCode> {
             bail!("{name} {v} must be a non-negative number");
         }
     }
+    record_board_if_live(&args.common, &args.board, &args.live)?;
     let capture = args.common.capture()?;
-    let spec = board_spec(&capture, &None, None)?;
+    let spec = board_spec(&capture, &args.board.board, args.board.square_mm)?;
     let mut file = args.common.load()?;
     let rig =
         file.stereo.as_ref().map(|s| s.rig).context(
@@ -294,12 +334,21 @@ fn handeye(args: HandEyeArgs) -> Result<ExitCode> {
 pub struct TipArgs {
     #[command(flatten)]
     common: Common,
+    /// With --live: still frames of the needle at the current pose (the arm does not
+    /// move); the pivot calibration is offline only, from poses about a divot.
+    #[command(flatten)]
+    live: LiveArgs,
     /// Largest acceptable residual (mm); above it the exit code is 1.
     #[arg(long, default_value_t = 0.2)]
     max_residual_mm: f64,
 }
 
 fn tip(args: TipArgs) -> Result<ExitCode> {
+    if args.live.live {
+        let dir = args.common.dir()?;
+        let n = record_tip_frames(&args.live, dir)?;
+        eprintln!("hpctl: recorded {n} still frames in {}", dir.display());
+    }
     let capture = args.common.capture()?;
     let mut file = args.common.load()?;
     let entries = capture.entries()?;
@@ -502,6 +551,23 @@ pub fn run(cmd: CalibCommand) -> Result<ExitCode> {
 mod tests {
     use super::*;
 
+    fn offline() -> LiveArgs {
+        LiveArgs {
+            live: false,
+            views: 12,
+            max_tilt_deg: 25.0,
+            seed: 1,
+            socket: PathBuf::from("/nonexistent/hpd.sock"),
+        }
+    }
+
+    fn no_board() -> BoardArgs {
+        BoardArgs {
+            board: None,
+            square_mm: None,
+        }
+    }
+
     #[test]
     fn board_option_is_parsed_and_checked() {
         let c = Capture::new(std::path::Path::new("."), None);
@@ -531,8 +597,8 @@ mod tests {
         record(rec(RecordKind::Stereo, "st", 6)).unwrap();
         let code = stereo(StereoArgs {
             common: common("st"),
-            board: None,
-            square_mm: None,
+            board: no_board(),
+            live: offline(),
             max_rms_px: 0.1,
         })
         .unwrap();
@@ -543,6 +609,7 @@ mod tests {
         record(rec(RecordKind::Pivot, "pv", 8)).unwrap();
         tip(TipArgs {
             common: common("pv"),
+            live: offline(),
             max_residual_mm: 0.2,
         })
         .unwrap();
@@ -559,6 +626,8 @@ mod tests {
         c.dir = None;
         assert!(handeye(HandEyeArgs {
             common: c,
+            board: no_board(),
+            live: offline(),
             method: Method::Park,
             min_rotation_deg: 5.0,
             max_disagreement_mm: 1.0,

@@ -69,12 +69,14 @@ fn finite(what: &str, values: &[f64]) -> Result<()> {
     Ok(())
 }
 
-struct Connection {
+/// One connection to hpd's control socket.
+pub struct Connection {
     reader: BufReader<UnixStream>,
 }
 
 impl Connection {
-    fn open(path: &PathBuf) -> Result<Self> {
+    /// Connects, saying where it looked when hpd is not there.
+    pub fn open(path: &PathBuf) -> Result<Self> {
         let stream = UnixStream::connect(path)
             .with_context(|| format!("cannot reach hpd at {} (is hpd running?)", path.display()))?;
         Ok(Connection {
@@ -82,7 +84,8 @@ impl Connection {
         })
     }
 
-    fn send(&mut self, req: &Request) -> Result<()> {
+    /// Sends one request line.
+    pub fn send(&mut self, req: &Request) -> Result<()> {
         let mut line = serde_json::to_string(req).context("encode request")?;
         line.push('\n');
         self.reader
@@ -91,14 +94,44 @@ impl Connection {
             .context("send to hpd")
     }
 
-    fn next(&mut self) -> Result<Reply> {
+    /// The next reply; a `frame` reply comes with its pixels read.
+    pub fn next(&mut self) -> Result<Reply> {
         let mut line = String::new();
         let n = self.reader.read_line(&mut line).context("read from hpd")?;
         if n == 0 {
             bail!("hpd closed the connection");
         }
-        serde_json::from_str(&line)
-            .with_context(|| format!("hpd sent an unreadable reply {line:?}"))
+        let mut reply: Reply = serde_json::from_str(&line)
+            .with_context(|| format!("hpd sent an unreadable reply {line:?}"))?;
+        if let Reply::Frame(h) = &mut reply {
+            let want = 2 * u64::from(h.width) * u64::from(h.height);
+            if h.payload_bytes != want || want > hp_daemon::protocol::MAX_FRAME_PAYLOAD {
+                bail!(
+                    "hpd announced a frame of {} bytes for two {}x{} eyes",
+                    h.payload_bytes,
+                    h.width,
+                    h.height
+                );
+            }
+            let mut payload = vec![0u8; want as usize];
+            std::io::Read::read_exact(&mut self.reader, &mut payload)
+                .context("read a frame's pixels from hpd")?;
+            h.payload = payload;
+        }
+        Ok(reply)
+    }
+
+    /// Sends `req` and returns the final reply (progress lines skipped); an error reply
+    /// becomes an error with hpd's message.
+    pub fn call(&mut self, req: &Request) -> Result<Reply> {
+        self.send(req)?;
+        loop {
+            match self.next()? {
+                Reply::Progress(_) => continue,
+                Reply::Error { code, message, .. } => bail!("hpd refused ({code}): {message}"),
+                other => return Ok(other),
+            }
+        }
     }
 }
 

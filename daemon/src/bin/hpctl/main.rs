@@ -7,6 +7,7 @@
 mod bench_reach;
 mod bench_stereo;
 mod calib;
+mod calib_live;
 mod control;
 mod dashboard;
 mod kin;

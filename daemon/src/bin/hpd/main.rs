@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use hp_daemon::camera::StereoMeasure;
+use hp_daemon::camera::{Camera, StereoMeasure};
 use hp_daemon::journal::Journal;
 use hp_daemon::robot::{Measure, StepSource};
 use hp_daemon::shutdown::Shutdown;
@@ -206,26 +206,45 @@ async fn serve(config: Config) -> Result<()> {
             }
         });
     }
-    let stereo: Option<Arc<dyn Measure>> = match &config.camera.calibration {
-        Some(calib) if config.camera.enabled() => {
+    // The camera serves calibration captures with or without a calibration; stereo
+    // reaches need the calibration too.
+    let camera = config.camera.source.is_some().then(|| {
+        let size = config
+            .camera
+            .calibration
+            .as_deref()
+            .and_then(hp_daemon::camera::calibrated_eye_size)
+            .unwrap_or(hp_daemon::camera::DEFAULT_EYE_SIZE);
+        Arc::new(Camera::new(&config.camera, size))
+    });
+    let stereo: Option<Arc<dyn Measure>> = match (&camera, &config.camera.calibration) {
+        (Some(camera), Some(calib)) => {
             let arm = hp_arm::Arm::new(config.robot.model.nominal_dh(), hp_arm::Tool::default());
-            let m = StereoMeasure::new(&config.camera, calib, arm).context("stereo camera")?;
+            let m = StereoMeasure::new(Arc::clone(camera), calib, arm).context("stereo camera")?;
             tracing::info!(calibration = %calib.display(), source = ?config.camera.source, "stereo mode available");
             Some(Arc::new(m))
+        }
+        (Some(_), None) => {
+            tracing::info!(source = ?config.camera.source, "camera without calibration: captures for `hpctl calib`, blind reaches only");
+            None
         }
         _ => {
             tracing::info!("no camera configured: blind reaches only");
             None
         }
     };
-    let daemon = Arc::new(Daemon::new(
+    let daemon = Daemon::new(
         config.clone(),
         Arc::new(SharedUr(Arc::clone(&ur))),
         Arc::new(learner.clone()) as Arc<dyn StepSource>,
         stereo,
         journal,
         shutdown.token(),
-    ));
+    );
+    let daemon = Arc::new(match camera {
+        Some(c) => daemon.with_camera(c),
+        None => daemon,
+    });
     tokio::spawn(publish_state(Arc::clone(&ur), state_pub, shutdown.guard()));
     tokio::spawn(watchdog(Arc::clone(&daemon), shutdown.guard()));
     let server_task = tokio::spawn(server::run(listener, Arc::clone(&daemon), shutdown.guard()));
