@@ -10,6 +10,8 @@
 //! - [`protocol`] + [`server`]: the control socket (JSON lines over a Unix socket).
 //! - [`journal`]: the append-only, fsynced reach journal.
 //! - [`shutdown`], [`notify`]: one shutdown path (stop the arm first), systemd notify.
+//! - [`startup`]: the dashboard start-up sequence (power on, brake release).
+//! - [`camera::Camera`]: the frame link; it also serves `capture` for `hpctl calib --live`.
 #![deny(missing_docs)]
 
 pub mod camera;
@@ -24,6 +26,7 @@ pub mod robot;
 pub mod safety;
 pub mod server;
 pub mod shutdown;
+pub mod startup;
 #[cfg(test)]
 mod tests;
 #[cfg(test)]

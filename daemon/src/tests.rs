@@ -256,7 +256,11 @@ async fn a_capture_sends_the_frame_after_its_line_and_the_connection_stays_in_st
         panic!("expected status after the frames")
     };
     assert_eq!(s.activity, "idle");
-    assert_eq!(rig.robot.moves.load(Ordering::SeqCst), 0, "a capture never moves");
+    assert_eq!(
+        rig.robot.moves.load(Ordering::SeqCst),
+        0,
+        "a capture never moves"
+    );
     let _ = stop_tx.send(());
     drop(rig.daemon);
     rig.shutdown.complete().await;

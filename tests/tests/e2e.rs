@@ -455,3 +455,34 @@ fn live_calibration_through_hpd_recovers_the_mock_camera_and_its_mount() {
     let tip_pose = [-10.0, -135.0, -45.0, -90.0, 90.0, 135.0];
     assert!(dist(&q, &tip_pose) < 0.01, "the arm ended at {q:?}");
 }
+
+#[test]
+fn hpd_powers_on_a_powered_off_robot_releases_its_brakes_and_then_moves_it() {
+    let cell = Cell::start_powered_off(1.0);
+    // The start-up sequence runs beside the RTDE connection; RUNNING is 7.
+    wait_until(
+        Duration::from_secs(30),
+        "robot mode RUNNING after the start-up sequence",
+        || json(&cell.hpctl(&["status", "--json"]))["robot_mode"] == 7,
+    );
+    let out = cell.hpctl(&[
+        "move-joints",
+        "-40",
+        "-135",
+        "-45",
+        "-90",
+        "90",
+        "135",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let q = q_of(&cell.truth());
+    assert!(
+        dist(&q, &[-40.0, -135.0, -45.0, -90.0, 90.0, 135.0]) < 0.01,
+        "{q:?}"
+    );
+}

@@ -84,6 +84,7 @@ pub struct Cell {
     pub ports: Value,
     pub socket: PathBuf,
     pub journal: PathBuf,
+    startup_sequence: bool,
     mock: Option<Child>,
     pub learner: Option<Child>,
     hpd: Option<Child>,
@@ -126,17 +127,23 @@ fn model() -> PathBuf {
 impl Cell {
     /// Starts mock-ur3 (grid `resolution_deg`, `--ports auto`), hp-learner serve and hpd.
     pub fn start(resolution_deg: f64) -> Cell {
-        Cell::start_with(resolution_deg, false)
+        Cell::start_with(resolution_deg, false, false)
+    }
+
+    /// [`Cell::start`] with the mock powered off and hpd configured to run the dashboard
+    /// start-up sequence.
+    pub fn start_powered_off(resolution_deg: f64) -> Cell {
+        Cell::start_with(resolution_deg, false, true)
     }
 
     /// [`Cell::start`] with hpd in stereo mode: the mock's camera, and a calibration made
     /// in the cell's temp dir by `hpctl calib --live` through an uncalibrated hpd, which
     /// is then restarted with it.
     pub fn start_stereo(resolution_deg: f64) -> Cell {
-        Cell::start_with(resolution_deg, true)
+        Cell::start_with(resolution_deg, true, false)
     }
 
-    fn start_with(resolution_deg: f64, stereo: bool) -> Cell {
+    fn start_with(resolution_deg: f64, stereo: bool, powered_off: bool) -> Cell {
         let dir = tempfile::tempdir().expect("temp dir");
         let prefix = format!(
             "e2e{}-{}",
@@ -146,6 +153,7 @@ impl Cell {
         let mut mock = Command::new(bin("mock-ur3"))
             .args(["--ports", "auto", "--seed", "5", "--resolution"])
             .arg(resolution_deg.to_string())
+            .args(powered_off.then_some("--power-off"))
             .stdout(Stdio::piped())
             .stderr(Stdio::null())
             .spawn()
@@ -159,6 +167,7 @@ impl Cell {
             dir,
             prefix,
             ports,
+            startup_sequence: powered_off,
             mock: Some(mock),
             learner: None,
             hpd: None,
@@ -235,7 +244,10 @@ impl Cell {
         let config = self.dir.path().join("hpd.toml");
         std::fs::write(
             &config,
-            format!("[motion]\nresolution_deg = {resolution_deg}\n"),
+            format!(
+                "[motion]\nresolution_deg = {resolution_deg}\n[robot]\nstartup_sequence = {}\n",
+                self.startup_sequence
+            ),
         )
         .expect("write config");
         let port = |k: &str| self.ports[k].as_u64().expect("port").to_string();

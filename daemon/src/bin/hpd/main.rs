@@ -201,8 +201,10 @@ async fn serve(config: Config) -> Result<()> {
     if config.robot.startup_sequence {
         let (host, port) = (config.robot.host.clone(), config.robot.dashboard_port);
         tokio::spawn(async move {
-            if let Err(e) = startup_sequence(&host, port).await {
+            let step = Duration::from_secs(60);
+            if let Err(e) = hp_daemon::startup::startup_sequence(&host, port, step).await {
                 tracing::error!("dashboard start-up sequence failed: {e}");
+                notify::status(&format!("start-up sequence failed: {e}"));
             }
         });
     }
@@ -267,15 +269,6 @@ async fn serve(config: Config) -> Result<()> {
     let _ = tokio::time::timeout(Duration::from_secs(5), shutdown.complete()).await;
     let _ = std::fs::remove_file(&config.control.socket);
     tracing::info!("hpd stopped");
-    Ok(())
-}
-
-async fn startup_sequence(host: &str, port: u16) -> Result<()> {
-    let mut d =
-        hp_rtde::client::DashboardClient::connect(host, port, Duration::from_secs(3)).await?;
-    d.power_on().await?;
-    d.brake_release().await?;
-    tracing::info!("dashboard: powered on, brakes released");
     Ok(())
 }
 
