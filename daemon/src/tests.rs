@@ -17,6 +17,29 @@ use crate::safety::SafetyGate;
 use crate::testutil::{JacobianLearner, SimRobot, TrueCamera};
 use crate::{Config, Daemon, DaemonError};
 
+/// A reach context over the doubles: nominal model, no progress channel, its own cancel.
+fn context<'a>(
+    robot: &'a dyn crate::robot::Robot,
+    learner: &'a dyn StepSource,
+    measure: &'a dyn crate::robot::Measure,
+    gate: &'a SafetyGate,
+    config: &'a Config,
+    journal: &'a tokio::sync::Mutex<Journal>,
+) -> ReachContext<'a> {
+    ReachContext {
+        robot,
+        learner,
+        measure,
+        arm: hp_arm::Arm::default(),
+        gate,
+        motion: &config.motion,
+        reach: &config.reach,
+        journal,
+        progress: None,
+        cancel: CancellationToken::new(),
+    }
+}
+
 fn target_of(robot: &SimRobot, q_deg: [f64; 6]) -> [f64; 3] {
     let p = robot.truth.tip_position(&joints_from_deg(&q_deg));
     [p.x, p.y, p.z]
@@ -39,18 +62,14 @@ async fn run_reach(
     let blind_m = crate::robot::BlindMeasure {
         arm: hp_arm::Arm::default(),
     };
-    let ctx = ReachContext {
+    let ctx = context(
         robot,
         learner,
-        measure: if blind { &blind_m } else { &camera },
-        arm: hp_arm::Arm::default(),
-        gate: &gate,
-        motion: &config.motion,
-        reach: &config.reach,
-        journal: &journal,
-        progress: None,
-        cancel: CancellationToken::new(),
-    };
+        if blind { &blind_m } else { &camera },
+        &gate,
+        &config,
+        &journal,
+    );
     let req = ReachRequest {
         target_m: target_of(robot, [-40.0, -120.3, -60.0, -85.0, 95.0, 130.0]),
         resolution: Some(hp_arm::Resolution::from_deg(res_deg).unwrap()),
@@ -117,18 +136,7 @@ async fn an_unreachable_target_is_refused_before_motion() {
     let dir = tempfile::tempdir().unwrap();
     let journal = tokio::sync::Mutex::new(Journal::open(&dir.path().join("j.jsonl")).unwrap());
     let camera = TrueCamera(&robot);
-    let ctx = ReachContext {
-        robot: &robot,
-        learner: &learner,
-        measure: &camera,
-        arm: hp_arm::Arm::default(),
-        gate: &gate,
-        motion: &config.motion,
-        reach: &config.reach,
-        journal: &journal,
-        progress: None,
-        cancel: CancellationToken::new(),
-    };
+    let ctx = context(&robot, &learner, &camera, &gate, &config, &journal);
     // Inside the sphere of hpctl's check, outside what the working ranges allow.
     let req = ReachRequest {
         target_m: [0.3, 0.3, 0.4],
@@ -436,18 +444,7 @@ async fn reach_with_failures(
         fail_until: fail.end,
         taken: std::sync::atomic::AtomicUsize::new(0),
     };
-    let ctx = ReachContext {
-        robot: &robot,
-        learner: &learner,
-        measure: &camera,
-        arm: hp_arm::Arm::default(),
-        gate: &gate,
-        motion: &config.motion,
-        reach: &config.reach,
-        journal: &journal,
-        progress: None,
-        cancel: CancellationToken::new(),
-    };
+    let ctx = context(&robot, &learner, &camera, &gate, &config, &journal);
     let req = ReachRequest {
         target_m: target_of(&robot, [-40.0, -120.3, -60.0, -85.0, 95.0, 130.0]),
         resolution: Some(hp_arm::Resolution::from_deg(0.1).unwrap()),

@@ -462,8 +462,12 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
             },
         )?;
         let took = t0.elapsed().as_secs_f64();
+        let mut measured_mm = None;
         match replies.last() {
-            Some(Reply::Reach(r)) => iterations.push(f64::from(r.iterations)),
+            Some(Reply::Reach(r)) => {
+                iterations.push(f64::from(r.iterations));
+                measured_mm = Some(r.measured_residual_mm);
+            }
             Some(Reply::Error {
                 message, refused, ..
             }) => {
@@ -501,8 +505,11 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
         errors.push(err);
         times.push(took);
         if !args.json {
+            // The measured residual beside the true error: a gap between them is the
+            // camera's (or, blind, the model's) error; equal ones are where the loop stopped.
+            let measured = measured_mm.map_or("—".to_string(), |m| format!("{m:.3} mm"));
             eprintln!(
-                "target {:>3}: true error {:.3} mm in {:.2} s",
+                "target {:>3}: true error {:.3} mm, measured {measured}, in {:.2} s",
                 k + 1,
                 err,
                 took
@@ -510,6 +517,11 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
         }
     }
     let n = errors.len().max(1) as f64;
+    let median = |v: &[f64]| {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    };
     times.sort_by(f64::total_cmp);
     let result = json!({
         "targets": errors.len(),
@@ -517,6 +529,7 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
         "mode": if args.blind { "blind" } else { "stereo" },
         "min_displacement_mm": min_disp_mm,
         "mean_true_mm": errors.iter().sum::<f64>() / n,
+        "median_true_mm": median(&errors),
         "worst_true_mm": errors.iter().cloned().fold(0.0, f64::max),
         "success_rate": ok as f64 / n,
         "mean_iterations": iterations.iter().sum::<f64>() / n,
