@@ -26,7 +26,7 @@ pub struct LatticeSettings {
 impl Default for LatticeSettings {
     fn default() -> Self {
         LatticeSettings {
-            seeds: 48,
+            seeds: 150,
             radius_steps: 3.0,
             goal_fraction: 0.05,
         }
@@ -78,14 +78,27 @@ impl Lattice<'_> {
         }
     }
 
-    /// Best point of the ±1-step neighbourhood of grid point `g` (3⁶ points).
-    fn local(&self, g: &Joints, best: &mut LatticeResult) {
+    /// The joints that move the tip at `q`. A joint on the tool's own axis (wrist 3 under an
+    /// axial needle) does not: searching it would triple the local search for nothing, and a
+    /// walk along it would use up the walk length.
+    fn moving_joints(&self, q: &Joints) -> [bool; 6] {
+        let j = self.arm.position_jacobian(q);
+        let norms: [f64; 6] = std::array::from_fn(|i| j.column(i).norm());
+        let largest = norms.iter().cloned().fold(0.0, f64::max);
+        norms.map(|n| n > 1e-9 * largest.max(1e-12))
+    }
+
+    /// Best point of the ±1-step neighbourhood of grid point `g` over the `moving` joints
+    /// (3ᵏ points for k moving joints; the others keep their grid value).
+    fn local(&self, g: &Joints, moving: &[bool; 6], best: &mut LatticeResult) {
         let step = self.resolution.step_rad();
-        for code in 0..729usize {
+        let axes: Vec<usize> = (0..6).filter(|&i| moving[i]).collect();
+        let count = 3usize.pow(axes.len() as u32);
+        for code in 0..count {
             let mut c = code;
             let mut q = *g;
-            for v in q.iter_mut() {
-                *v += (c % 3) as f64 * step - step;
+            for &i in &axes {
+                q[i] += (c % 3) as f64 * step - step;
                 c /= 3;
             }
             best.evaluations += 1;
@@ -118,6 +131,7 @@ impl Lattice<'_> {
         };
         let mut centre = *start;
         self.project(&mut centre, 6);
+        let moving = self.moving_joints(&centre);
         let step = self.resolution.step_rad();
         for seed in 0..settings.seeds.max(1) {
             if best.residual_m <= goal_m
@@ -133,7 +147,12 @@ impl Lattice<'_> {
                 let Some(inv) = jjt.try_inverse() else { break };
                 let null: Matrix6<f64> = Matrix6::identity() - j.transpose() * inv * j;
                 let z = Vector6::from_fn(|_, _| rng.sample::<f64, _>(StandardNormal));
-                let d = null * z;
+                let mut d = null * z;
+                for i in 0..6 {
+                    if !moving[i] {
+                        d[i] = 0.0;
+                    }
+                }
                 let largest = d.amax();
                 if largest <= 0.0 {
                     continue;
@@ -145,8 +164,104 @@ impl Lattice<'_> {
                 self.project(&mut q, 2);
             }
             let g = self.resolution.quantize(&q);
-            self.local(&g, &mut best);
+            self.local(&g, &moving, &mut best);
         }
         best
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hp_arm::{joints_from_deg, Tool};
+    use rand::SeedableRng;
+
+    #[test]
+    fn wrist_3_does_not_move_an_axial_needle_and_an_offset_tool_uses_every_joint() {
+        let limits = JointLimits::working_range();
+        let q = joints_from_deg(&[-40.0, -120.0, -60.0, -90.0, 90.0, 135.0]);
+        let axial = Arm::default();
+        fn moving(arm: &Arm, limits: &JointLimits, q: &Joints) -> [bool; 6] {
+            Lattice {
+                arm,
+                resolution: Resolution::from_deg(1.0).unwrap(),
+                limits,
+                target: arm.tip_position(q),
+            }
+            .moving_joints(q)
+        }
+        assert_eq!(
+            moving(&axial, &limits, &q),
+            [true, true, true, true, true, false]
+        );
+        let mut tool = Tool::needle(0.0848);
+        tool.flange_to_tip.translation.vector.x = 0.02;
+        let offset = axial.with_tool(tool);
+        assert_eq!(moving(&offset, &limits, &q), [true; 6]);
+    }
+
+    /// The best grid point of every combination of ±`r` steps of the first five joints.
+    fn brute_force(arm: &Arm, q0: &Joints, target: &Vector3<f64>, step: f64, r: i32) -> f64 {
+        let n = (2 * r + 1) as usize;
+        let mut best = f64::INFINITY;
+        for code in 0..n.pow(5) {
+            let mut c = code;
+            let mut q = *q0;
+            for v in q.iter_mut().take(5) {
+                *v += ((c % n) as i32 - r) as f64 * step;
+                c /= n;
+            }
+            best = best.min((target - arm.tip_position(&q)).norm());
+        }
+        best
+    }
+
+    /// Needle straight down: the lattice search finds what an exhaustive search of the
+    /// ±3-step box finds. (On ten such targets an exhaustive ±6-step search found the 1°
+    /// grid's nearest point 0.48–0.82 mm away, mean 0.66 mm: the grid is that sparse there,
+    /// with wrist 3 turning an axial needle about itself.)
+    #[test]
+    fn refinement_finds_the_best_grid_point_of_an_exhaustive_search() {
+        let limits = JointLimits::working_range();
+        let arm = Arm::default();
+        let resolution = Resolution::from_deg(1.0).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for k in 0..6 {
+            let q0 = resolution.quantize(&joints_from_deg(&[
+                -40.0 + 2.0 * k as f64,
+                -120.0,
+                -60.0 + k as f64,
+                -90.0,
+                90.0,
+                135.0,
+            ]));
+            // A target between grid points, 2 mm from the start's tip.
+            let target = arm.tip_position(&q0) + Vector3::new(0.0012, -0.0011, 0.0012);
+            let lattice = Lattice {
+                arm: &arm,
+                resolution,
+                limits: &limits,
+                target,
+            };
+            let start = lattice.residual(&q0);
+            let r = lattice.refine(
+                &q0,
+                &LatticeSettings::default(),
+                0.0,
+                Instant::now() + std::time::Duration::from_secs(5),
+                &AtomicBool::new(false),
+                &mut rng,
+            );
+            assert!(resolution.is_on_grid(&r.q, 1e-9) && limits.contains(&r.q));
+            assert!((r.residual_m - lattice.residual(&r.q)).abs() < 1e-12);
+            assert!(r.residual_m <= start);
+            let exhaustive = brute_force(&arm, &q0, &target, resolution.step_rad(), 3);
+            assert!(
+                r.residual_m <= exhaustive + 0.02e-3,
+                "target {k}: lattice {:.3} mm, exhaustive {:.3} mm",
+                r.residual_m * 1e3,
+                exhaustive * 1e3
+            );
+        }
     }
 }
