@@ -156,10 +156,14 @@ pub struct ReachConfig {
     /// Coarse approach: bring the target within this distance of the tip (m).
     pub coarse_distance_m: f64,
     /// Stereo mode: moves still tried once the measured residual is below the threshold,
-    /// when the learner predicts less than half of it. The threshold says when a reach
-    /// succeeded, not how close a camera-measured grid point can come; a polish that
-    /// measures worse returns to the best pose measured.
+    /// when the learner predicts a gain of at least [`Self::polish_min_gain`]. The threshold
+    /// says when a reach succeeded, not how close a camera-measured grid point can come; a
+    /// polish that measures worse returns to the best pose measured.
     pub polish_steps: u32,
+    /// The least predicted gain that is worth a polish move, as a fraction of the minimum
+    /// displacement: above the learner's prediction error (at 1° its predictions after a
+    /// move came within about 0.2 mm, 7 % of the 2.91 mm step).
+    pub polish_min_gain: f64,
 }
 
 /// The iceoryx2 link.
@@ -251,6 +255,7 @@ struct RawReach {
     blind: Option<bool>,
     coarse_distance_mm: Option<f64>,
     polish_steps: Option<u32>,
+    polish_min_gain: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -480,6 +485,12 @@ impl Config {
                 n @ 0..=20 => n,
                 n => return Err(bad("reach.polish_steps", n, "must be in 0..=20")),
             },
+            polish_min_gain: in_range(
+                "reach.polish_min_gain",
+                re.polish_min_gain.unwrap_or(0.1),
+                0.0,
+                1.0,
+            )?,
         };
 
         let prefix = raw
@@ -705,6 +716,11 @@ mod tests {
             "motion.motion_timeout_s"
         );
         assert_eq!(key_of("[reach]\nstrategy = \"lattice\""), "reach.strategy");
+        assert_eq!(
+            key_of("[reach]\npolish_min_gain = 1.5"),
+            "reach.polish_min_gain"
+        );
+        assert_eq!(key_of("[reach]\npolish_steps = 21"), "reach.polish_steps");
         assert_eq!(
             key_of("[reach]\nmax_iterations = 0"),
             "reach.max_iterations"

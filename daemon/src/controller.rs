@@ -429,9 +429,11 @@ async fn fine_loop(
                 carry_limit_m * 1e3
             )));
         }
-        if no_motion || (below && response.predicted_residual_m >= 0.5 * residual) {
-            // The learner sees no better grid point (or, below the threshold, none much
-            // better): more iterations would repeat this one.
+        let min_gain_m =
+            ctx.reach.polish_min_gain * resolution.min_displacement_m(ctx.reach.lever_m);
+        if no_motion || (below && response.predicted_residual_m > residual - min_gain_m) {
+            // The learner sees no better grid point (or, below the threshold, none better
+            // by more than its own prediction error): more iterations would repeat this one.
             return Ok((reports, residual));
         }
         if below {

@@ -70,6 +70,10 @@ pub struct BenchReachArgs {
     /// by `hpctl calib record-mock` + `calib stereo` + `calib handeye` + `calib tip` on mock renders.
     #[arg(long)]
     calibration: Option<PathBuf>,
+    /// hpd's reach journal with --spawn (default: in the temp dir, gone afterwards); keep
+    /// it to see every iteration's measured and predicted residual.
+    #[arg(long)]
+    journal: Option<PathBuf>,
     /// The mock's control port (without --spawn).
     #[arg(long)]
     control_port: Option<u16>,
@@ -216,7 +220,11 @@ fn spawn_cell(args: &BenchReachArgs) -> Result<(Spawned, u16, PathBuf)> {
         .arg("--socket")
         .arg(&socket)
         .arg("--journal")
-        .arg(root.join("journal.jsonl"))
+        .arg(
+            args.journal
+                .clone()
+                .unwrap_or_else(|| root.join("journal.jsonl")),
+        )
         .args([
             "--rtde-port",
             &port("rtde")?,
