@@ -145,6 +145,20 @@ pub fn calibrated_eye_size(calibration: &Path) -> Option<(u32, u32)> {
     file.stereo.map(|s| (s.rig.size.width, s.rig.size.height))
 }
 
+/// The needle tip in the flange frame by a calibration file: the pivot calibration when it
+/// has one, else the tip triangulated in the camera frame carried through the hand-eye.
+/// hpd's model kinematics carry this tool, not a nominal needle.
+pub fn calibrated_tip_in_flange(calibration: &Path) -> Option<Vector3<f64>> {
+    let file = CalibrationFile::load(calibration).ok()?;
+    let tip = file.tip.as_ref()?;
+    if let Some(p) = tip.in_flange_m {
+        return Some(Vector3::from(p));
+    }
+    let in_camera = Vector3::from(tip.in_camera_m?);
+    let x = file.flange_from_camera()?;
+    Some(x.transform_point(&in_camera.into()).coords)
+}
+
 impl StereoMeasure {
     /// Loads the calibration (it needs a stereo and a hand-eye section) for frames of
     /// `camera`.
@@ -363,6 +377,37 @@ mod tests {
             Err(DaemonError::Camera(msg)) => assert!(msg.contains("not seen"), "{msg}"),
             other => panic!("expected a camera error, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn the_calibrated_tip_comes_from_the_pivot_else_through_the_hand_eye() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = calibration(dir.path());
+        // Neither: no calibrated tip.
+        assert_eq!(calibrated_tip_in_flange(&path), None);
+        let mut file = CalibrationFile::load(&path).unwrap();
+        // Triangulated in the camera only: carried through the hand-eye.
+        let he = default_hand_eye();
+        let tip_flange = Vector3::new(0.0, 0.0, 0.0848);
+        let tip_camera = he.inverse_transform_point(&tip_flange.into()).coords;
+        file.tip = Some(hp_stereo::TipSection {
+            in_camera_m: Some(tip_camera.into()),
+            ..Default::default()
+        });
+        file.save(&path).unwrap();
+        let t = calibrated_tip_in_flange(&path).unwrap();
+        assert!((t - tip_flange).norm() < 1e-12, "{t:?}");
+        // A pivot calibration wins.
+        file.tip.as_mut().unwrap().in_flange_m = Some([0.001, 0.0, 0.06]);
+        file.save(&path).unwrap();
+        assert_eq!(
+            calibrated_tip_in_flange(&path),
+            Some(Vector3::new(0.001, 0.0, 0.06))
+        );
+        assert_eq!(
+            calibrated_tip_in_flange(&dir.path().join("none.json")),
+            None
+        );
     }
 
     #[test]

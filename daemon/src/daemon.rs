@@ -97,6 +97,14 @@ impl Daemon {
         self
     }
 
+    /// The same daemon with another model of the arm (the calibrated needle instead of the
+    /// nominal one): the coarse approach, blind mode and the carry checks use it.
+    pub fn with_arm(mut self, arm: Arm) -> Self {
+        self.arm = arm;
+        self.blind = crate::robot::BlindMeasure { arm };
+        self
+    }
+
     /// The configuration.
     pub fn config(&self) -> &Config {
         &self.config

@@ -243,6 +243,27 @@ async fn serve(config: Config) -> Result<()> {
         journal,
         shutdown.token(),
     );
+    // The needle hpd's model carries: the calibrated one when the file has it.
+    let tip = config
+        .camera
+        .calibration
+        .as_deref()
+        .and_then(hp_daemon::camera::calibrated_tip_in_flange);
+    let daemon = match tip {
+        Some(t) => {
+            let nominal = hp_arm::Tool::default().tip_offset();
+            tracing::info!(
+                tip_in_flange_mm = ?(t * 1e3).as_slice(),
+                from_nominal_mm = (t - nominal).norm() * 1e3,
+                "model kinematics carry the calibrated needle"
+            );
+            let tool = hp_arm::Tool {
+                flange_to_tip: hp_arm::Isometry3::translation(t.x, t.y, t.z),
+            };
+            daemon.with_arm(hp_arm::Arm::new(config.robot.model.nominal_dh(), tool))
+        }
+        None => daemon,
+    };
     let daemon = Arc::new(match camera {
         Some(c) => daemon.with_camera(c),
         None => daemon,
