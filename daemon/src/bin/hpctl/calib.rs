@@ -75,28 +75,38 @@ impl Common {
     }
 }
 
-/// The board, when the capture does not say (or to override it).
+/// Views of a board: which board (when the capture does not say, or to override it), and
+/// whether to record them live first.
 #[derive(Debug, Args)]
-pub struct BoardArgs {
+pub struct BoardViews {
     /// Inner corners of the board as COLSxROWS (default: the capture's, else 9x6).
     #[arg(long)]
     board: Option<String>,
     /// Square size in millimetres (default: the capture's, else 8).
     #[arg(long)]
     square_mm: Option<f64>,
+    #[command(flatten)]
+    live: LiveArgs,
 }
 
-/// Records a board capture through hpd when `--live` is given.
-fn record_board_if_live(common: &Common, board: &BoardArgs, live: &LiveArgs) -> Result<()> {
-    if !live.live {
-        return Ok(());
+impl BoardViews {
+    /// The board of `capture`, with the options applied.
+    fn spec(&self, capture: &Capture) -> Result<BoardSpec> {
+        board_spec(capture, &self.board, self.square_mm)
     }
-    let dir = common.dir()?;
-    let spec = board_spec(&Capture::new(dir, None), &board.board, board.square_mm)?;
-    let file = common.load()?;
-    let n = record_board_views(live, dir, &spec, &file)?;
-    eprintln!("hpctl: recorded {n} views in {}", dir.display());
-    Ok(())
+
+    /// Records the views through hpd when `--live` is given.
+    fn record_if_live(&self, common: &Common) -> Result<()> {
+        if !self.live.live {
+            return Ok(());
+        }
+        let dir = common.dir()?;
+        let spec = self.spec(&Capture::new(dir, None))?;
+        let file = common.load()?;
+        let n = record_board_views(&self.live, dir, &spec, &file)?;
+        eprintln!("hpctl: recorded {n} views in {}", dir.display());
+        Ok(())
+    }
 }
 
 /// Arguments of `hpctl calib stereo`.
@@ -105,9 +115,7 @@ pub struct StereoArgs {
     #[command(flatten)]
     common: Common,
     #[command(flatten)]
-    board: BoardArgs,
-    #[command(flatten)]
-    live: LiveArgs,
+    views: BoardViews,
     /// Largest acceptable RMS reprojection error (px); above it the exit code is 1.
     #[arg(long, default_value_t = 0.3)]
     max_rms_px: f64,
@@ -139,9 +147,9 @@ fn board_spec(
 }
 
 fn stereo(args: StereoArgs) -> Result<ExitCode> {
-    record_board_if_live(&args.common, &args.board, &args.live)?;
+    args.views.record_if_live(&args.common)?;
     let capture = args.common.capture()?;
-    let spec = board_spec(&capture, &args.board.board, args.board.square_mm)?;
+    let spec = args.views.spec(&capture)?;
     let frames: Vec<_> = capture
         .entries()?
         .into_iter()
@@ -224,9 +232,7 @@ pub struct HandEyeArgs {
     #[command(flatten)]
     common: Common,
     #[command(flatten)]
-    board: BoardArgs,
-    #[command(flatten)]
-    live: LiveArgs,
+    views: BoardViews,
     /// The method whose result is kept; all five are run and compared.
     #[arg(long, value_enum, default_value = "park")]
     method: Method,
@@ -251,9 +257,9 @@ fn handeye(args: HandEyeArgs) -> Result<ExitCode> {
             bail!("{name} {v} must be a non-negative number");
         }
     }
-    record_board_if_live(&args.common, &args.board, &args.live)?;
+    args.views.record_if_live(&args.common)?;
     let capture = args.common.capture()?;
-    let spec = board_spec(&capture, &args.board.board, args.board.square_mm)?;
+    let spec = args.views.spec(&capture)?;
     let mut file = args.common.load()?;
     let rig =
         file.stereo.as_ref().map(|s| s.rig).context(
@@ -561,10 +567,11 @@ mod tests {
         }
     }
 
-    fn no_board() -> BoardArgs {
-        BoardArgs {
+    fn offline_views() -> BoardViews {
+        BoardViews {
             board: None,
             square_mm: None,
+            live: offline(),
         }
     }
 
@@ -597,8 +604,7 @@ mod tests {
         record(rec(RecordKind::Stereo, "st", 6)).unwrap();
         let code = stereo(StereoArgs {
             common: common("st"),
-            board: no_board(),
-            live: offline(),
+            views: offline_views(),
             max_rms_px: 0.1,
         })
         .unwrap();
@@ -626,8 +632,7 @@ mod tests {
         c.dir = None;
         assert!(handeye(HandEyeArgs {
             common: c,
-            board: no_board(),
-            live: offline(),
+            views: offline_views(),
             method: Method::Park,
             min_rotation_deg: 5.0,
             max_disagreement_mm: 1.0,
