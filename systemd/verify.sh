@@ -48,4 +48,48 @@ echo "hpd --check-config on the shipped hpd.toml"
 if [ "$hpd" != /bin/true ]; then
     "$hpd" --config "$here/hpd.toml" --check-config > /dev/null
 fi
+# The two units as configured: one unprivileged user, UMask=0007, a shared iceoryx2 root.
+# systemd is not PID 1 on every test machine, so the units' settings are applied by hand:
+# hp-learner and hpd run as nobody with that umask, and hpd must see the learner alive.
+if [ "$(id -u)" = 0 ] && command -v setpriv > /dev/null && [ "$hpd" != /bin/true ] \
+    && [ "$learner" != /bin/true ] && [ -f "$root/learn/models/ur3_needle.safetensors" ]; then
+    echo "hpd and hp-learner as one unprivileged user over a shared iceoryx2 root"
+    run="$tmp/units"
+    mkdir -p "$run/ipc" "$run/state"
+    cp "$root/learn/models/ur3_needle.safetensors" "$run/model.safetensors"
+    chmod 0755 "$tmp" "$run"
+    chown nobody "$run/ipc" "$run/state"
+    : > "$run/hpd.toml"
+    chmod 0644 "$run/model.safetensors" "$run/hpd.toml"
+    prefix="hpverify$$"
+    as_unit() {
+        setpriv --reuid=nobody --regid=nogroup --clear-groups \
+            sh -c 'umask 0007; exec "$@"' sh "$@"
+    }
+    as_unit "$learner" serve --model "$run/model.safetensors" --ipc-prefix "$prefix" \
+        --ipc-root "$run/ipc" > "$run/learner.out" 2>&1 &
+    learner_pid=$!
+    as_unit "$hpd" --config "$run/hpd.toml" --socket "$run/state/hpd.sock" --journal "$run/state/journal.jsonl" \
+        --ipc-prefix "$prefix" --ipc-root "$run/ipc" > "$run/hpd.out" 2>&1 &
+    hpd_pid=$!
+    hpctl="$(dirname "$hpd")/hpctl"
+    alive=no
+    for _ in $(seq 1 150); do
+        if "$hpctl" status --json --socket "$run/state/hpd.sock" 2> /dev/null \
+            | grep -q '"learner":"alive"'; then
+            alive=yes
+            break
+        fi
+        sleep 0.2
+    done
+    kill -TERM "$hpd_pid" "$learner_pid" 2> /dev/null || true
+    wait "$hpd_pid" "$learner_pid" 2> /dev/null || true
+    if [ "$alive" != yes ]; then
+        echo "hpd did not see hp-learner alive as user nobody"
+        tail -n 5 "$run/learner.out" "$run/hpd.out"
+        exit 1
+    fi
+else
+    echo "(the unprivileged iceoryx2 check needs root, setpriv and the built binaries: skipped)"
+fi
 echo "systemd: ok"
