@@ -2,15 +2,16 @@
 # Checks the systemd units, sysusers and tmpfiles entries of hpreach.
 # Usage: systemd/verify.sh   (from anywhere; needs systemd-analyze, systemd-sysusers,
 # systemd-tmpfiles). The binaries need not be installed: ExecStart paths are pointed at
-# the built ones (target/release, else target/debug) or at /bin/true in a copy of the units.
+# the built ones (in $CARGO_TARGET_DIR or target/: release, else debug) or at /bin/true in a copy of the units.
 set -eu
 here=$(cd "$(dirname "$0")" && pwd)
 root=$(cd "$here/.." && pwd)
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 
+target="${CARGO_TARGET_DIR:-$root/target}"
 bin_of() {
-    for p in "$root/target/release/$1" "$root/target/debug/$1"; do
+    for p in "$target/release/$1" "$target/debug/$1"; do
         if [ -x "$p" ]; then echo "$p"; return; fi
     done
     echo /bin/true
@@ -57,19 +58,23 @@ if [ "$(id -u)" = 0 ] && command -v setpriv > /dev/null && [ "$hpd" != /bin/true
     run="$tmp/units"
     mkdir -p "$run/ipc" "$run/state"
     cp "$root/learn/models/ur3_needle.safetensors" "$run/model.safetensors"
+    # Copies, so that the unprivileged user need not traverse the build's folders.
+    cp "$learner" "$run/hp-learner"
+    cp "$hpd" "$run/hpd"
     chmod 0755 "$tmp" "$run"
     chown nobody "$run/ipc" "$run/state"
     : > "$run/hpd.toml"
     chmod 0644 "$run/model.safetensors" "$run/hpd.toml"
+    chmod 0755 "$run/hp-learner" "$run/hpd"
     prefix="hpverify$$"
     as_unit() {
         setpriv --reuid=nobody --regid=nogroup --clear-groups \
             sh -c 'umask 0007; exec "$@"' sh "$@"
     }
-    as_unit "$learner" serve --model "$run/model.safetensors" --ipc-prefix "$prefix" \
+    as_unit "$run/hp-learner" serve --model "$run/model.safetensors" --ipc-prefix "$prefix" \
         --ipc-root "$run/ipc" > "$run/learner.out" 2>&1 &
     learner_pid=$!
-    as_unit "$hpd" --config "$run/hpd.toml" --socket "$run/state/hpd.sock" --journal "$run/state/journal.jsonl" \
+    as_unit "$run/hpd" --config "$run/hpd.toml" --socket "$run/state/hpd.sock" --journal "$run/state/journal.jsonl" \
         --ipc-prefix "$prefix" --ipc-root "$run/ipc" > "$run/hpd.out" 2>&1 &
     hpd_pid=$!
     hpctl="$(dirname "$hpd")/hpctl"
