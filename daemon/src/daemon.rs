@@ -212,6 +212,14 @@ impl Daemon {
                 let blind = req.blind.unwrap_or(self.config.reach.blind);
                 let measure: &dyn Measure = match (&self.stereo, blind) {
                     (Some(s), false) => s.as_ref(),
+                    (None, false) if self.camera.is_some() => {
+                        return Err(DaemonError::Unreachable(
+                            "stereo mode needs a calibrated camera and this one has no \
+                             calibration yet: run `hpctl calib stereo|handeye|tip --live`, set \
+                             camera.calibration and restart hpd, or use --blind"
+                                .into(),
+                        ))
+                    }
                     (None, false) => {
                         return Err(DaemonError::Unreachable(
                             "stereo mode needs a camera and none is configured; use --blind".into(),

@@ -486,3 +486,35 @@ fn hpd_powers_on_a_powered_off_robot_releases_its_brakes_and_then_moves_it() {
         "{q:?}"
     );
 }
+
+#[test]
+fn an_uncalibrated_camera_refuses_stereo_reaches_with_the_way_out_and_nothing_moves() {
+    let cell = Cell::start_uncalibrated(1.0);
+    let before = q_of(&cell.truth());
+    let out = cell.hpctl(&["reach", "250", "-410", "160", "--json"]);
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("no calibration yet") && stderr.contains("hpctl calib"),
+        "{stderr}"
+    );
+    // A live capture into a folder that holds something else is refused before any motion.
+    let busy = cell.dir.path().join("busy");
+    std::fs::create_dir_all(&busy).expect("dir");
+    std::fs::write(busy.join("keep.txt"), "x").expect("file");
+    let out = cell.hpctl(&[
+        "calib",
+        "stereo",
+        "--live",
+        "--dir",
+        busy.to_str().expect("UTF-8"),
+        "--calib",
+        cell.dir.path().join("c.json").to_str().expect("UTF-8"),
+    ]);
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("not empty"),
+        "{out:?}"
+    );
+    assert_eq!(q_of(&cell.truth()), before, "nothing moved");
+}

@@ -69,6 +69,15 @@ pub fn wait_until(d: Duration, what: &str, mut f: impl FnMut() -> bool) {
     }
 }
 
+/// What a cell starts as.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Start {
+    Blind,
+    PoweredOff,
+    Uncalibrated,
+    Stereo,
+}
+
 /// How hpd sees: no camera, the mock's camera without a calibration (captures only), or
 /// with one (stereo reaches).
 enum Camera<'a> {
@@ -127,23 +136,30 @@ fn model() -> PathBuf {
 impl Cell {
     /// Starts mock-ur3 (grid `resolution_deg`, `--ports auto`), hp-learner serve and hpd.
     pub fn start(resolution_deg: f64) -> Cell {
-        Cell::start_with(resolution_deg, false, false)
+        Cell::start_with(resolution_deg, Start::Blind)
     }
 
     /// [`Cell::start`] with the mock powered off and hpd configured to run the dashboard
     /// start-up sequence.
     pub fn start_powered_off(resolution_deg: f64) -> Cell {
-        Cell::start_with(resolution_deg, false, true)
+        Cell::start_with(resolution_deg, Start::PoweredOff)
+    }
+
+    /// [`Cell::start`] with hpd on the mock's camera but without a calibration (what
+    /// `hpctl calib --live` starts from).
+    pub fn start_uncalibrated(resolution_deg: f64) -> Cell {
+        Cell::start_with(resolution_deg, Start::Uncalibrated)
     }
 
     /// [`Cell::start`] with hpd in stereo mode: the mock's camera, and a calibration made
     /// in the cell's temp dir by `hpctl calib --live` through an uncalibrated hpd, which
     /// is then restarted with it.
     pub fn start_stereo(resolution_deg: f64) -> Cell {
-        Cell::start_with(resolution_deg, true, false)
+        Cell::start_with(resolution_deg, Start::Stereo)
     }
 
-    fn start_with(resolution_deg: f64, stereo: bool, powered_off: bool) -> Cell {
+    fn start_with(resolution_deg: f64, how: Start) -> Cell {
+        let powered_off = how == Start::PoweredOff;
         let dir = tempfile::tempdir().expect("temp dir");
         let prefix = format!(
             "e2e{}-{}",
@@ -173,13 +189,15 @@ impl Cell {
             hpd: None,
         };
         cell.start_learner();
-        if stereo {
-            cell.start_hpd(resolution_deg, Camera::Uncalibrated);
-            let calibration = cell.calibrate_live();
-            cell.terminate_hpd();
-            cell.start_hpd(resolution_deg, Camera::Calibrated(&calibration));
-        } else {
-            cell.start_hpd(resolution_deg, Camera::None);
+        match how {
+            Start::Stereo => {
+                cell.start_hpd(resolution_deg, Camera::Uncalibrated);
+                let calibration = cell.calibrate_live();
+                cell.terminate_hpd();
+                cell.start_hpd(resolution_deg, Camera::Calibrated(&calibration));
+            }
+            Start::Uncalibrated => cell.start_hpd(resolution_deg, Camera::Uncalibrated),
+            Start::Blind | Start::PoweredOff => cell.start_hpd(resolution_deg, Camera::None),
         }
         cell
     }
