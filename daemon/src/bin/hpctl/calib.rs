@@ -470,6 +470,9 @@ pub struct RecordArgs {
     /// Seed of the poses and the noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    json: bool,
 }
 
 fn record(args: RecordArgs) -> Result<ExitCode> {
@@ -535,11 +538,18 @@ fn record(args: RecordArgs) -> Result<ExitCode> {
         }
     }
     capture.save()?;
-    println!(
-        "recorded {} entries in {}",
-        capture.frames.len(),
-        args.dir.display()
-    );
+    if args.json {
+        println!(
+            "{}",
+            json!({"recorded": capture.frames.len(), "dir": args.dir.display().to_string()})
+        );
+    } else {
+        println!(
+            "recorded {} entries in {}",
+            capture.frames.len(),
+            args.dir.display()
+        );
+    }
     Ok(ExitCode::SUCCESS)
 }
 
@@ -600,6 +610,7 @@ mod tests {
             dir: dir.path().join(sub),
             views,
             seed: 3,
+            json: false,
         };
         record(rec(RecordKind::Stereo, "st", 6)).unwrap();
         let code = stereo(StereoArgs {

@@ -75,6 +75,9 @@ pub struct SendScriptArgs {
     wait: WaitArg,
     /// The URScript program: `def name():` in column 0, indented body, `end`.
     file: PathBuf,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Runs `hpctl rtde …`.
@@ -266,17 +269,29 @@ async fn send_script(
     };
     match c.run_program(&script, until, timeout).await {
         Ok(r) => {
-            println!(
-                "{}",
-                json!({
-                    "program": r.name,
-                    "controller": controller,
-                    "started": r.started,
-                    "ended": r.ended,
-                    "texts": r.texts,
-                    "elapsed_s": r.elapsed.as_secs_f64(),
-                })
-            );
+            if a.json {
+                println!(
+                    "{}",
+                    json!({
+                        "program": r.name,
+                        "controller": controller,
+                        "started": r.started,
+                        "ended": r.ended,
+                        "texts": r.texts,
+                        "elapsed_s": r.elapsed.as_secs_f64(),
+                    })
+                );
+            } else {
+                let what = if r.ended { "ended" } else { "started" };
+                println!(
+                    "program {} {what} on {controller} after {:.3} s",
+                    r.name,
+                    r.elapsed.as_secs_f64()
+                );
+                for t in &r.texts {
+                    println!("  {t}");
+                }
+            }
             Ok(ExitCode::SUCCESS)
         }
         Err(e)
