@@ -264,4 +264,60 @@ mod tests {
             );
         }
     }
+
+    /// Why the 1° grid is sparse under a needle pointing down: wrist 3 turns an axial needle
+    /// about itself. A tip off the flange axis puts wrist 3 to work and the nearest grid
+    /// point comes much closer (`cargo test -p hp-learn --lib off_axis -- --nocapture`
+    /// prints the means).
+    #[test]
+    fn an_off_axis_tip_makes_the_grid_denser_under_a_needle_pointing_down() {
+        let limits = JointLimits::working_range();
+        let resolution = Resolution::from_deg(1.0).unwrap();
+        let mean_for = |offset_m: f64| {
+            let mut tool = Tool::needle(0.0848);
+            tool.flange_to_tip.translation.vector.x = offset_m;
+            let arm = Arm::default().with_tool(tool);
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+            let mut sum = 0.0;
+            for k in 0..10 {
+                let q0 = resolution.quantize(&joints_from_deg(&[
+                    -40.0 + k as f64,
+                    -120.0,
+                    -60.0 + 0.5 * k as f64,
+                    -90.0,
+                    90.0,
+                    135.0,
+                ]));
+                let target = arm.tip_position(&q0) + Vector3::new(0.0012, -0.0011, 0.0012);
+                let lattice = Lattice {
+                    arm: &arm,
+                    resolution,
+                    limits: &limits,
+                    target,
+                };
+                let r = lattice.refine(
+                    &q0,
+                    &LatticeSettings::default(),
+                    0.0,
+                    Instant::now() + std::time::Duration::from_secs(5),
+                    &AtomicBool::new(false),
+                    &mut rng,
+                );
+                sum += r.residual_m;
+            }
+            sum / 10.0
+        };
+        let (axial, off5, off10) = (mean_for(0.0), mean_for(0.005), mean_for(0.010));
+        eprintln!(
+            "nearest 1° grid point found, mean of 10 targets: axial {:.3} mm, 5 mm off axis {:.3} mm, 10 mm off axis {:.3} mm",
+            axial * 1e3,
+            off5 * 1e3,
+            off10 * 1e3
+        );
+        assert!(axial > 0.55e-3, "axial {axial}");
+        assert!(
+            off5 < 0.8 * axial && off10 < 0.6 * axial,
+            "{off5} {off10} vs {axial}"
+        );
+    }
 }
