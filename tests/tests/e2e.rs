@@ -518,3 +518,50 @@ fn an_uncalibrated_camera_refuses_stereo_reaches_with_the_way_out_and_nothing_mo
     );
     assert_eq!(q_of(&cell.truth()), before, "nothing moved");
 }
+
+#[test]
+fn stop_during_a_live_calibration_keeps_the_views_recorded_and_the_arm_stopped() {
+    let cell = Cell::start_uncalibrated(1.0);
+    let views = cell.dir.path().join("views");
+    let calib = cell.dir.path().join("c.json");
+    let run = cell.hpctl_spawn(&[
+        "calib",
+        "stereo",
+        "--live",
+        "--views",
+        "12",
+        "--dir",
+        views.to_str().expect("UTF-8"),
+        "--calib",
+        calib.to_str().expect("UTF-8"),
+    ]);
+    // Stop once the arm is on its way to the second view.
+    wait_until(
+        Duration::from_secs(60),
+        "the calibration moving the arm",
+        || {
+            json(&cell.hpctl(&["status", "--json"]))["activity"]
+                .as_str()
+                .is_some_and(|a| a.starts_with("moving"))
+        },
+    );
+    let out = cell.hpctl(&["stop", "--json"]);
+    assert!(out.status.success(), "{out:?}");
+    let out = run.wait_with_output().expect("hpctl calib exits");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("views recorded") && stderr.contains("the arm stays where it stopped"),
+        "{stderr}"
+    );
+    // What was recorded is on disk; no calibration was written from it.
+    let index: Value = serde_json::from_str(
+        &std::fs::read_to_string(views.join("capture.json")).expect("capture.json"),
+    )
+    .expect("capture JSON");
+    assert!(!index["frames"].as_array().expect("frames").is_empty());
+    assert!(!calib.exists(), "no calibration from a stopped capture");
+    let a = q_of(&cell.truth());
+    std::thread::sleep(Duration::from_millis(300));
+    assert_eq!(q_of(&cell.truth()), a, "the arm keeps moving after stop");
+}

@@ -449,7 +449,14 @@ pub fn record_board_views(
     })();
     // What was recorded is kept, whatever happened.
     capture_dir.save()?;
-    result?;
+    result.with_context(|| {
+        format!(
+            "{} of {} views recorded in {}; the arm stays where it stopped",
+            capture_dir.frames.len(),
+            plan.len() + 1,
+            dir.display()
+        )
+    })?;
     move_to(&mut conn, &resolution.quantize(&q0)).context("returning to the start pose")?;
     Ok(capture_dir.frames.len())
 }
