@@ -102,7 +102,7 @@ impl LineFit {
         let d1 = n1.0 * self.point.0 + n1.1 * self.point.1;
         let d2 = n2.0 * o.point.0 + n2.1 * o.point.1;
         let det = n1.0 * n2.1 - n1.1 * n2.0;
-        if det.abs() < 0.2 {
+        if det.abs() < 0.1 {
             return None;
         }
         Some(((d1 * n2.1 - d2 * n1.1) / det, (n1.0 * d2 - n2.0 * d1) / det))
@@ -290,7 +290,9 @@ pub fn detect_cross_candidates(
         let ((_, _), elong) = blob.principal_axis();
         let (bw, bh) = (blob.bbox.2 - blob.bbox.0 + 1, blob.bbox.3 - blob.bbox.1 + 1);
         let fill = blob.area as f64 / (bw * bh) as f64;
-        if elong > 4.0 || fill < 0.3 {
+        // A face at a steep slant is a thin sheared parallelogram: little of its
+        // bounding box is face.
+        if elong > MAX_FACE_ELONGATION || fill < 0.1 {
             continue;
         }
         let c = coarse.small.to_full(blob.centroid.0, blob.centroid.1);
@@ -344,12 +346,24 @@ pub fn detect_cross_candidates(
             .filter(|p| in_face(p) && near(p))
             .collect();
         starts.splice(0..0, seeded);
+        // Rings are circles, then ellipses shaped like the face: on a face seen at a
+        // steep slant the ellipse is the image of a circle on the face, which crosses
+        // the four arms a quarter turn apart where a circle small enough to stay on the
+        // narrow face finds a squeezed X's arms merged.
+        let mut shapes = vec![IDENTITY];
+        if elong > 1.3 {
+            shapes.extend(face_shape(blob.cov));
+        }
         // Every mark of the region, once: rings from starts on the same mark meet.
         let mut rings: Vec<((f64, f64), Ring)> = Vec::new();
         for &start in &starts {
-            let ring = RING_FRACTIONS
+            let ring = shapes
                 .iter()
-                .find_map(|k| ring_search(img, start, k * side, coarse.background))
+                .find_map(|shape| {
+                    RING_FRACTIONS
+                        .iter()
+                        .find_map(|k| ring_search(img, start, k * side, shape, coarse.background))
+                })
                 .filter(|(centre, _)| near(centre));
             // Rings from starts on the same mark meet; refinement tells the rest apart.
             if let Some((c, ring)) = ring {
@@ -373,7 +387,12 @@ pub fn detect_cross_candidates(
     for (blob, c, side, ring) in found {
         // A face merged with its neighbours in the image may touch the border while its
         // mark is well inside: only a mark that cannot be refined there is refused.
-        let reach = arm_reach(img, c, &ring, 0.45 * side);
+        // A steeply slanted face is long and narrow: its arms may be longer than its
+        // mean size along the long way.
+        let (x0, y0, x1, y1) = blob.bbox;
+        let k = coarse.small.factor as f64;
+        let diag = k * (((x1 - x0 + 1).pow(2) + (y1 - y0 + 1).pow(2)) as f64).sqrt();
+        let reach = arm_reach(img, c, &ring, (0.45 * side).max(0.3 * diag));
         let det = match refine_cross(img, c, side, reach, ring.dirs, eye) {
             Err(_) if blob.touches_border => Err(StereoError::OutsideOverlap {
                 feature: f,
@@ -413,17 +432,30 @@ pub fn detect_cross_candidates(
     }
 }
 
+/// Longest face accepted, as the ratio of its major to minor standard deviation: a
+/// square face seen some 85° from its normal.
+const MAX_FACE_ELONGATION: f64 = 12.0;
+
 /// Ring radii tried around a face's centre, as fractions of the face side.
 const RING_FRACTIONS: [f64; 5] = [0.15, 0.1, 0.2, 0.25, 0.3];
 
 /// A ring of radius `r` around `c0` that crosses four arms, re-centred on the crossing
 /// of the lines through opposite dips (a face's centroid is off its mark in perspective,
 /// or when the needle hides part of the face): the centre and the ring.
-fn ring_search(img: &GrayView, c0: (f64, f64), r: f64, bg: f64) -> Option<((f64, f64), Ring)> {
+fn ring_search(
+    img: &GrayView,
+    c0: (f64, f64),
+    r: f64,
+    shape: &Shape,
+    bg: f64,
+) -> Option<((f64, f64), Ring)> {
     let mut c = c0;
     for _ in 0..6 {
-        let ring = ring_directions(img, c, r, bg, N_RING / 4)?;
-        let at = |a: f64| (c.0 + r * a.cos(), c.1 + r * a.sin());
+        let ring = ring_directions(img, c, r, shape, bg, N_RING / 4)?;
+        let at = |a: f64| {
+            let u = shape.apply((a.cos(), a.sin()));
+            (c.0 + r * u.0, c.1 + r * u.1)
+        };
         let [p0, p1, p2, p3] = ring.dips.map(at);
         let l0 = LineFit::fit(&[p0, mid(p0, p2), p2])?;
         let l1 = LineFit::fit(&[p1, mid(p1, p3), p3])?;
@@ -434,7 +466,7 @@ fn ring_search(img: &GrayView, c0: (f64, f64), r: f64, bg: f64) -> Option<((f64,
         }
         c = next;
         if moved < 0.5 {
-            let ring = ring_directions(img, c, r, bg, N_RING / 10)?;
+            let ring = ring_directions(img, c, r, shape, bg, N_RING / 10)?;
             return Some((c, ring));
         }
     }
@@ -448,6 +480,55 @@ fn mid(a: (f64, f64), b: (f64, f64)) -> (f64, f64) {
 /// Samples on a ring.
 const N_RING: usize = 180;
 
+/// A ring's shape: the linear map (row-major 2×2, determinant 1) of the unit circle.
+#[derive(Debug, Clone, Copy)]
+struct Shape([f64; 4]);
+
+/// The circle.
+const IDENTITY: Shape = Shape([1.0, 0.0, 0.0, 1.0]);
+
+impl Shape {
+    fn apply(&self, u: (f64, f64)) -> (f64, f64) {
+        let m = self.0;
+        (m[0] * u.0 + m[1] * u.1, m[2] * u.0 + m[3] * u.1)
+    }
+
+    /// The shortest semi-axis.
+    fn inner(&self) -> f64 {
+        let m = self.0;
+        // Singular values of a 2×2 matrix.
+        let (a, b) = (
+            (m[0] + m[3]).hypot(m[2] - m[1]),
+            (m[0] - m[3]).hypot(m[2] + m[1]),
+        );
+        0.5 * (a - b).abs()
+    }
+}
+
+/// The ellipse of a face's pixel covariance (xx, xy, yy) with the area of the unit circle:
+/// the symmetric square root, scaled to determinant 1. `None` when degenerate.
+fn face_shape(cov: (f64, f64, f64)) -> Option<Shape> {
+    let (xx, xy, yy) = cov;
+    let det = xx * yy - xy * xy;
+    if det.is_nan() || det <= 1e-12 {
+        return None;
+    }
+    let sd = det.sqrt();
+    let t = (xx + yy + 2.0 * sd).sqrt();
+    let k = 1.0 / (t * sd.sqrt());
+    Some(Shape([(xx + sd) * k, xy * k, xy * k, (yy + sd) * k]))
+}
+
+/// Sine of the smallest angle between the two lines of a mark accepted (about 7°): a
+/// face seen at a steep slant squeezes its cross into a narrow X.
+const MIN_CROSSING_SIN: f64 = 0.12;
+
+/// Largest angle (sine) between the two halves of one line fitted apart (3.4°).
+const MAX_HALF_BEND_SIN: f64 = 0.06;
+
+/// Fewest ring samples between neighbouring dips of a mark (8°).
+const MIN_DIP_SEPARATION: usize = N_RING / 45;
+
 /// Directions (rad) of the two lines of a cross around `c`, from the dips of a ring of
 /// radius `r`: of the deep dips (the needle may add one), the four that pair into two
 /// lines through `c`. `None` when the ring does not look like a cross.
@@ -455,6 +536,7 @@ fn ring_directions(
     img: &GrayView,
     c: (f64, f64),
     r: f64,
+    shape: &Shape,
     bg: f64,
     tolerance: usize,
 ) -> Option<Ring> {
@@ -462,7 +544,8 @@ fn ring_directions(
     let mut ring = [0.0f64; N];
     for (k, v) in ring.iter_mut().enumerate() {
         let a = k as f64 * std::f64::consts::TAU / N as f64;
-        *v = img.sample(c.0 + r * a.cos(), c.1 + r * a.sin())?;
+        let u = shape.apply((a.cos(), a.sin()));
+        *v = img.sample(c.0 + r * u.0, c.1 + r * u.1)?;
     }
     let mut sorted = ring;
     sorted.sort_by(f64::total_cmp);
@@ -479,22 +562,37 @@ fn ring_directions(
         let d = a.abs_diff(b);
         d.min(N - d)
     };
-    let mut order: Vec<usize> = (0..N).filter(|&k| smooth[k] < depth_needed).collect();
+    let dark = |k: usize| smooth[k % N] < depth_needed;
+    let dark_count = (0..N).filter(|&k| dark(k)).count();
     // Arms are narrow: a ring that is dark over much of its length (a checkerboard
     // corner, a shadowed face) is no cross.
-    if order.len() > N * 2 / 5 {
+    if dark_count > N * 2 / 5 || dark_count == N {
         return None;
     }
-    order.sort_by(|&a, &b| smooth[a].total_cmp(&smooth[b]));
-    let mut cands: Vec<usize> = Vec::new();
-    for k in order {
-        if cands.len() == 8 {
-            break;
-        }
-        if cands.iter().all(|&p| sep(p, k) > N / 12) {
-            cands.push(k);
+    // Each run of dark samples between stretches of face is one dip, at its darkest
+    // sample: two arms a few degrees apart (a narrow X on a steeply slanted face) stay
+    // two dips as long as face shows between them, and one wide arm stays one.
+    let start = (0..N).find(|&k| !dark(k))?;
+    let mut runs: Vec<usize> = Vec::new();
+    let mut k = start;
+    while k < start + N {
+        if dark(k) {
+            let mut best = k % N;
+            while k < start + N && dark(k) {
+                if smooth[k % N] < smooth[best] {
+                    best = k % N;
+                }
+                k += 1;
+            }
+            runs.push(best);
+        } else {
+            k += 1;
         }
     }
+    // The eight deepest.
+    runs.sort_by(|&a, &b| smooth[a].total_cmp(&smooth[b]));
+    runs.truncate(8);
+    let mut cands = runs;
     if cands.len() < 4 {
         return None;
     }
@@ -507,7 +605,7 @@ fn ring_directions(
             for k in j + 1..m {
                 for l in k + 1..m {
                     let q = [cands[i], cands[j], cands[k], cands[l]];
-                    if (0..4).any(|t| sep(q[t], q[(t + 1) % 4]) <= N / 10) {
+                    if (0..4).any(|t| sep(q[t], q[(t + 1) % 4]) < MIN_DIP_SEPARATION) {
                         continue;
                     }
                     let bad = sep(q[0], q[2]).abs_diff(N / 2) + sep(q[1], q[3]).abs_diff(N / 2);
@@ -538,15 +636,16 @@ fn ring_directions(
     // Dips 0 and 2 are one line, 1 and 3 the other.
     let pair = |a: usize, b: usize| {
         let (x, y) = (fine(a).cos() - fine(b).cos(), fine(a).sin() - fine(b).sin());
+        let (x, y) = shape.apply((x, y));
         y.atan2(x)
     };
     let a = pair(picks[0], picks[2]);
     let b = pair(picks[1], picks[3]);
     let diff = (a - b).sin().abs();
-    (diff > 0.5).then_some(Ring {
+    (diff > MIN_CROSSING_SIN).then_some(Ring {
         dirs: [a, b],
         dips: picks.map(fine),
-        radius: r,
+        radius: r * shape.inner(),
         threshold: 0.5 * (face + sorted[0]),
     })
 }
@@ -558,22 +657,23 @@ struct Ring {
     dirs: [f64; 2],
     /// Angles of the four dips, in order round the ring (rad).
     dips: [f64; 4],
-    /// Its radius (px): on all four arms.
+    /// Its smallest distance from the centre (px): on all four arms.
     radius: f64,
     /// Grey level half way between the face and the lines.
     threshold: f64,
 }
 
-/// How far from `c` all four arms reach (px): each walked outward from the ring until
-/// no pixel near the arm is darker than half way between face and line.
-fn arm_reach(img: &GrayView, c: (f64, f64), ring: &Ring, limit: f64) -> f64 {
-    let mut reach = limit;
-    for a in ring.dirs {
-        for sign in [-1.0, 1.0] {
+/// How far from `c` each half-arm reaches (px), by line and half (the half against the
+/// line's direction first): each walked outward from the ring until no pixel near the
+/// arm is darker than half way between face and line, at most `limit`.
+fn arm_reach(img: &GrayView, c: (f64, f64), ring: &Ring, limit: f64) -> [[f64; 2]; 2] {
+    let mut reach = [[limit; 2]; 2];
+    for (li, a) in ring.dirs.into_iter().enumerate() {
+        for (side_ix, sign) in [-1.0, 1.0].into_iter().enumerate() {
             let d = (sign * a.cos(), sign * a.sin());
             let n = (-d.1, d.0);
             let mut s = ring.radius;
-            while s < reach {
+            while s < limit {
                 // Across the arm: wide enough for the ring's direction error.
                 let w = 3.0 + 0.05 * s;
                 let dark = (-4..=4).any(|k| {
@@ -586,7 +686,7 @@ fn arm_reach(img: &GrayView, c: (f64, f64), ring: &Ring, limit: f64) -> f64 {
                 }
                 s += 1.0;
             }
-            reach = reach.min(s);
+            reach[li][side_ix] = s;
         }
     }
     reach
@@ -596,31 +696,61 @@ fn refine_cross(
     img: &GrayView,
     c0: (f64, f64),
     side: f64,
-    reach: f64,
+    reach: [[f64; 2]; 2],
     dirs: [f64; 2],
     eye: Eye,
 ) -> Result<CrossDetection> {
     let f = Feature::Target;
     let mut centre = c0;
     let mut dir = dirs.map(|a| (a.cos(), a.sin()));
-    // Keep clear of the centre and of the blurred ends of the arms.
-    let s_out = (reach - 4.0).min(0.30 * side);
-    let s_in = (0.07 * side + 3.0).min(0.4 * s_out);
+    let ring_dir = dir;
+    // Keep clear of the blurred ends of the arms: each line's own reach (a steeply
+    // slanted face has short arms beside long ones). The halves of a line are alike
+    // but for perspective; one that reaches much farther is continued by something
+    // dark, the needle lying along it.
+    let s_out = reach.map(|r| {
+        let short = r[0].min(r[1]);
+        r.map(|v| v.min(1.5 * short) - 4.0)
+    });
+    // And of the centre, as far as the face's size says.
+    let s_centre = 0.07 * side + 3.0;
     let wide = (0.06 * side + 4.0).clamp(5.0, 60.0) as i32;
     let mut half = [wide; 2];
+    // Half-width of each line's darkness (px): a guess from the face's size, then mass
+    // over peak darkness.
+    let mut line_half = [0.02 * side + 2.0; 2];
     let mut lines: [Vec<(f64, f64)>; 2] = [Vec::new(), Vec::new()];
     for pass in 0..5 {
         // Profiles across both lines, each tagged with its half-arm (line, side).
         let mut found: [Vec<ArmSample>; 2] = [Vec::new(), Vec::new()];
-        for (li, d) in dir.iter().enumerate() {
+        let sin_cross = (dir[0].0 * dir[1].1 - dir[0].1 * dir[1].0)
+            .abs()
+            .max(MIN_CROSSING_SIN);
+        for li in 0..2 {
+            let (d, e) = (dir[li], dir[1 - li]);
             let n = (-d.1, d.0);
-            let steps = (s_out - s_in).max(1.0) as i32;
+            // Profiles run along the other line, not across this one: they never meet
+            // the other line, however narrow the X of a steeply slanted face, and the
+            // centroid of a straight line's darkness is on it along any direction.
+            let along = if e.0 * n.0 + e.1 * n.1 >= 0.0 {
+                e
+            } else {
+                (-e.0, -e.1)
+            };
+            let window = ((half[li] as f64 / sin_cross).ceil() as i32).min(63);
+            // Where such a profile clears the other line's darkness.
+            let clear = (line_half[1 - li] + 1.5) / sin_cross;
             for (side_ix, sign) in [-1.0, 1.0].into_iter().enumerate() {
+                let out = s_out[li][side_ix];
+                let s_in = clear.max(s_centre.min(0.4 * out));
+                // Short arms get profiles every half pixel.
+                let step = if out - s_in < 12.0 { 0.5 } else { 1.0 };
+                let steps = ((out - s_in) / step).max(1.0) as i32;
                 for k in 0..=steps {
-                    let s = sign * (s_in + k as f64);
+                    let s = sign * (s_in + k as f64 * step);
                     let p = (centre.0 + s * d.0, centre.1 + s * d.1);
-                    if let Some(pr) = profile(img, p, n, half[li]) {
-                        let at = (p.0 + pr.offset * n.0, p.1 + pr.offset * n.1);
+                    if let Some(pr) = profile(img, p, along, window) {
+                        let at = (p.0 + pr.offset * along.0, p.1 + pr.offset * along.1);
                         found[li].push((at, pr, side_ix));
                     }
                 }
@@ -670,20 +800,54 @@ fn refine_cross(
             // Perspective makes the halves differ by a few per cent.
             let usable =
                 |side_ix: usize| (half_mass[li][side_ix].0 - reference).abs() < 0.15 * reference;
-            let kept: Vec<(f64, f64)> = fl
+            let mut kept: Vec<((f64, f64), usize)> = fl
                 .iter()
                 .filter(|(_, pr, side_ix)| {
                     usable(*side_ix)
                         && (pr.mass - reference).abs() < band * reference
                         && pr.asymmetry < asym
                 })
-                .map(|(p, _, _)| *p)
+                .map(|(p, _, side_ix)| (*p, *side_ix))
                 .collect();
+            // The two halves of a line are one straight line. Where they bend, one
+            // follows the needle leaving the centre beside the arm or carrying on from
+            // its end. Which half stays is voted: the one along the line the ring found
+            // through opposite dips, the one whose mass is steadier, and, when one half
+            // reaches much farther (continued by the needle), the shorter one; with no
+            // majority, the steadier.
+            let half_fit = |ix: usize| {
+                let pts: Vec<(f64, f64)> = kept.iter().filter(|k| k.1 == ix).map(|k| k.0).collect();
+                (pts.len() >= 5).then(|| LineFit::fit(&pts)).flatten()
+            };
+            if let (Some(h0), Some(h1)) = (half_fit(0), half_fit(1)) {
+                let sin = |u: (f64, f64), v: (f64, f64)| (u.0 * v.1 - u.1 * v.0).abs();
+                if sin(h0.dir, h1.dir) > MAX_HALF_BEND_SIN {
+                    let ring = ring_dir[li];
+                    let along_ring = usize::from(sin(h0.dir, ring) > sin(h1.dir, ring));
+                    let steadier = usize::from(a.1 > b.1);
+                    let [r0, r1] = reach[li];
+                    let shorter = if r0 < 0.75 * r1 {
+                        Some(0)
+                    } else if r1 < 0.75 * r0 {
+                        Some(1)
+                    } else {
+                        None
+                    };
+                    let keep = match shorter {
+                        Some(k) if k == along_ring => k,
+                        _ => steadier,
+                    };
+                    kept.retain(|k| k.1 == keep);
+                }
+            }
+            let kept: Vec<(f64, f64)> = kept.into_iter().map(|k| k.0).collect();
             // From the second pass on, the window hugs the line: its width is mass over
             // peak darkness, plus room for the blur.
+            // (Across the line: the profiles cross it at a slant.)
             if peak > 5.0 {
-                let width = reference / peak;
+                let width = reference / peak * sin_cross;
                 half[li] = ((0.5 * width + 6.0).ceil() as i32).clamp(5, wide);
+                line_half[li] = 0.5 * width + 2.0;
             }
             let fit = LineFit::fit(&kept).ok_or_else(|| err(f, eye, "too few line points"))?;
             // Drop outliers (occlusion by the needle, specks) and refit.
@@ -707,7 +871,15 @@ fn refine_cross(
             return Err(err(f, eye, format!("centre ran away by {moved:.1} px")));
         }
         centre = c;
-        dir = [fits[0].dir, fits[1].dir];
+        // Same sense as before: the halves (and their reaches) keep their sides.
+        for (d, fit) in dir.iter_mut().zip(&fits) {
+            let sense = if fit.dir.0 * d.0 + fit.dir.1 * d.1 < 0.0 {
+                -1.0
+            } else {
+                1.0
+            };
+            *d = (sense * fit.dir.0, sense * fit.dir.1);
+        }
         if pass >= 2 && moved < 1e-3 {
             break;
         }
@@ -781,9 +953,10 @@ pub fn detect_tip(
 }
 
 /// Raw sums of one profile across the needle: Σv, Σt·v, Σt, count over the inner
-/// samples, and the mean of the three outermost samples each side (local background).
+/// samples, the mean of the three outermost samples each side (local background), and
+/// the difference of the two sides' means.
 #[inline]
-fn profile_sums(img: &GrayView, c: (f64, f64), n: (f64, f64), half: i32) -> Option<[f64; 5]> {
+fn profile_sums(img: &GrayView, c: (f64, f64), n: (f64, f64), half: i32) -> Option<[f64; 6]> {
     let mut vals = [0.0f64; 160];
     let len = (2 * half + 1) as usize;
     if len > vals.len() || len < 9 {
@@ -793,8 +966,11 @@ fn profile_sums(img: &GrayView, c: (f64, f64), n: (f64, f64), half: i32) -> Opti
         let t = t as f64;
         vals[k] = img.sample(c.0 + t * n.0, c.1 + t * n.1)?;
     }
-    let bg = (vals[..3].iter().sum::<f64>() + vals[len - 3..].iter().sum::<f64>()) / 6.0;
-    let mut out = [0.0, 0.0, 0.0, 0.0, bg];
+    let (lo, hi) = (
+        vals[..3].iter().sum::<f64>() / 3.0,
+        vals[len - 3..].iter().sum::<f64>() / 3.0,
+    );
+    let mut out = [0.0, 0.0, 0.0, 0.0, 0.5 * (lo + hi), lo - hi];
     for (k, v) in vals[3..len - 3].iter().enumerate() {
         let t = (k as i32 + 3 - half) as f64;
         out[0] += v;
@@ -805,12 +981,15 @@ fn profile_sums(img: &GrayView, c: (f64, f64), n: (f64, f64), half: i32) -> Opti
     Some(out)
 }
 
-/// One sample along the needle: position along the axis, centroid point, mass.
+/// One sample along the needle: position along the axis, centroid point, mass, and its
+/// own background (mean of both sides, difference of the sides).
 #[derive(Debug, Clone, Copy)]
 struct AxisSample {
     s: f64,
     point: (f64, f64),
     mass: f64,
+    background: f64,
+    sides: f64,
 }
 
 /// Profiles along `dir` from `tip`, with the background smoothed over neighbouring
@@ -824,7 +1003,7 @@ fn axis_samples(
     ahead: f64,
 ) -> Vec<AxisSample> {
     let n = (-dir.1, dir.0);
-    let mut raw: Vec<(f64, (f64, f64), [f64; 5])> = Vec::new();
+    let mut raw: Vec<(f64, (f64, f64), [f64; 6])> = Vec::new();
     let mut s = -back;
     while s <= ahead {
         let c = (tip.0 + s * dir.0, tip.1 + s * dir.1);
@@ -852,6 +1031,8 @@ fn axis_samples(
                 s,
                 point: (c.0 + t * n.0, c.1 + t * n.1),
                 mass,
+                background: p[4],
+                sides: p[5],
             }
         })
         .collect()
@@ -937,6 +1118,17 @@ fn refine_tip(
         if slope >= -1e-6 {
             return Err(err(f, eye, "mass does not fall toward the tip"));
         }
+        // The mass is darkness below one background per profile, smoothed along the
+        // axis: where a face's edge runs under the point (the background steps along
+        // or across the needle) the taper is not the needle's, and the apex found
+        // would be millimetres off.
+        let (from, to) = (taper[0].0 - 20.0, taper[taper.len() - 1].0 + 10.0);
+        let around: Vec<&AxisSample> = prof.iter().filter(|p| p.s >= from && p.s <= to).collect();
+        let (bg_lo, bg_hi) = around.iter().fold((f64::MAX, f64::MIN), |a, p| {
+            (a.0.min(p.background), a.1.max(p.background))
+        });
+        let sides = around.iter().map(|p| p.sides.abs()).fold(0.0, f64::max);
+        let uneven = (bg_hi - bg_lo).max(sides);
         let s_apex = -icept / slope;
         let along0 = (tip.0 + s_apex * dir.0, tip.1 + s_apex * dir.1);
         let d = axis.distance(along0);
@@ -953,12 +1145,15 @@ fn refine_tip(
         let sigma_along = rms / slope.abs()
             * (1.0 / m_eff + 12.0 * (s_apex - centre).powi(2) / (m_eff * span * span)).sqrt();
         let sigma_across = axis.rms / (axis.n as f64 / 2.0).max(1.0).sqrt();
-        result = Some(TipDetection {
-            tip: apex,
-            axis: adir,
-            sigma_along_px: sigma_along,
-            sigma_across_px: sigma_across,
-        });
+        result = Some((
+            TipDetection {
+                tip: apex,
+                axis: adir,
+                sigma_along_px: sigma_along,
+                sigma_across_px: sigma_across,
+            },
+            uneven,
+        ));
         // Narrow the window to the needle near the tip: mass / peak darkness ≈ width.
         let probe = (tip.0 - 50.0 * adir.0, tip.1 - 50.0 * adir.1);
         let on_axis = (
@@ -981,8 +1176,20 @@ fn refine_tip(
             break;
         }
     }
-    result.ok_or_else(|| err(f, eye, "no result"))
+    match result {
+        Some((tip, uneven)) if uneven <= TIP_MAX_UNEVEN_DN => Ok(tip),
+        Some((_, uneven)) => Err(err(
+            f,
+            eye,
+            format!("the background under the point changes by {uneven:.0} DN"),
+        )),
+        None => Err(err(f, eye, "no result")),
+    }
 }
+
+/// Largest change of the background around the needle's point (DN) for an apex to be
+/// trusted: the noise of a profile's background is about 1 DN.
+const TIP_MAX_UNEVEN_DN: f64 = 20.0;
 
 /// Least squares y = a·x + b; returns (a, b, rms residual).
 fn linear_fit(pts: &[(f64, f64)]) -> (f64, f64, f64) {

@@ -397,13 +397,57 @@ fn replay_pose(
     flange_m: Vector3<f64>,
     target_m: Vector3<f64>,
 ) -> (Scene, hp_stereo::StereoFrame, StereoMeasurer) {
+    replay_in(
+        crate::world::World::default_world(),
+        q_deg,
+        flange_m,
+        target_m,
+        3,
+    )
+}
+
+/// [`replay_pose`] in the world of `hpctl bench reach` (block a alone, no board), with
+/// the render's noise seed.
+fn replay_bench_pose(
+    q_deg: &[f64; 6],
+    flange_m: Vector3<f64>,
+    target_m: Vector3<f64>,
+    seed: u64,
+) -> (Scene, hp_stereo::StereoFrame, StereoMeasurer) {
     let mut world = crate::world::World::default_world();
+    world.blocks.retain(|b| b.id == "block-a");
+    world.board = None;
+    replay_in(world, q_deg, flange_m, target_m, seed)
+}
+
+/// The flange position that puts the needle's tip at `tip_m` with the flange turned as
+/// the nominal arm at `q_deg` turns it.
+fn flange_for_tip(q_deg: &[f64; 6], tip_m: Vector3<f64>) -> Vector3<f64> {
+    let needle_m = crate::world::World::default_world().tool.needle_length_mm * 1e-3;
+    let arm = hp_arm::Arm::new(hp_arm::DhParams::ur3(), hp_arm::Tool::needle(needle_m));
+    let rotation = arm.flange_pose(&hp_arm::joints_from_deg(q_deg)).rotation;
+    tip_m - rotation * Vector3::new(0.0, 0.0, needle_m)
+}
+
+/// The scene of `world` with target a1 at `target_m` and the flange at `flange_m` turned
+/// as the nominal arm at `q_deg` turns it; its render, and a measurer whose calibrated tip
+/// is the true one.
+fn replay_in(
+    mut world: crate::world::World,
+    q_deg: &[f64; 6],
+    flange_m: Vector3<f64>,
+    target_m: Vector3<f64>,
+    seed: u64,
+) -> (Scene, hp_stereo::StereoFrame, StereoMeasurer) {
     world.place_target("a1", target_m).unwrap();
     let needle_m = world.tool.needle_length_mm * 1e-3;
     let arm = hp_arm::Arm::new(hp_arm::DhParams::ur3(), hp_arm::Tool::needle(needle_m));
     let rotation = arm.flange_pose(&hp_arm::joints_from_deg(q_deg)).rotation;
-    let scene =
-        crate::camera_link::scene(&world, &Isometry3::from_parts(flange_m.into(), rotation), 3);
+    let scene = crate::camera_link::scene(
+        &world,
+        &Isometry3::from_parts(flange_m.into(), rotation),
+        seed,
+    );
     let frame = Renderer::new(&scene.rig).render(&scene);
     let measurer = StereoMeasurer::new(&scene.rig, MeasureConfig::default())
         .unwrap()
@@ -483,5 +527,80 @@ fn slanted_faces_with_the_needle_at_the_mark_are_measured() {
             .unwrap_or_else(|e| panic!("case {n}: {e}"));
         let err = (m.target.position_m - scene.to_camera(&truth)).norm();
         assert!(err < 0.1e-3, "case {n}: target {err} m from the truth");
+    }
+}
+
+/// Target 47 of the 1° reach bench (seed 1), where the reach stopped with the mark not
+/// seen: the face at a steep slant, in the left eye a narrow X (its lines some 15°
+/// apart) on a long thin face, in the right eye a short thick arm across a long thin
+/// one; and, with the wrists turned a little and the tip at the mark or beside it, the
+/// needle along or across the arms.
+#[test]
+fn a_steeply_slanted_face_with_a_narrow_x_is_measured() {
+    let q = [-32.0, -118.0, -48.0, -86.0, 131.0, 135.0];
+    let truth = Vector3::new(0.378223, -0.231325, 0.319411);
+    let flange = Vector3::new(0.326901, -0.273450, 0.385268);
+    // (wrist 1 and wrist 2 turned by (°), tip offset from the mark (mm), noise seed)
+    let cases: [(f64, f64, [f64; 3], u64); 5] = [
+        (0.0, 0.0, [0.0; 3], 3),
+        (0.0, 0.0, [0.0, 0.0, 1.0], 4),
+        (-5.0, -5.0, [1.5, 0.0, 3.0], 5),
+        (5.0, 0.0, [0.0, -2.0, 8.0], 6),
+        (10.0, -10.0, [0.0; 3], 7),
+    ];
+    for (n, (d4, d5, offset_mm, seed)) in cases.iter().enumerate() {
+        let mut qn = q;
+        qn[3] += d4;
+        qn[4] += d5;
+        // The first as the reach left it, the others from where the tip is.
+        let flange_m = if n == 0 {
+            flange
+        } else {
+            flange_for_tip(&qn, truth + Vector3::from(*offset_mm) * 1e-3)
+        };
+        let (scene, frame, measurer) = replay_bench_pose(&qn, flange_m, truth, *seed);
+        let expected = scene.to_camera(&(truth + Vector3::new(0.002, -0.002, 0.001)));
+        let m = measurer
+            .measure_near(std::slice::from_ref(&frame), (expected, 0.025))
+            .unwrap_or_else(|e| panic!("case {n}: {e}"));
+        let err = (m.target.position_m - scene.to_camera(&truth)).norm();
+        assert!(err < 0.1e-3, "case {n}: target {err} m from the truth");
+    }
+}
+
+/// Target 34 of the 1° reach bench (seed 1), where the reach stopped on a needle "bent"
+/// by 1.7 mm: the tip 10 mm above the mark, its point over the face's edge in the right
+/// eye, where the background steps under the taper. The apex found there was 14 px
+/// short; now such a point is refused and the calibrated tip stands in.
+#[test]
+fn a_needle_point_over_a_face_edge_is_not_taken_for_the_tip() {
+    let q = [-68.0, -106.0, -39.0, -113.0, 122.0, 131.0];
+    let truth = Vector3::new(0.115807, -0.338498, 0.377391);
+    let flange = Vector3::new(0.063529, -0.341435, 0.457059);
+    let d = DetectorConfig::default();
+    for seed in [3, 4] {
+        let (scene, frame, measurer) = replay_bench_pose(&q, flange, truth, seed);
+        let tip = scene.needle.unwrap().tip_camera_m;
+        let (_, want) = scene.rig.project_both(&tip).unwrap();
+        let v = GrayView::new(frame.width as usize, frame.height as usize, &frame.right).unwrap();
+        match hp_stereo::detect::detect_tip(&v, &Coarse::new(&v, &d), Eye::Right, &d) {
+            Ok(t) => {
+                let off = ((t.tip.0 - want.x).powi(2) + (t.tip.1 - want.y).powi(2)).sqrt();
+                assert!(off < 1.0, "seed {seed}: apex {off} px from the truth");
+            }
+            Err(e) => assert!(
+                matches!(e, StereoError::Refinement { .. }),
+                "seed {seed}: {e}"
+            ),
+        }
+        let expected = scene.to_camera(&(truth + Vector3::new(0.002, -0.002, 0.001)));
+        let m = measurer
+            .measure_near(std::slice::from_ref(&frame), (expected, 0.025))
+            .unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+        let err = (m.delta_camera_m - (scene.to_camera(&truth) - tip)).norm();
+        assert!(
+            err < 0.1e-3,
+            "seed {seed}: target − tip {err} m from the truth"
+        );
     }
 }
