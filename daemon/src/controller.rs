@@ -310,7 +310,12 @@ async fn fine_loop(
                 match best {
                     Some((best_q, best_residual)) => {
                         tracing::warn!(reach_id, error = %e, "no measurement after a polish step; back to the best pose");
-                        move_to(ctx, gate, &best_q).await?;
+                        move_to(
+                            ctx,
+                            gate,
+                            &resolution.quantize_within(&best_q, &gate.working),
+                        )
+                        .await?;
                         return Ok((reports, best_residual));
                     }
                     None if matches!(e, DaemonError::Camera(_))
@@ -360,12 +365,20 @@ async fn fine_loop(
                 // The polish measured worse: back to the best pose measured.
                 record(ctx, reach_id, &report).await?;
                 reports.push(report);
-                move_to(ctx, gate, &best_q).await?;
+                move_to(
+                    ctx,
+                    gate,
+                    &resolution.quantize_within(&best_q, &gate.working),
+                )
+                .await?;
                 return Ok((reports, best_residual));
             }
         }
         let below = residual < threshold_m;
         if below {
+            // The joints read back after a move sit within the arrival tolerance of the grid,
+            // not on it: a return to this pose is commanded on the grid (see the two
+            // `move_to` calls above).
             best = Some((q, residual));
         }
         if (below && polish_left == 0) || iteration == max_iterations {

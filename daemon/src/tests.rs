@@ -557,3 +557,77 @@ async fn a_mark_not_seen_at_the_first_look_is_looked_for_again_once_after_backin
         1
     );
 }
+
+/// A true camera whose measurements from `worse_from` on are off by `bias_m`, so that a
+/// polish measures worse than the pose before it.
+struct WorseningCamera<'a> {
+    inner: TrueCamera<'a>,
+    worse_from: usize,
+    bias_m: hp_arm::Vector3<f64>,
+    taken: std::sync::atomic::AtomicUsize,
+}
+
+impl crate::robot::Measure for WorseningCamera<'_> {
+    fn mode(&self) -> &'static str {
+        "stereo"
+    }
+
+    fn relative(
+        &self,
+        target: &hp_arm::Vector3<f64>,
+        q: &hp_arm::Joints,
+    ) -> crate::robot::BoxFut<'_, Result<hp_arm::Vector3<f64>, DaemonError>> {
+        let k = self.taken.fetch_add(1, Ordering::SeqCst);
+        let bias = if k >= self.worse_from {
+            self.bias_m
+        } else {
+            hp_arm::Vector3::zeros()
+        };
+        let inner = self.inner.relative(target, q);
+        Box::pin(async move { inner.await.map(|dp| dp + bias) })
+    }
+}
+
+#[tokio::test]
+async fn a_polish_that_measures_worse_goes_back_to_the_best_pose_on_the_grid() {
+    // The arm reads back off the grid by a hair (as encoders do); the way back to the best
+    // pose must still be a move the gate takes.
+    let robot = SimRobot::new();
+    let learner = JacobianLearner::new();
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = Config::default();
+    config.reach.polish_steps = 3;
+    let gate = SafetyGate::from_config(&config.motion);
+    let journal = tokio::sync::Mutex::new(Journal::open(&dir.path().join("j.jsonl")).unwrap());
+    let threshold_m = 0.005;
+    // Measurement 0 follows the coarse approach (below the loose threshold); the first
+    // polish move's measurement comes back 4 mm worse.
+    let camera = WorseningCamera {
+        inner: TrueCamera(&robot),
+        worse_from: 1,
+        bias_m: hp_arm::Vector3::new(0.004, 0.0, 0.0),
+        taken: std::sync::atomic::AtomicUsize::new(0),
+    };
+    let ctx = context(&robot, &learner, &camera, &gate, &config, &journal);
+    let req = ReachRequest {
+        target_m: target_of(&robot, [-40.0, -120.3, -60.0, -85.0, 95.0, 130.0]),
+        resolution: Some(hp_arm::Resolution::from_deg(0.1).unwrap()),
+        threshold_m: Some(threshold_m),
+        blind: Some(false),
+        max_iterations: None,
+    };
+    let r = controller::reach(&ctx, 1, &req).await.unwrap();
+    assert!(r.ok, "{r:?}");
+    assert_eq!(r.per_iteration.len(), 2, "{r:?}");
+    let best_mm = r.per_iteration[0].measured_residual_mm;
+    assert!((r.measured_residual_mm - best_mm).abs() < 1e-9, "{r:?}");
+    // Back where measurement 0 was taken: the learner's polish move undone, on the grid.
+    let res = hp_arm::Resolution::from_deg(0.1).unwrap();
+    let q = robot.q();
+    let back: hp_arm::Joints = std::array::from_fn(|i| q[i] - crate::testutil::ENCODER_OFFSET_RAD);
+    assert!(
+        res.is_on_grid(&back, 1e-9),
+        "{:?}",
+        hp_arm::joints_to_deg(&q)
+    );
+}

@@ -15,6 +15,10 @@ use crate::DaemonError;
 
 pub const START_DEG: Joints = [-30.0, -130.0, -50.0, -90.0, 90.0, 135.0];
 
+/// How far the double's joint readings sit from the commanded grid point (rad): a real arm's
+/// read-back is never exactly on the grid.
+pub const ENCODER_OFFSET_RAD: f64 = 2e-5;
+
 pub struct SimRobot {
     pub truth: Arm,
     pub q: Mutex<Joints>,
@@ -63,9 +67,12 @@ impl Robot for SimRobot {
     ) -> BoxFut<'_, Result<Joints, DaemonError>> {
         Box::pin(async move {
             tokio::time::sleep(self.move_time).await;
-            *self.q.lock().unwrap() = *mv.target();
+            // Read back like encoders: within the arrival tolerance of the target, off the
+            // grid by a hair.
+            let reached = mv.target().map(|v| v + ENCODER_OFFSET_RAD);
+            *self.q.lock().unwrap() = reached;
             self.moves.fetch_add(1, Ordering::SeqCst);
-            Ok(*mv.target())
+            Ok(reached)
         })
     }
 
