@@ -21,6 +21,13 @@ pub struct LatticeSettings {
     pub radius_steps: f64,
     /// Stop early once the residual is below this fraction of the threshold.
     pub goal_fraction: f64,
+    /// What a radian of joint motion (summed over the joints) costs against a millimetre of
+    /// predicted residual, in metres per radian, when the search around the arm's own pose
+    /// is weighed against the one around the strategies' solution. The model's relative
+    /// motion is off by more the farther the arm goes: at 0.1° a 15° null-space move
+    /// predicted 0.02 mm and measured 1.07 mm, where a move of a few tenths of a degree
+    /// would have done.
+    pub move_cost_m_per_rad: f64,
 }
 
 impl Default for LatticeSettings {
@@ -29,6 +36,7 @@ impl Default for LatticeSettings {
             seeds: 150,
             radius_steps: 3.0,
             goal_fraction: 0.05,
+            move_cost_m_per_rad: 0.5e-3,
         }
     }
 }

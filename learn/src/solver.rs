@@ -457,6 +457,26 @@ impl StepSolver {
                         found.residual = refined.residual_m;
                         found.strategy = Strategy::ParallelLattice;
                     }
+                    // The grid around the arm's own pose: a short move predicts better
+                    // than a long one through the null space with the same residual.
+                    let here = fm.executed(q, &[0.0; 6]);
+                    let near = lattice.refine(
+                        &here,
+                        &self.settings.lattice,
+                        goal,
+                        deadline,
+                        cancel,
+                        &mut rng,
+                    );
+                    let cost = |c: &Joints| {
+                        let travel: f64 = (0..6).map(|i| (c[i] - q[i]).abs()).sum();
+                        self.settings.lattice.move_cost_m_per_rad * travel
+                    };
+                    if near.residual_m + cost(&near.q) < found.residual + cost(&found.q) {
+                        found.q = near.q;
+                        found.residual = near.residual_m;
+                        found.strategy = Strategy::ParallelLattice;
+                    }
                 }
                 found
             }
