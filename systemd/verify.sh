@@ -67,8 +67,9 @@ if [ "$(id -u)" = 0 ] && command -v setpriv > /dev/null && [ "$hpd" != /bin/true
     chmod 0644 "$run/model.safetensors" "$run/hpd.toml"
     chmod 0755 "$run/hp-learner" "$run/hpd"
     prefix="hpverify$$"
+    # exec: the background job's pid is then the service's own, so kill reaches it.
     as_unit() {
-        setpriv --reuid=nobody --regid=nogroup --clear-groups \
+        exec setpriv --reuid=nobody --regid=nogroup --clear-groups \
             sh -c 'umask 0007; exec "$@"' sh "$@"
     }
     as_unit "$run/hp-learner" serve --model "$run/model.safetensors" --ipc-prefix "$prefix" \
