@@ -56,6 +56,50 @@ pub fn inverse_kinematics(
     best.filter(|(_, r)| *r <= REACHABLE_TOLERANCE_M)
 }
 
+/// The same tip position with the joints drawn toward the middle of their working ranges,
+/// through the null space of the position Jacobian. Position-only IK leaves three joints
+/// free, and the damped descent can stop with one at its range limit (wrist 2 at 135°):
+/// there the fine loop's moves are cut by the limit, and the camera on the flange sees the
+/// target's face at a grazing angle. `None` when the position cannot be held.
+pub fn centre_in_working_range(arm: &Arm, target: &Vector3<f64>, q: &Joints) -> Option<Joints> {
+    let limits = JointLimits::working_range();
+    let mid: Joints = std::array::from_fn(|i| 0.5 * (limits.lower()[i] + limits.upper()[i]));
+    let half: Joints = std::array::from_fn(|i| 0.5 * (limits.upper()[i] - limits.lower()[i]));
+    let mut q = *q;
+    for _ in 0..300 {
+        let e = target - arm.tip_position(&q);
+        let j = arm.position_jacobian(&q);
+        let jjt: Matrix3<f64> = j * j.transpose() + Matrix3::identity() * 1e-6;
+        let inv = jjt.try_inverse()?;
+        let pinv = j.transpose() * inv;
+        let null = nalgebra::Matrix6::identity() - pinv * j;
+        // Down the gradient of Σ ((q − mid) / half)², at most 0.01 rad a step.
+        let pull = nalgebra::Vector6::from_fn(|i, _| -(q[i] - mid[i]) / (half[i] * half[i]));
+        let mut step = null * pull;
+        let largest = step.amax();
+        if largest > 0.01 {
+            step *= 0.01 / largest;
+        }
+        if largest < 1e-5 && e.norm() < 1e-7 {
+            break;
+        }
+        let dq = pinv * e + step;
+        q = limits.clamp(&joints_add(&q, &std::array::from_fn(|i| dq[i])));
+    }
+    // Settle the position on this branch (no other seeds).
+    for _ in 0..50 {
+        let e = target - arm.tip_position(&q);
+        if e.norm() < 1e-9 {
+            break;
+        }
+        let j = arm.position_jacobian(&q);
+        let inv = (j * j.transpose() + Matrix3::identity() * 1e-8).try_inverse()?;
+        let dq = j.transpose() * (inv * e);
+        q = limits.clamp(&joints_add(&q, &std::array::from_fn(|i| dq[i])));
+    }
+    ((target - arm.tip_position(&q)).norm() <= REACHABLE_TOLERANCE_M).then_some(q)
+}
+
 /// Everything one reach needs, borrowed from the daemon.
 pub struct ReachContext<'a> {
     /// The robot.
@@ -163,6 +207,7 @@ pub async fn reach(
             target.z * 1e3
         ))
     })?;
+    let q_goal = centre_in_working_range(&ctx.arm, &target, &q_goal).unwrap_or(q_goal);
     let q_goal = resolution.quantize_within(&q_goal, &gate.working);
     // The first segment passes the gate or nothing moves.
     let first = gate.segments(&live.map(|l| l.q).unwrap_or(q_goal), &q_goal)[0];
@@ -483,4 +528,26 @@ async fn record(
         obj.insert("reach_id".into(), json!(reach_id));
     }
     journal(ctx, rec).await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn centring_keeps_the_tip_and_moves_a_joint_off_its_limit() {
+        let arm = Arm::default();
+        // Wrist 2 at its 135° limit.
+        let q = hp_arm::joints_from_deg(&[-61.0, -113.0, -45.0, -89.0, 135.0, 135.0]);
+        let target = arm.tip_position(&q);
+        let c = centre_in_working_range(&arm, &target, &q).expect("centred");
+        assert!((arm.tip_position(&c) - target).norm() < 1e-6);
+        assert!(JointLimits::working_range().contains(&c));
+        let w2 = c[4].to_degrees();
+        assert!(w2 < 130.0, "wrist 2 still at {w2}°");
+        // No flip to another branch: every joint stays within 45° of where it was.
+        for i in 0..6 {
+            assert!((c[i] - q[i]).abs() < 45f64.to_radians(), "joint {i}");
+        }
+    }
 }
