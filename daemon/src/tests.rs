@@ -380,15 +380,34 @@ async fn a_second_client_during_a_reach_gets_busy_and_stop_cancels_it() {
     assert!(matches!(r, Reply::Done { .. }), "{r:?}");
 }
 
-/// A true camera that fails its measurements `fail_from..fail_until` (counting from 0).
-struct FailingCamera<'a> {
+/// What a scripted camera does to the true measurements, by their index from 0: fails
+/// those in `fail`, and adds `bias_m` to those from `worse_from` on.
+#[derive(Debug, Clone)]
+struct Script {
+    fail: std::ops::Range<usize>,
+    worse_from: usize,
+    bias_m: hp_arm::Vector3<f64>,
+}
+
+impl Script {
+    /// The measurements in `fail` fail; the others are true.
+    fn failing(fail: std::ops::Range<usize>) -> Script {
+        Script {
+            fail,
+            worse_from: usize::MAX,
+            bias_m: hp_arm::Vector3::zeros(),
+        }
+    }
+}
+
+/// A true camera that follows a [`Script`].
+struct ScriptedCamera<'a> {
     inner: TrueCamera<'a>,
-    fail_from: usize,
-    fail_until: usize,
+    script: Script,
     taken: std::sync::atomic::AtomicUsize,
 }
 
-impl crate::robot::Measure for FailingCamera<'_> {
+impl crate::robot::Measure for ScriptedCamera<'_> {
     fn mode(&self) -> &'static str {
         "stereo"
     }
@@ -399,10 +418,16 @@ impl crate::robot::Measure for FailingCamera<'_> {
         q: &hp_arm::Joints,
     ) -> crate::robot::BoxFut<'_, Result<hp_arm::Vector3<f64>, DaemonError>> {
         let k = self.taken.fetch_add(1, Ordering::SeqCst);
-        if (self.fail_from..self.fail_until).contains(&k) {
+        if self.script.fail.contains(&k) {
             return Box::pin(async { Err(DaemonError::Camera("lost the mark".into())) });
         }
-        self.inner.relative(target, q)
+        let bias = if k >= self.script.worse_from {
+            self.script.bias_m
+        } else {
+            hp_arm::Vector3::zeros()
+        };
+        let inner = self.inner.relative(target, q);
+        Box::pin(async move { inner.await.map(|dp| dp + bias) })
     }
 }
 
@@ -416,15 +441,20 @@ async fn polished_reach(
     Result<crate::protocol::ReachResult, DaemonError>,
     hp_arm::Joints,
 ) {
-    let (r, q, _) = reach_with_failures(polish_steps, fail_from..usize::MAX, threshold_m).await;
+    let (r, q, _) = scripted_reach(
+        polish_steps,
+        Script::failing(fail_from..usize::MAX),
+        threshold_m,
+    )
+    .await;
     (r, q)
 }
 
-/// One stereo reach at 0.1° with `polish_steps`, the camera failing the measurements in
-/// `fail`. Returns the result, the robot's final joints and the journal's records.
-async fn reach_with_failures(
+/// One stereo reach at 0.1° with `polish_steps`, the camera following `script`. Returns
+/// the result, the robot's final joints and the journal's records.
+async fn scripted_reach(
     polish_steps: u32,
-    fail: std::ops::Range<usize>,
+    script: Script,
     threshold_m: f64,
 ) -> (
     Result<crate::protocol::ReachResult, DaemonError>,
@@ -438,10 +468,9 @@ async fn reach_with_failures(
     config.reach.polish_steps = polish_steps;
     let gate = SafetyGate::from_config(&config.motion);
     let journal = tokio::sync::Mutex::new(Journal::open(&dir.path().join("j.jsonl")).unwrap());
-    let camera = FailingCamera {
+    let camera = ScriptedCamera {
         inner: TrueCamera(&robot),
-        fail_from: fail.start,
-        fail_until: fail.end,
+        script,
         taken: std::sync::atomic::AtomicUsize::new(0),
     };
     let ctx = context(&robot, &learner, &camera, &gate, &config, &journal);
@@ -537,7 +566,7 @@ async fn a_learner_move_that_would_carry_the_tip_far_past_the_target_stops_the_r
 async fn a_mark_not_seen_at_the_first_look_is_looked_for_again_once_after_backing_off() {
     let threshold_m = 0.0005;
     // The first measurement fails: back off 10 mm along the needle, look again, reach.
-    let (r, q, records) = reach_with_failures(0, 0..1, threshold_m).await;
+    let (r, q, records) = scripted_reach(0, Script::failing(0..1), threshold_m).await;
     let r = r.unwrap();
     assert!(r.ok, "{r:?}");
     let back = records
@@ -550,7 +579,7 @@ async fn a_mark_not_seen_at_the_first_look_is_looked_for_again_once_after_backin
     let true_mm = (hp_arm::Vector3::from(target) - robot.truth.tip_position(&q)).norm() * 1e3;
     assert!(true_mm < threshold_m * 1e3, "true {true_mm} mm");
     // Once only: two failures in a row end the reach with the camera error.
-    let (r, _, records) = reach_with_failures(0, 0..2, threshold_m).await;
+    let (r, _, records) = scripted_reach(0, Script::failing(0..2), threshold_m).await;
     assert!(matches!(r, Err(DaemonError::Camera(_))), "{r:?}");
     assert_eq!(
         records.iter().filter(|l| l["type"] == "back_off").count(),
@@ -558,72 +587,25 @@ async fn a_mark_not_seen_at_the_first_look_is_looked_for_again_once_after_backin
     );
 }
 
-/// A true camera whose measurements from `worse_from` on are off by `bias_m`, so that a
-/// polish measures worse than the pose before it.
-struct WorseningCamera<'a> {
-    inner: TrueCamera<'a>,
-    worse_from: usize,
-    bias_m: hp_arm::Vector3<f64>,
-    taken: std::sync::atomic::AtomicUsize,
-}
-
-impl crate::robot::Measure for WorseningCamera<'_> {
-    fn mode(&self) -> &'static str {
-        "stereo"
-    }
-
-    fn relative(
-        &self,
-        target: &hp_arm::Vector3<f64>,
-        q: &hp_arm::Joints,
-    ) -> crate::robot::BoxFut<'_, Result<hp_arm::Vector3<f64>, DaemonError>> {
-        let k = self.taken.fetch_add(1, Ordering::SeqCst);
-        let bias = if k >= self.worse_from {
-            self.bias_m
-        } else {
-            hp_arm::Vector3::zeros()
-        };
-        let inner = self.inner.relative(target, q);
-        Box::pin(async move { inner.await.map(|dp| dp + bias) })
-    }
-}
-
 #[tokio::test]
 async fn a_polish_that_measures_worse_goes_back_to_the_best_pose_on_the_grid() {
     // The arm reads back off the grid by a hair (as encoders do); the way back to the best
-    // pose must still be a move the gate takes.
-    let robot = SimRobot::new();
-    let learner = JacobianLearner::new();
-    let dir = tempfile::tempdir().unwrap();
-    let mut config = Config::default();
-    config.reach.polish_steps = 3;
-    let gate = SafetyGate::from_config(&config.motion);
-    let journal = tokio::sync::Mutex::new(Journal::open(&dir.path().join("j.jsonl")).unwrap());
-    let threshold_m = 0.005;
-    // Measurement 0 follows the coarse approach (below the loose threshold); the first
-    // polish move's measurement comes back 4 mm worse.
-    let camera = WorseningCamera {
-        inner: TrueCamera(&robot),
+    // pose must still be a move the gate takes. Measurement 0 follows the coarse approach
+    // (below the loose threshold); the first polish move's measurement comes back 4 mm
+    // worse.
+    let script = Script {
+        fail: 0..0,
         worse_from: 1,
         bias_m: hp_arm::Vector3::new(0.004, 0.0, 0.0),
-        taken: std::sync::atomic::AtomicUsize::new(0),
     };
-    let ctx = context(&robot, &learner, &camera, &gate, &config, &journal);
-    let req = ReachRequest {
-        target_m: target_of(&robot, [-40.0, -120.3, -60.0, -85.0, 95.0, 130.0]),
-        resolution: Some(hp_arm::Resolution::from_deg(0.1).unwrap()),
-        threshold_m: Some(threshold_m),
-        blind: Some(false),
-        max_iterations: None,
-    };
-    let r = controller::reach(&ctx, 1, &req).await.unwrap();
+    let (r, q, _) = scripted_reach(3, script, 0.005).await;
+    let r = r.unwrap();
     assert!(r.ok, "{r:?}");
     assert_eq!(r.per_iteration.len(), 2, "{r:?}");
     let best_mm = r.per_iteration[0].measured_residual_mm;
     assert!((r.measured_residual_mm - best_mm).abs() < 1e-9, "{r:?}");
     // Back where measurement 0 was taken: the learner's polish move undone, on the grid.
     let res = hp_arm::Resolution::from_deg(0.1).unwrap();
-    let q = robot.q();
     let back: hp_arm::Joints = std::array::from_fn(|i| q[i] - crate::testutil::ENCODER_OFFSET_RAD);
     assert!(
         res.is_on_grid(&back, 1e-9),
