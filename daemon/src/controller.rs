@@ -23,6 +23,25 @@ use crate::DaemonError;
 /// The largest continuous-IK residual a target may have to count as reachable (m).
 pub const REACHABLE_TOLERANCE_M: f64 = 0.5e-3;
 
+/// Damped least-squares steps from `q` toward a tip at `target`, inside `limits`: the
+/// branch of `q`, wherever the descent stops.
+fn descend(arm: &Arm, target: &Vector3<f64>, q: &Joints, limits: &JointLimits) -> Joints {
+    let mut q = *q;
+    for _ in 0..200 {
+        let e = target - arm.tip_position(&q);
+        if e.norm() < 1e-7 {
+            break;
+        }
+        let j = arm.position_jacobian(&q);
+        let jjt: Matrix3<f64> = j * j.transpose() + Matrix3::identity() * 1e-4;
+        let Some(inv) = jjt.try_inverse() else { break };
+        let dq = j.transpose() * (inv * e);
+        let step: Joints = std::array::from_fn(|i| dq[i].clamp(-0.2, 0.2));
+        q = limits.clamp(&joints_add(&q, &step));
+    }
+    q
+}
+
 /// A joint configuration in the working ranges whose model tip is nearest `target`
 /// (damped least squares from several seeds). `None` when the best is farther than
 /// [`REACHABLE_TOLERANCE_M`].
@@ -35,19 +54,7 @@ pub fn inverse_kinematics(
     let mid: Joints = std::array::from_fn(|i| 0.5 * (limits.lower()[i] + limits.upper()[i]));
     let mut best: Option<(Joints, f64)> = None;
     for seed in seeds.iter().chain(std::iter::once(&mid)) {
-        let mut q = limits.clamp(seed);
-        for _ in 0..200 {
-            let e = target - arm.tip_position(&q);
-            if e.norm() < 1e-7 {
-                break;
-            }
-            let j = arm.position_jacobian(&q);
-            let jjt: Matrix3<f64> = j * j.transpose() + Matrix3::identity() * 1e-4;
-            let Some(inv) = jjt.try_inverse() else { break };
-            let dq = j.transpose() * (inv * e);
-            let step: Joints = std::array::from_fn(|i| dq[i].clamp(-0.2, 0.2));
-            q = limits.clamp(&joints_add(&q, &step));
-        }
+        let q = descend(arm, target, &limits.clamp(seed), &limits);
         let r = (target - arm.tip_position(&q)).norm();
         if best.is_none_or(|(_, b)| r < b) {
             best = Some((q, r));
@@ -87,16 +94,7 @@ pub fn centre_in_working_range(arm: &Arm, target: &Vector3<f64>, q: &Joints) -> 
         q = limits.clamp(&joints_add(&q, &std::array::from_fn(|i| dq[i])));
     }
     // Settle the position on this branch (no other seeds).
-    for _ in 0..50 {
-        let e = target - arm.tip_position(&q);
-        if e.norm() < 1e-9 {
-            break;
-        }
-        let j = arm.position_jacobian(&q);
-        let inv = (j * j.transpose() + Matrix3::identity() * 1e-8).try_inverse()?;
-        let dq = j.transpose() * (inv * e);
-        q = limits.clamp(&joints_add(&q, &std::array::from_fn(|i| dq[i])));
-    }
+    let q = descend(arm, target, &q, &limits);
     ((target - arm.tip_position(&q)).norm() <= REACHABLE_TOLERANCE_M).then_some(q)
 }
 
