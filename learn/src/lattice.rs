@@ -208,6 +208,37 @@ mod tests {
         assert_eq!(moving(&offset, &limits, &q), [true; 6]);
     }
 
+    /// A grid pose with the needle pointing down (base at `base_deg`, elbow at `elbow_deg`)
+    /// and a target between grid points, 2 mm from its tip.
+    fn needle_down_case(
+        arm: &Arm,
+        resolution: Resolution,
+        base_deg: f64,
+        elbow_deg: f64,
+    ) -> (Joints, Vector3<f64>) {
+        let q0 = resolution.quantize(&joints_from_deg(&[
+            base_deg, -120.0, elbow_deg, -90.0, 90.0, 135.0,
+        ]));
+        let target = arm.tip_position(&q0) + Vector3::new(0.0012, -0.0011, 0.0012);
+        (q0, target)
+    }
+
+    /// The lattice search with the default settings, no goal and time to spare.
+    fn refine_default<R: Rng + ?Sized>(
+        lattice: &Lattice<'_>,
+        q0: &Joints,
+        rng: &mut R,
+    ) -> LatticeResult {
+        lattice.refine(
+            q0,
+            &LatticeSettings::default(),
+            0.0,
+            Instant::now() + std::time::Duration::from_secs(5),
+            &AtomicBool::new(false),
+            rng,
+        )
+    }
+
     /// The best grid point of every combination of ±`r` steps of the first five joints.
     fn brute_force(arm: &Arm, q0: &Joints, target: &Vector3<f64>, step: f64, r: i32) -> f64 {
         let n = (2 * r + 1) as usize;
@@ -235,16 +266,8 @@ mod tests {
         let resolution = Resolution::from_deg(1.0).unwrap();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         for k in 0..6 {
-            let q0 = resolution.quantize(&joints_from_deg(&[
-                -40.0 + 2.0 * k as f64,
-                -120.0,
-                -60.0 + k as f64,
-                -90.0,
-                90.0,
-                135.0,
-            ]));
-            // A target between grid points, 2 mm from the start's tip.
-            let target = arm.tip_position(&q0) + Vector3::new(0.0012, -0.0011, 0.0012);
+            let (q0, target) =
+                needle_down_case(&arm, resolution, -40.0 + 2.0 * k as f64, -60.0 + k as f64);
             let lattice = Lattice {
                 arm: &arm,
                 resolution,
@@ -252,14 +275,7 @@ mod tests {
                 target,
             };
             let start = lattice.residual(&q0);
-            let r = lattice.refine(
-                &q0,
-                &LatticeSettings::default(),
-                0.0,
-                Instant::now() + std::time::Duration::from_secs(5),
-                &AtomicBool::new(false),
-                &mut rng,
-            );
+            let r = refine_default(&lattice, &q0, &mut rng);
             assert!(resolution.is_on_grid(&r.q, 1e-9) && limits.contains(&r.q));
             assert!((r.residual_m - lattice.residual(&r.q)).abs() < 1e-12);
             assert!(r.residual_m <= start);
@@ -288,29 +304,15 @@ mod tests {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
             let mut sum = 0.0;
             for k in 0..10 {
-                let q0 = resolution.quantize(&joints_from_deg(&[
-                    -40.0 + k as f64,
-                    -120.0,
-                    -60.0 + 0.5 * k as f64,
-                    -90.0,
-                    90.0,
-                    135.0,
-                ]));
-                let target = arm.tip_position(&q0) + Vector3::new(0.0012, -0.0011, 0.0012);
+                let (q0, target) =
+                    needle_down_case(&arm, resolution, -40.0 + k as f64, -60.0 + 0.5 * k as f64);
                 let lattice = Lattice {
                     arm: &arm,
                     resolution,
                     limits: &limits,
                     target,
                 };
-                let r = lattice.refine(
-                    &q0,
-                    &LatticeSettings::default(),
-                    0.0,
-                    Instant::now() + std::time::Duration::from_secs(5),
-                    &AtomicBool::new(false),
-                    &mut rng,
-                );
+                let r = refine_default(&lattice, &q0, &mut rng);
                 sum += r.residual_m;
             }
             sum / 10.0
