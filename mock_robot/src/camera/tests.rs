@@ -420,6 +420,21 @@ fn replay_bench_pose(
     replay_in(world, q_deg, flange_m, target_m, seed)
 }
 
+/// The measurement of one frame searched from an estimate of the target 3 mm off `truth`
+/// (as from a user's estimate), within 25 mm; `what` names the case when it fails.
+fn measure_from_estimate(
+    scene: &Scene,
+    frame: &hp_stereo::StereoFrame,
+    measurer: &StereoMeasurer,
+    truth: Vector3<f64>,
+    what: &str,
+) -> hp_stereo::Measurement {
+    let expected = scene.to_camera(&(truth + Vector3::new(0.002, -0.002, 0.001)));
+    measurer
+        .measure_near(std::slice::from_ref(frame), (expected, 0.025))
+        .unwrap_or_else(|e| panic!("{what}: {e}"))
+}
+
 /// The flange position that puts the needle's tip at `tip_m` with the flange turned as
 /// the nominal arm at `q_deg` turns it.
 fn flange_for_tip(q_deg: &[f64; 6], tip_m: Vector3<f64>) -> Vector3<f64> {
@@ -520,11 +535,7 @@ fn slanted_faces_with_the_needle_at_the_mark_are_measured() {
     for (n, (q, flange_mm, target_mm)) in cases.iter().enumerate() {
         let truth = Vector3::from(*target_mm) * 1e-3;
         let (scene, frame, measurer) = replay_pose(q, Vector3::from(*flange_mm) * 1e-3, truth);
-        // Expected 3 mm off, as from a user's estimate.
-        let expected = scene.to_camera(&(truth + Vector3::new(0.002, -0.002, 0.001)));
-        let m = measurer
-            .measure_near(std::slice::from_ref(&frame), (expected, 0.025))
-            .unwrap_or_else(|e| panic!("case {n}: {e}"));
+        let m = measure_from_estimate(&scene, &frame, &measurer, truth, &format!("case {n}"));
         let err = (m.target.position_m - scene.to_camera(&truth)).norm();
         assert!(err < 0.1e-3, "case {n}: target {err} m from the truth");
     }
@@ -559,10 +570,7 @@ fn a_steeply_slanted_face_with_a_narrow_x_is_measured() {
             flange_for_tip(&qn, truth + Vector3::from(*offset_mm) * 1e-3)
         };
         let (scene, frame, measurer) = replay_bench_pose(&qn, flange_m, truth, *seed);
-        let expected = scene.to_camera(&(truth + Vector3::new(0.002, -0.002, 0.001)));
-        let m = measurer
-            .measure_near(std::slice::from_ref(&frame), (expected, 0.025))
-            .unwrap_or_else(|e| panic!("case {n}: {e}"));
+        let m = measure_from_estimate(&scene, &frame, &measurer, truth, &format!("case {n}"));
         let err = (m.target.position_m - scene.to_camera(&truth)).norm();
         assert!(err < 0.1e-3, "case {n}: target {err} m from the truth");
     }
@@ -593,10 +601,7 @@ fn a_needle_point_over_a_face_edge_is_not_taken_for_the_tip() {
                 "seed {seed}: {e}"
             ),
         }
-        let expected = scene.to_camera(&(truth + Vector3::new(0.002, -0.002, 0.001)));
-        let m = measurer
-            .measure_near(std::slice::from_ref(&frame), (expected, 0.025))
-            .unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+        let m = measure_from_estimate(&scene, &frame, &measurer, truth, &format!("seed {seed}"));
         let err = (m.delta_camera_m - (scene.to_camera(&truth) - tip)).norm();
         assert!(
             err < 0.1e-3,
