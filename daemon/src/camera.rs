@@ -139,17 +139,27 @@ fn camera_error(e: StereoError) -> DaemonError {
     DaemonError::Camera(e.to_string())
 }
 
-/// The eye size of a calibration file's stereo section, if it has one (for [`Camera::new`]).
-pub fn calibrated_eye_size(calibration: &Path) -> Option<(u32, u32)> {
-    let file = CalibrationFile::load(calibration).ok()?;
-    file.stereo.map(|s| (s.rig.size.width, s.rig.size.height))
+/// Reads the calibration file of `camera.calibration`; a file that cannot be read is a
+/// config error naming the key.
+pub fn load_calibration(calibration: &Path) -> Result<CalibrationFile, DaemonError> {
+    CalibrationFile::load(calibration).map_err(|e| DaemonError::Config {
+        key: "camera.calibration".into(),
+        value: calibration.display().to_string(),
+        reason: e.to_string(),
+    })
 }
 
-/// The needle tip in the flange frame by a calibration file: the pivot calibration when it
-/// has one, else the tip triangulated in the camera frame carried through the hand-eye.
+/// The eye size of a calibration's stereo section, if it has one (for [`Camera::new`]).
+pub fn calibrated_eye_size(file: &CalibrationFile) -> Option<(u32, u32)> {
+    file.stereo
+        .as_ref()
+        .map(|s| (s.rig.size.width, s.rig.size.height))
+}
+
+/// The needle tip in the flange frame by a calibration: the pivot calibration when it has
+/// one, else the tip triangulated in the camera frame carried through the hand-eye.
 /// hpd's model kinematics carry this tool, not a nominal needle.
-pub fn calibrated_tip_in_flange(calibration: &Path) -> Option<Vector3<f64>> {
-    let file = CalibrationFile::load(calibration).ok()?;
+pub fn calibrated_tip_in_flange(file: &CalibrationFile) -> Option<Vector3<f64>> {
     let tip = file.tip.as_ref()?;
     if let Some(p) = tip.in_flange_m {
         return Some(Vector3::from(p));
@@ -163,11 +173,17 @@ impl StereoMeasure {
     /// Loads the calibration (it needs a stereo and a hand-eye section) for frames of
     /// `camera`.
     pub fn new(camera: Arc<Camera>, calibration: &Path, arm: Arm) -> Result<Self, DaemonError> {
-        let file = CalibrationFile::load(calibration).map_err(|e| DaemonError::Config {
-            key: "camera.calibration".into(),
-            value: calibration.display().to_string(),
-            reason: e.to_string(),
-        })?;
+        let file = load_calibration(calibration)?;
+        StereoMeasure::from_file(camera, &file, calibration, arm)
+    }
+
+    /// [`StereoMeasure::new`] on a calibration already read from `calibration`.
+    pub fn from_file(
+        camera: Arc<Camera>,
+        file: &CalibrationFile,
+        calibration: &Path,
+        arm: Arm,
+    ) -> Result<Self, DaemonError> {
         let bad = |reason: &str| DaemonError::Config {
             key: "camera.calibration".into(),
             value: calibration.display().to_string(),
@@ -181,7 +197,7 @@ impl StereoMeasure {
                 "has no stereo section: run `hpctl calib stereo` on it first",
             ));
         }
-        let measurer = StereoMeasurer::from_calibration(&file, MeasureConfig::default())
+        let measurer = StereoMeasurer::from_calibration(file, MeasureConfig::default())
             .map_err(|e| bad(&e.to_string()))?;
         let hint_radius_m = camera.config.search_radius_m;
         Ok(StereoMeasure {
@@ -384,7 +400,10 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = calibration(dir.path());
         // Neither: no calibrated tip.
-        assert_eq!(calibrated_tip_in_flange(&path), None);
+        assert_eq!(
+            calibrated_tip_in_flange(&load_calibration(&path).unwrap()),
+            None
+        );
         let mut file = CalibrationFile::load(&path).unwrap();
         // Triangulated in the camera only: carried through the hand-eye.
         let he = default_hand_eye();
@@ -395,19 +414,20 @@ mod tests {
             ..Default::default()
         });
         file.save(&path).unwrap();
-        let t = calibrated_tip_in_flange(&path).unwrap();
+        let t = calibrated_tip_in_flange(&load_calibration(&path).unwrap()).unwrap();
         assert!((t - tip_flange).norm() < 1e-12, "{t:?}");
         // A pivot calibration wins.
         file.tip.as_mut().unwrap().in_flange_m = Some([0.001, 0.0, 0.06]);
         file.save(&path).unwrap();
         assert_eq!(
-            calibrated_tip_in_flange(&path),
+            calibrated_tip_in_flange(&load_calibration(&path).unwrap()),
             Some(Vector3::new(0.001, 0.0, 0.06))
         );
-        assert_eq!(
-            calibrated_tip_in_flange(&dir.path().join("none.json")),
-            None
-        );
+        // A file that is not there is an error naming the key.
+        match load_calibration(&dir.path().join("none.json")) {
+            Err(DaemonError::Config { key, .. }) => assert_eq!(key, "camera.calibration"),
+            other => panic!("expected a config error, got {other:?}"),
+        }
     }
 
     #[test]

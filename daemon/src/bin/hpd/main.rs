@@ -208,22 +208,47 @@ async fn serve(config: Config) -> Result<()> {
             }
         });
     }
+    // The calibration is read once: its eye size picks the camera mode, its needle tip is
+    // the tool of the model kinematics, and stereo reaches need all of it.
+    let calibration = match &config.camera.calibration {
+        Some(path) => Some((
+            path.as_path(),
+            hp_daemon::camera::load_calibration(path).context("stereo camera")?,
+        )),
+        None => None,
+    };
+    let tip = calibration
+        .as_ref()
+        .and_then(|(_, f)| hp_daemon::camera::calibrated_tip_in_flange(f));
+    let tool = match tip {
+        Some(t) => {
+            let nominal = hp_arm::Tool::default().tip_offset();
+            tracing::info!(
+                tip_in_flange_mm = ?(t * 1e3).as_slice(),
+                from_nominal_mm = (t - nominal).norm() * 1e3,
+                "model kinematics carry the calibrated needle"
+            );
+            hp_arm::Tool {
+                flange_to_tip: hp_arm::Isometry3::translation(t.x, t.y, t.z),
+            }
+        }
+        None => hp_arm::Tool::default(),
+    };
+    let arm = hp_arm::Arm::new(config.robot.model.nominal_dh(), tool);
     // The camera serves calibration captures with or without a calibration; stereo
     // reaches need the calibration too.
     let camera = config.camera.source.is_some().then(|| {
-        let size = config
-            .camera
-            .calibration
-            .as_deref()
-            .and_then(hp_daemon::camera::calibrated_eye_size)
+        let size = calibration
+            .as_ref()
+            .and_then(|(_, f)| hp_daemon::camera::calibrated_eye_size(f))
             .unwrap_or(hp_daemon::camera::DEFAULT_EYE_SIZE);
         Arc::new(Camera::new(&config.camera, size))
     });
-    let stereo: Option<Arc<dyn Measure>> = match (&camera, &config.camera.calibration) {
-        (Some(camera), Some(calib)) => {
-            let arm = hp_arm::Arm::new(config.robot.model.nominal_dh(), hp_arm::Tool::default());
-            let m = StereoMeasure::new(Arc::clone(camera), calib, arm).context("stereo camera")?;
-            tracing::info!(calibration = %calib.display(), source = ?config.camera.source, "stereo mode available");
+    let stereo: Option<Arc<dyn Measure>> = match (&camera, &calibration) {
+        (Some(camera), Some((path, file))) => {
+            let m = StereoMeasure::from_file(Arc::clone(camera), file, path, arm)
+                .context("stereo camera")?;
+            tracing::info!(calibration = %path.display(), source = ?config.camera.source, "stereo mode available");
             Some(Arc::new(m))
         }
         (Some(_), None) => {
@@ -242,28 +267,8 @@ async fn serve(config: Config) -> Result<()> {
         stereo,
         journal,
         shutdown.token(),
-    );
-    // The needle hpd's model carries: the calibrated one when the file has it.
-    let tip = config
-        .camera
-        .calibration
-        .as_deref()
-        .and_then(hp_daemon::camera::calibrated_tip_in_flange);
-    let daemon = match tip {
-        Some(t) => {
-            let nominal = hp_arm::Tool::default().tip_offset();
-            tracing::info!(
-                tip_in_flange_mm = ?(t * 1e3).as_slice(),
-                from_nominal_mm = (t - nominal).norm() * 1e3,
-                "model kinematics carry the calibrated needle"
-            );
-            let tool = hp_arm::Tool {
-                flange_to_tip: hp_arm::Isometry3::translation(t.x, t.y, t.z),
-            };
-            daemon.with_arm(hp_arm::Arm::new(config.robot.model.nominal_dh(), tool))
-        }
-        None => daemon,
-    };
+    )
+    .with_arm(arm);
     let daemon = Arc::new(match camera {
         Some(c) => daemon.with_camera(c),
         None => daemon,
