@@ -161,8 +161,10 @@ pub struct ReachConfig {
     /// polish that measures worse returns to the best pose measured.
     pub polish_steps: u32,
     /// The least predicted gain that is worth a polish move, as a fraction of the minimum
-    /// displacement: above the learner's prediction error (at 1° its predictions after a
-    /// move came within about 0.2 mm, 7 % of the 2.91 mm step).
+    /// displacement. At 1° the learner's predictions came within 0.05 mm of the camera's
+    /// next measurement for half the moves and within 0.12 mm for nine in ten (50 moves of
+    /// up to 10°, 40 targets); 0.04 × 2.91 mm = 0.12 mm. A polish that measures worse only
+    /// costs the way back to the best pose.
     pub polish_min_gain: f64,
 }
 
@@ -487,7 +489,7 @@ impl Config {
             },
             polish_min_gain: in_range(
                 "reach.polish_min_gain",
-                re.polish_min_gain.unwrap_or(0.1),
+                re.polish_min_gain.unwrap_or(0.04),
                 0.0,
                 1.0,
             )?,
