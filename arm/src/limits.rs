@@ -101,4 +101,51 @@ impl JointLimits {
     pub fn clamp(&self, q: &Joints) -> Joints {
         std::array::from_fn(|i| q[i].clamp(self.lower[i], self.upper[i]))
     }
+
+    /// The part of these limits that one move of at most `max_step_rad` per joint reaches
+    /// from `q`: what a safety gate with that step limit lets through. `None` when that part
+    /// is narrower than [`MIN_INTERVAL_DEG`] on a joint (a step limit under 5°, or `q` far
+    /// outside), where the limits alone have to do.
+    pub fn within_step_of(&self, q: &Joints, max_step_rad: f64) -> Option<JointLimits> {
+        // Grid points exactly one limit step away must stay inside despite rounding.
+        const EDGE_RAD: f64 = 1e-9;
+        let lower: Joints =
+            std::array::from_fn(|i| self.lower[i].max(q[i] - max_step_rad - EDGE_RAD));
+        let upper: Joints =
+            std::array::from_fn(|i| self.upper[i].min(q[i] + max_step_rad + EDGE_RAD));
+        JointLimits::new(lower, upper).ok()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{joints_from_deg, Resolution};
+
+    #[test]
+    fn the_reach_of_one_gated_move_keeps_the_grid_points_a_limit_step_away() {
+        let working = JointLimits::working_range();
+        let resolution = Resolution::from_deg(1.0).unwrap();
+        // Wrist 2 one degree inside its 135° limit.
+        let q = resolution.quantize(&joints_from_deg(&[
+            -45.0, -135.0, -45.0, -90.0, 134.0, 135.0,
+        ]));
+        let step = 10f64.to_radians();
+        let within = working
+            .within_step_of(&q, step)
+            .expect("10° steps leave 10° or more");
+        let mut far = q;
+        far[0] += step;
+        assert!(within.contains(&resolution.quantize(&far)));
+        far[0] += resolution.step_rad();
+        assert!(!within.contains(&resolution.quantize(&far)));
+        // Wrist 2 stops at the working range, not at q + 10°.
+        let mut up = q;
+        up[4] += 1.5f64.to_radians();
+        assert!(!within.contains(&up));
+        up[4] -= 1f64.to_radians();
+        assert!(within.contains(&up));
+        // A 2° step limit leaves too narrow a box: the limits alone have to do.
+        assert_eq!(working.within_step_of(&q, 2f64.to_radians()), None);
+    }
 }

@@ -438,6 +438,7 @@ async fn fine_loop(
             resolution_rad: resolution.step_rad(),
             threshold_m,
             time_budget_s: ctx.reach.step_time_budget_s,
+            max_step_rad: gate.max_step_rad,
         };
         let timeout = Duration::from_secs_f64(ctx.reach.step_time_budget_s * 2.0 + 1.0);
         let response = tokio::select! {

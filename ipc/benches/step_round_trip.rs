@@ -2,7 +2,8 @@
 //! its worker thread and event wake-ups) → a handler that answers at once → StepClient.
 //!
 //! `cargo bench -p hp-ipc --bench step_round_trip` runs criterion's estimate, then prints
-//! one JSON line of percentiles over 20 000 round trips (the p99 goal is 100 µs).
+//! one JSON line of percentiles over 20 000 round trips back to back and one over 5 000
+//! round trips each after a 2 ms pause (the p99 goal is 100 µs).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -52,6 +53,7 @@ impl Rig {
             resolution_rad: 0.1f64.to_radians(),
             threshold_m: 0.0003,
             time_budget_s: 1.0,
+            max_step_rad: 10f64.to_radians(),
         };
         let start = Instant::now();
         let response = self
@@ -84,19 +86,26 @@ fn criterion_round_trip(c: &mut Criterion) {
     });
 }
 
-fn percentiles() {
+/// Percentiles of `n` round trips, each after `pause`: back to back (`pause` zero) both
+/// threads stay warm; after a pause both sleep, as at a real step, which comes after a move.
+fn percentiles(name: &str, n: usize, pause: Duration) {
     let mut rig = Rig::new();
     for i in 0..2_000 {
         rig.round_trip(i);
     }
-    let n = 20_000;
     let mut us: Vec<f64> = (0..n)
-        .map(|i| rig.round_trip(i as u32).as_secs_f64() * 1e6)
+        .map(|i| {
+            if !pause.is_zero() {
+                std::thread::sleep(pause);
+            }
+            rig.round_trip(i as u32).as_secs_f64() * 1e6
+        })
         .collect();
     us.sort_by(f64::total_cmp);
     let at = |p: f64| us[((us.len() as f64 - 1.0) * p).round() as usize];
     println!(
-        "{{\"bench\":\"step_round_trip\",\"samples\":{n},\"p50_us\":{:.1},\"p90_us\":{:.1},\"p99_us\":{:.1},\"p999_us\":{:.1},\"max_us\":{:.1},\"mean_us\":{:.1}}}",
+        "{{\"bench\":\"{name}\",\"samples\":{n},\"pause_ms\":{},\"p50_us\":{:.1},\"p90_us\":{:.1},\"p99_us\":{:.1},\"p999_us\":{:.1},\"max_us\":{:.1},\"mean_us\":{:.1}}}",
+        pause.as_millis(),
         at(0.5),
         at(0.9),
         at(0.99),
@@ -115,5 +124,10 @@ criterion_group! {
 fn main() {
     benches();
     Criterion::default().configure_from_args().final_summary();
-    percentiles();
+    percentiles("step_round_trip", 20_000, Duration::ZERO);
+    percentiles(
+        "step_round_trip_after_pause",
+        5_000,
+        Duration::from_millis(2),
+    );
 }

@@ -159,6 +159,9 @@ pub struct StepRequest {
     pub threshold_m: f64,
     /// Wall-clock budget of the computation (s).
     pub time_budget_s: f64,
+    /// Largest move of any one joint hpd's safety gate lets through (rad): a longer one
+    /// would be cut, and would not go where the learner predicted.
+    pub max_step_rad: f64,
 }
 
 /// Why a [`StepRequest`] is malformed.
@@ -205,6 +208,7 @@ impl StepRequest {
             ("resolution_rad", self.resolution_rad, 10f64.to_radians()),
             ("threshold_m", self.threshold_m, 1.0),
             ("time_budget_s", self.time_budget_s, Self::MAX_TIME_BUDGET_S),
+            ("max_step_rad", self.max_step_rad, std::f64::consts::PI),
         ];
         for (field, value, max) in ranges {
             if !value.is_finite() {
@@ -317,6 +321,7 @@ mod tests {
             resolution_rad: 1f64.to_radians(),
             threshold_m: 0.00291,
             time_budget_s: 1.0,
+            max_step_rad: 10f64.to_radians(),
         }
     }
 
@@ -348,6 +353,15 @@ mod tests {
             r.validate(),
             Err(RequestFault::OutOfRange {
                 field: "time_budget_s",
+                ..
+            })
+        ));
+        let mut r = good();
+        r.max_step_rad = -0.1;
+        assert!(matches!(
+            r.validate(),
+            Err(RequestFault::OutOfRange {
+                field: "max_step_rad",
                 ..
             })
         ));

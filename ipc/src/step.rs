@@ -11,7 +11,7 @@
 //! `!is_connected()`, and the server cancels the computation and answers nothing.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{mpsc, Arc};
+use std::sync::{mpsc, Arc, Mutex, Weak};
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::client::Client;
@@ -281,7 +281,7 @@ impl CancelFlag {
     }
 }
 
-/// Computes one step. Runs on the server's worker thread; may spawn threads of its own.
+/// Computes one step. Runs on the thread that serves; may spawn threads of its own.
 /// Must return soon after `cancel` is set (the answer is then discarded).
 pub trait StepHandler: Send + Sync + 'static {
     /// The response to a validated request.
@@ -326,9 +326,58 @@ impl std::fmt::Debug for StepServer {
     }
 }
 
-struct Job {
-    request: StepRequest,
+type ActiveStep = iceoryx2::active_request::ActiveRequest<Svc, StepRequest, (), StepResponse, ()>;
+
+/// One computation for the watcher: the request (behind a mutex: iceoryx2's active request
+/// is `Send`, not `Sync`), its cancel flag, and whether the handler has returned. The
+/// watcher holds the request weakly: the serving thread frees it as soon as it has
+/// answered, because the server may borrow only a few requests at a time.
+struct Watch {
+    active: Weak<Mutex<ActiveStep>>,
     cancel: CancelFlag,
+    finished: Arc<AtomicBool>,
+    deadline: Instant,
+}
+
+/// How often the watcher looks at a running computation's request.
+const WATCH_SLICE: Duration = Duration::from_millis(1);
+
+/// The watcher thread: for each computation, until the handler returns, cancels it when hpd
+/// abandons the request or dies, when `stop` is set, or past its deadline.
+fn watch(watches: mpsc::Receiver<Watch>, daemon: &PeerWatch, stop: &AtomicBool) {
+    while let Ok(w) = watches.recv() {
+        let mut last_check = Instant::now();
+        while !w.finished.load(Ordering::Acquire) {
+            let Some(active) = w.active.upgrade() else {
+                break;
+            };
+            let connected = active.lock().map(|a| a.is_connected()).unwrap_or(false);
+            drop(active);
+            if !connected || stop.load(Ordering::Acquire) || Instant::now() > w.deadline {
+                w.cancel.cancel();
+                break;
+            }
+            if last_check.elapsed() > Duration::from_millis(50) {
+                last_check = Instant::now();
+                match daemon.state() {
+                    Ok(PeerState::Alive) => {}
+                    Ok(state) => {
+                        tracing::info!(?state, "hpd is gone: cancelling its step");
+                        w.cancel.cancel();
+                        break;
+                    }
+                    Err(e) => {
+                        tracing::warn!(
+                            "cannot tell whether hpd is alive ({e}): cancelling its step"
+                        );
+                        w.cancel.cancel();
+                        break;
+                    }
+                }
+            }
+            std::thread::sleep(WATCH_SLICE);
+        }
+    }
 }
 
 impl StepServer {
@@ -354,57 +403,51 @@ impl StepServer {
     }
 
     /// Serves until `stop` becomes true; returns the counters.
+    ///
+    /// The handler runs on this thread, so a request costs two wake-ups end to end (the
+    /// learner's on the request, hpd's on the response); a watcher thread beside it cancels
+    /// a computation whose request hpd abandoned, whose hpd died, or that overran its budget.
     pub fn run<H: StepHandler>(
         mut self,
         handler: H,
         stop: &AtomicBool,
     ) -> Result<ServerStats, IpcError> {
-        let handler = Arc::new(handler);
-        let (job_tx, job_rx) = mpsc::channel::<Job>();
-        let (done_tx, done_rx) = mpsc::channel::<StepResponse>();
-        let worker_handler = Arc::clone(&handler);
-        let worker = std::thread::Builder::new()
-            .name("step-worker".into())
-            .spawn(move || {
-                while let Ok(job) = job_rx.recv() {
-                    let response = worker_handler.handle(&job.request, &job.cancel);
-                    if done_tx.send(response).is_err() {
-                        break;
-                    }
+        let daemon = self.daemon.clone();
+        std::thread::scope(|scope| {
+            let (watch_tx, watch_rx) = mpsc::channel::<Watch>();
+            std::thread::Builder::new()
+                .name("step-watch".into())
+                .spawn_scoped(scope, || watch(watch_rx, &daemon, stop))
+                .map_err(|e| IpcError::iox("spawn step watcher", e))?;
+            let mut last_sweep = Instant::now();
+            loop {
+                if stop.load(Ordering::Acquire) {
+                    break Ok(self.stats);
                 }
-            })
-            .map_err(|e| IpcError::iox("spawn step worker", e))?;
-        let mut last_sweep = Instant::now();
-        let result = loop {
-            if stop.load(Ordering::Acquire) {
-                break Ok(self.stats);
+                if let Err(e) = self
+                    .ends
+                    .request_listener
+                    .timed_wait(|_| {}, Duration::from_millis(20))
+                {
+                    break Err(IpcError::iox("wait for step requests", e));
+                }
+                if last_sweep.elapsed() > Duration::from_millis(200) {
+                    // Cleans up a dead hpd's node, which disconnects its requests.
+                    last_sweep = Instant::now();
+                    let _ = self.daemon.state();
+                }
+                if let Err(e) = self.drain(&handler, &watch_tx) {
+                    break Err(e);
+                }
             }
-            if let Err(e) = self
-                .ends
-                .request_listener
-                .timed_wait(|_| {}, Duration::from_millis(20))
-            {
-                break Err(IpcError::iox("wait for step requests", e));
-            }
-            if last_sweep.elapsed() > Duration::from_millis(200) {
-                // Cleans up a dead hpd's node, which disconnects its requests.
-                last_sweep = Instant::now();
-                let _ = self.daemon.state();
-            }
-            if let Err(e) = self.drain(&job_tx, &done_rx, stop) {
-                break Err(e);
-            }
-        };
-        drop(job_tx);
-        let _ = worker.join();
-        result
+            // Dropping `watch_tx` here ends the watcher before the scope joins it.
+        })
     }
 
-    fn drain(
+    fn drain<H: StepHandler>(
         &mut self,
-        job_tx: &mpsc::Sender<Job>,
-        done_rx: &mpsc::Receiver<StepResponse>,
-        stop: &AtomicBool,
+        handler: &H,
+        watch_tx: &mpsc::Sender<Watch>,
     ) -> Result<(), IpcError> {
         while let Some(active) = self
             .server
@@ -429,45 +472,28 @@ impl StepServer {
                 )?;
                 continue;
             }
+            let active = Arc::new(Mutex::new(active));
             let cancel = CancelFlag::new();
-            job_tx
-                .send(Job {
-                    request,
+            let finished = Arc::new(AtomicBool::new(false));
+            watch_tx
+                .send(Watch {
+                    active: Arc::downgrade(&active),
                     cancel: cancel.clone(),
+                    finished: Arc::clone(&finished),
+                    deadline: Instant::now()
+                        + Duration::from_secs_f64(request.time_budget_s)
+                        + Self::BUDGET_GRACE,
                 })
                 .map_err(|_| IpcError::BridgeClosed)?;
-            let deadline = Instant::now()
-                + Duration::from_secs_f64(request.time_budget_s)
-                + Self::BUDGET_GRACE;
-            let mut last_check = Instant::now();
-            let response = loop {
-                match done_rx.recv_timeout(Duration::from_millis(1)) {
-                    Ok(r) => break r,
-                    Err(mpsc::RecvTimeoutError::Disconnected) => {
-                        return Err(IpcError::BridgeClosed)
-                    }
-                    Err(mpsc::RecvTimeoutError::Timeout) => {}
-                }
-                if cancel.is_cancelled() {
-                    continue;
-                }
-                if !active.is_connected()
-                    || stop.load(Ordering::Acquire)
-                    || Instant::now() > deadline
-                {
-                    cancel.cancel();
-                } else if last_check.elapsed() > Duration::from_millis(50) {
-                    last_check = Instant::now();
-                    if self.daemon.state()? != PeerState::Alive {
-                        cancel.cancel();
-                    }
-                }
-            };
+            let mut response = handler.handle(&request, &cancel);
+            finished.store(true, Ordering::Release);
+            let active = active
+                .lock()
+                .unwrap_or_else(|poisoned| poisoned.into_inner());
             if cancel.is_cancelled() || !active.is_connected() {
                 self.dropped(&request);
                 continue;
             }
-            let mut response = response;
             response.reach_id = request.reach_id;
             response.iteration = request.iteration;
             self.answer(&active, response)?;

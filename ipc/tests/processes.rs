@@ -25,6 +25,7 @@ fn request(reach_id: u64) -> StepRequest {
         resolution_rad: 1f64.to_radians(),
         threshold_m: 0.003,
         time_budget_s: 30.0,
+        max_step_rad: 10f64.to_radians(),
     }
 }
 

@@ -22,6 +22,7 @@ fn request(reach_id: u64, iteration: u32) -> StepRequest {
         resolution_rad: 1f64.to_radians(),
         threshold_m: 0.00291,
         time_budget_s: 2.0,
+        max_step_rad: 10f64.to_radians(),
     }
 }
 

@@ -336,8 +336,8 @@ mod tests {
                     &mut rng,
                 );
                 sum += r.residual_m;
-                for i in 0..6 {
-                    largest_move = largest_move.max((r.q[i] - q0[i]).abs());
+                for (a, b) in r.q.iter().zip(q0.iter()) {
+                    largest_move = largest_move.max((a - b).abs());
                 }
             }
             (sum / n as f64, largest_move.to_degrees())

@@ -375,6 +375,33 @@ impl StepSolver {
         time_budget: Duration,
         cancel: &AtomicBool,
     ) -> Result<StepOutcome, LearnError> {
+        self.solve_within(
+            q,
+            dp_target,
+            resolution,
+            threshold_m,
+            strategy,
+            time_budget,
+            &self.settings.limits,
+            cancel,
+        )
+    }
+
+    /// [`StepSolver::solve`] with every candidate inside `limits` instead of the settings'
+    /// limits: the joint box hpd's safety gate lets through from `q` (working ranges and
+    /// the largest move per joint), so that the move returned is the move executed.
+    #[allow(clippy::too_many_arguments)]
+    pub fn solve_within(
+        &self,
+        q: &Joints,
+        dp_target: &Vector3<f64>,
+        resolution: Resolution,
+        threshold_m: f64,
+        strategy: Strategy,
+        time_budget: Duration,
+        limits: &JointLimits,
+        cancel: &AtomicBool,
+    ) -> Result<StepOutcome, LearnError> {
         let started = Instant::now();
         for v in q {
             if !v.is_finite() {
@@ -408,7 +435,7 @@ impl StepSolver {
         let new_reach = |stop| {
             let mut r = Reach {
                 fm,
-                limits: &self.settings.limits,
+                limits,
                 target,
                 threshold: threshold_m,
                 best_q: fm.executed(q, &[0.0; 6]),
@@ -438,7 +465,7 @@ impl StepSolver {
                     let lattice = Lattice {
                         arm: &self.arm,
                         resolution,
-                        limits: &self.settings.limits,
+                        limits,
                         target,
                     };
                     let mut rng = ChaCha8Rng::seed_from_u64(0x01a7_71ce);

@@ -231,3 +231,57 @@ fn bounded_forward_simulation_reaches_a_target_where_the_mental_state_ran_away()
         "unbounded {free:?}"
     );
 }
+
+/// A target a long way off needs joint moves over 10°: within a 10° box the solver keeps
+/// every joint inside it, so that hpd's gate does not cut the move it predicted.
+#[test]
+fn a_bounded_step_keeps_every_joint_within_its_box() {
+    let solver = solver();
+    let res = Resolution::from_deg(1.0).unwrap();
+    let arm = Arm::default();
+    let cancel = AtomicBool::new(false);
+    let q = res.quantize(&hp_arm::joints_from_deg(&[
+        -45.0, -135.0, -45.0, -90.0, 90.0, 135.0,
+    ]));
+    let dp = Vector3::new(0.06, -0.05, 0.04);
+    let step = 10f64.to_radians();
+    let solve = |limits: Option<&hp_arm::JointLimits>| {
+        let budget = Duration::from_secs(5);
+        match limits {
+            Some(l) => solver.solve_within(
+                &q,
+                &dp,
+                res,
+                0.0029,
+                Strategy::ParallelLattice,
+                budget,
+                l,
+                &cancel,
+            ),
+            None => solver.solve(
+                &q,
+                &dp,
+                res,
+                0.0029,
+                Strategy::ParallelLattice,
+                budget,
+                &cancel,
+            ),
+        }
+        .unwrap()
+    };
+    let largest = |dq: &hp_arm::Joints| dq.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let free = solve(None);
+    assert!(largest(&free.dq) > step, "{:?}", free.dq);
+    let bounds = hp_arm::JointLimits::working_range()
+        .within_step_of(&q, step)
+        .unwrap();
+    let bounded = solve(Some(&bounds));
+    assert!(largest(&bounded.dq) <= step + 1e-9, "{:?}", bounded.dq);
+    // Still the best it can do from here: closer than where it started, and predicted
+    // the way the forward model sees it.
+    let fm = KinematicForwardModel::new(arm, res);
+    let r = (dp - fm.relative_motion(&q, &bounded.dq)).norm();
+    assert!((r - bounded.predicted_residual_m).abs() < 1e-9);
+    assert!(r < 0.5 * dp.norm(), "{r}");
+}

@@ -1,8 +1,8 @@
 //! `hp-learner serve`: answers hpd's `reach/step` requests over iceoryx2.
 //!
 //! Loads the pretrained model once; every request runs the solver on a per-target copy of
-//! it (the pretrained model never changes), on the server's worker thread and the
-//! solver's own strategy threads. Requests hpd abandoned (dropped, timed out, or hpd died)
+//! it (the pretrained model never changes), on the thread that serves and the solver's
+//! own strategy threads. Requests hpd abandoned (dropped, timed out, or hpd died)
 //! are cancelled and dropped; every answer or drop is published as telemetry.
 
 use std::path::PathBuf;
@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result};
 use clap::Args;
-use hp_arm::{Arm, Isometry3, Resolution, Tool, Vector3};
+use hp_arm::{Arm, Isometry3, JointLimits, Resolution, Tool, Vector3};
 use hp_ipc::{CancelFlag, Domain, StepRequest, StepResponse, StepServer, StepStatus};
 use hp_learn::model::InverseModel;
 use hp_learn::solver::{OnlineSettings, StepSolver, Strategy};
@@ -60,13 +60,21 @@ impl StepCompute for SolverCompute {
             Err(e) => return failed(e.to_string()),
         };
         let dp = Vector3::new(r.dp[0], r.dp[1], r.dp[2]);
-        let outcome = self.solver.solve(
+        // Candidates hpd's gate lets through as they are: inside the working ranges and
+        // within one gated move of the arm. A move the gate cut would not go where the
+        // solver predicted.
+        let working = JointLimits::working_range();
+        let limits = working
+            .within_step_of(&r.q, r.max_step_rad)
+            .unwrap_or(working);
+        let outcome = self.solver.solve_within(
             &r.q,
             &dp,
             resolution,
             r.threshold_m,
             strategy,
             Duration::from_secs_f64(r.time_budget_s),
+            &limits,
             cancel.as_atomic(),
         );
         match outcome {
