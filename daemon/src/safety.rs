@@ -294,9 +294,13 @@ impl SafetyGate {
     /// each segment still passes [`SafetyGate::check`] on its own.
     pub fn segments(&self, from: &Joints, to: &Joints) -> Vec<Joints> {
         let largest = (0..6).map(|i| (to[i] - from[i]).abs()).fold(0.0, f64::max);
-        // Segment length a grid multiple that stays below the limit.
-        // Rounding each waypoint to the grid can add up to one grid step per segment.
-        let room = (self.max_step_rad - self.resolution.step_rad()).max(self.resolution.step_rad());
+        // Segment length a grid multiple that stays below the limit. Rounding each waypoint
+        // to the grid can add up to one grid step per segment, and the arm arrives within
+        // the arrival tolerance of a waypoint, not on it (less than the finest step): at
+        // one grid step short of the limit, a 10.0000° segment from an arrival 2e-5 rad
+        // short was refused.
+        let s = self.resolution.step_rad();
+        let room = (self.max_step_rad - 2.0 * s).max(s);
         let n = ((largest / room) - 1e-12).ceil().max(1.0) as usize;
         (1..=n)
             .map(|k| {
@@ -509,5 +513,37 @@ mod tests {
             at = *s;
         }
         assert!(segs.len() >= 4, "{} segments", segs.len());
+    }
+
+    /// The arm arrives near each waypoint, not on it: every next segment still passes from
+    /// wherever within the arrival tolerance it stopped short, at every resolution and for
+    /// every length of move up to three step limits (on the grid at both ends).
+    #[test]
+    fn segments_pass_from_arrivals_off_the_grid() {
+        for deg in [1.0, 0.1, 0.01] {
+            let resolution = Resolution::from_deg(deg).unwrap();
+            let g = gate().with_resolution(resolution);
+            let from = resolution.quantize(&joints_from_deg(&[
+                -60.0, -150.0, -60.0, -100.0, 60.0, 100.0,
+            ]));
+            let share = [1.0, 0.7, 0.5, 0.3, 0.9, 0.0];
+            let steps = (3.0 * g.max_step_rad / resolution.step_rad()).round() as usize;
+            for k in 1..=steps {
+                let d = k as f64 * resolution.step_rad();
+                let to = resolution.quantize(&std::array::from_fn(|i| from[i] + d * share[i]));
+                let mut at = from;
+                for s in g.segments(&from, &to) {
+                    let l = LiveState {
+                        q: at,
+                        ..live(HOME)
+                    };
+                    g.check(Some(&l), &s, 0.5, 1.0, Instant::now())
+                        .unwrap_or_else(|e| panic!("{deg}°, a move of {k} steps: {e}"));
+                    at = std::array::from_fn(|i| {
+                        s[i] - (to[i] - from[i]).signum() * crate::ur::ARRIVED_TOLERANCE_RAD
+                    });
+                }
+            }
+        }
     }
 }
