@@ -1,9 +1,10 @@
-//! Round trip of one `reach/step` request excluding compute: StepClient → StepServer (with
-//! its worker thread and event wake-ups) → a handler that answers at once → StepClient.
+//! Round trip of one `reach/step` request excluding compute: StepClient → StepServer (two
+//! event wake-ups) → a handler that answers at once → StepClient.
 //!
 //! `cargo bench -p hp-ipc --bench step_round_trip` runs criterion's estimate, then prints
-//! one JSON line of percentiles over 20 000 round trips back to back and one over 5 000
-//! round trips each after a 2 ms pause (the p99 goal is 100 µs).
+//! JSON lines of percentiles: 20 000 step round trips back to back, 5 000 each after a 2 ms
+//! pause (the p99 goal is 100 µs), and the same two for a bare iceoryx2 event ping-pong
+//! between two threads, the floor under any round trip woken by events.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -86,19 +87,18 @@ fn criterion_round_trip(c: &mut Criterion) {
     });
 }
 
-/// Percentiles of `n` round trips, each after `pause`: back to back (`pause` zero) both
+/// Percentiles of `n` runs of `op`, each after `pause`: back to back (`pause` zero) both
 /// threads stay warm; after a pause both sleep, as at a real step, which comes after a move.
-fn percentiles(name: &str, n: usize, pause: Duration) {
-    let mut rig = Rig::new();
+fn percentiles(name: &str, n: usize, pause: Duration, mut op: impl FnMut(u32) -> Duration) {
     for i in 0..2_000 {
-        rig.round_trip(i);
+        op(i);
     }
     let mut us: Vec<f64> = (0..n)
         .map(|i| {
             if !pause.is_zero() {
                 std::thread::sleep(pause);
             }
-            rig.round_trip(i as u32).as_secs_f64() * 1e6
+            op(i as u32).as_secs_f64() * 1e6
         })
         .collect();
     us.sort_by(f64::total_cmp);
@@ -115,6 +115,74 @@ fn percentiles(name: &str, n: usize, pause: Duration) {
     );
 }
 
+/// Two event services between this thread and an echo thread: notify, wait for the echo.
+struct EventPingPong {
+    ping: iceoryx2::port::notifier::Notifier<hp_ipc::Svc>,
+    pong: iceoryx2::port::listener::Listener<hp_ipc::Svc>,
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    _node: iceoryx2::node::Node<hp_ipc::Svc>,
+    _dir: tempfile::TempDir,
+}
+
+impl EventPingPong {
+    fn new() -> EventPingPong {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let domain = Domain::isolated(&format!("bench-events-{}", std::process::id()), dir.path())
+            .expect("domain");
+        let node = domain.create_node(hp_ipc::Role::Daemon).expect("node");
+        let event = |name: &str| {
+            node.service_builder(&domain.service_name(name).expect("name"))
+                .event()
+                .open_or_create()
+                .expect("event service")
+        };
+        let (ping, pong) = (event("ping"), event("pong"));
+        let echo_listener = ping.listener_builder().create().expect("listener");
+        let echo_notifier = pong.notifier_builder().create().expect("notifier");
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = Arc::clone(&stop);
+        let thread = std::thread::spawn(move || {
+            while !flag.load(Ordering::Acquire) {
+                let mut woken = false;
+                let _ = echo_listener.timed_wait(|_| woken = true, Duration::from_millis(20));
+                if woken {
+                    let _ = echo_notifier.notify();
+                }
+            }
+        });
+        EventPingPong {
+            ping: ping.notifier_builder().create().expect("notifier"),
+            pong: pong.listener_builder().create().expect("listener"),
+            stop,
+            thread: Some(thread),
+            _node: node,
+            _dir: dir,
+        }
+    }
+
+    fn round_trip(&mut self) -> Duration {
+        let start = Instant::now();
+        self.ping.notify().expect("notify");
+        let mut woken = false;
+        while !woken {
+            self.pong
+                .timed_wait(|_| woken = true, Duration::from_millis(20))
+                .expect("wait");
+        }
+        start.elapsed()
+    }
+}
+
+impl Drop for EventPingPong {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Release);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(50).measurement_time(Duration::from_secs(5));
@@ -124,10 +192,25 @@ criterion_group! {
 fn main() {
     benches();
     Criterion::default().configure_from_args().final_summary();
-    percentiles("step_round_trip", 20_000, Duration::ZERO);
+    let mut rig = Rig::new();
+    percentiles("step_round_trip", 20_000, Duration::ZERO, |i| {
+        rig.round_trip(i)
+    });
     percentiles(
         "step_round_trip_after_pause",
         5_000,
         Duration::from_millis(2),
+        |i| rig.round_trip(i),
+    );
+    drop(rig);
+    let mut events = EventPingPong::new();
+    percentiles("event_round_trip", 20_000, Duration::ZERO, |_| {
+        events.round_trip()
+    });
+    percentiles(
+        "event_round_trip_after_pause",
+        5_000,
+        Duration::from_millis(2),
+        |_| events.round_trip(),
     );
 }

@@ -4,7 +4,8 @@
 //! iceoryx2 has no blocking receive, so each direction pairs the request-response service
 //! with an event service: the client notifies `reach/step/request` after sending, the server
 //! notifies `reach/step/response` after answering. Both sides wait with timeouts in short
-//! slices and check the peer's liveness between slices.
+//! slices; the peer's liveness is looked at while waiting, never before a request goes out
+//! (hpd checks the learner before a reach moves the arm).
 //!
 //! Abandoning a request is dropping it: when hpd gives up on a step (stop, timeout, a reach
 //! ended) its `PendingResponse` goes out of scope, the server's `ActiveRequest` reports
@@ -31,8 +32,13 @@ use crate::{
 type StepClientPort = Client<Svc, StepRequest, (), StepResponse, ()>;
 type StepServerPort = Server<Svc, StepRequest, (), StepResponse, ()>;
 
-/// How often a waiting side looks at the peer's liveness and at cancellation.
+/// How often a waiting side looks at cancellation.
 pub const POLL_SLICE: Duration = Duration::from_millis(5);
+
+/// How often a waiting side looks at the peer's liveness. Listing the nodes costs about
+/// 0.2 ms (`PeerWatch::state`, p50 174 µs here), more than a whole round trip, so it stays
+/// off the path of a request: at most once in this slice, while waiting.
+pub const LIVENESS_SLICE: Duration = Duration::from_millis(50);
 
 struct Endpoints {
     node: Node<Svc>,
@@ -102,7 +108,6 @@ pub struct StepClient {
     ends: Endpoints,
     client: StepClientPort,
     learner: PeerWatch,
-    last_alive_check: Option<Instant>,
 }
 
 impl std::fmt::Debug for StepClient {
@@ -114,8 +119,6 @@ impl std::fmt::Debug for StepClient {
 }
 
 impl StepClient {
-    /// How long a liveness check stays valid before a request re-checks it.
-    const ALIVE_CHECK_TTL: Duration = Duration::from_millis(50);
     /// How long a request waits for a live learner's server to appear.
     pub const SERVER_STARTUP_WAIT: Duration = Duration::from_secs(2);
 
@@ -131,7 +134,6 @@ impl StepClient {
             ends,
             client,
             learner: PeerWatch::new(domain, Role::Learner),
-            last_alive_check: None,
         })
     }
 
@@ -141,8 +143,9 @@ impl StepClient {
     }
 
     /// Sends `request` and waits for its response until `timeout`, returning early with an
-    /// error when the learner dies, drops the request, or `cancelled()` returns true (it is
-    /// polled every [`POLL_SLICE`]; dropping the request tells the learner to stop).
+    /// error when the learner is missing or dies (seen within [`LIVENESS_SLICE`]), drops the
+    /// request, or `cancelled()` returns true (it is polled every [`POLL_SLICE`]; dropping
+    /// the request tells the learner to stop).
     pub fn step(
         &mut self,
         request: &StepRequest,
@@ -151,13 +154,6 @@ impl StepClient {
     ) -> Result<StepResponse, IpcError> {
         let start = Instant::now();
         let (reach_id, iteration) = (request.reach_id, request.iteration);
-        if self
-            .last_alive_check
-            .is_none_or(|t| t.elapsed() > Self::ALIVE_CHECK_TTL)
-        {
-            self.learner.require_alive()?;
-            self.last_alive_check = Some(Instant::now());
-        }
         // Drop any stale wake-ups of earlier, abandoned requests.
         let _ = self.ends.response_listener.try_wait(|_| {});
         let mut pending = self
@@ -235,10 +231,9 @@ impl StepClient {
                     waited,
                 });
             }
-            if last_check.elapsed() >= POLL_SLICE {
+            if last_check.elapsed() >= LIVENESS_SLICE {
                 last_check = Instant::now();
                 if self.learner.state()? != PeerState::Alive {
-                    self.last_alive_check = None;
                     return Err(IpcError::PeerDied {
                         peer: Role::Learner.process(),
                         reach_id,
@@ -342,10 +337,23 @@ struct Watch {
 /// How often the watcher looks at a running computation's request.
 const WATCH_SLICE: Duration = Duration::from_millis(1);
 
+/// How often an idle watcher sweeps up a dead hpd's node.
+const SWEEP_INTERVAL: Duration = Duration::from_millis(200);
+
 /// The watcher thread: for each computation, until the handler returns, cancels it when hpd
 /// abandons the request or dies, when `stop` is set, or past its deadline.
 fn watch(watches: mpsc::Receiver<Watch>, daemon: &PeerWatch, stop: &AtomicBool) {
-    while let Ok(w) = watches.recv() {
+    loop {
+        let w = match watches.recv_timeout(SWEEP_INTERVAL) {
+            Ok(w) => w,
+            Err(mpsc::RecvTimeoutError::Timeout) => {
+                // Cleans up a dead hpd's node, which disconnects its requests; here, not
+                // on the serving thread, where it would hold up a request.
+                let _ = daemon.state();
+                continue;
+            }
+            Err(mpsc::RecvTimeoutError::Disconnected) => break,
+        };
         let mut last_check = Instant::now();
         while !w.finished.load(Ordering::Acquire) {
             let Some(active) = w.active.upgrade() else {
@@ -357,7 +365,7 @@ fn watch(watches: mpsc::Receiver<Watch>, daemon: &PeerWatch, stop: &AtomicBool) 
                 w.cancel.cancel();
                 break;
             }
-            if last_check.elapsed() > Duration::from_millis(50) {
+            if last_check.elapsed() > LIVENESS_SLICE {
                 last_check = Instant::now();
                 match daemon.state() {
                     Ok(PeerState::Alive) => {}
@@ -419,7 +427,6 @@ impl StepServer {
                 .name("step-watch".into())
                 .spawn_scoped(scope, || watch(watch_rx, &daemon, stop))
                 .map_err(|e| IpcError::iox("spawn step watcher", e))?;
-            let mut last_sweep = Instant::now();
             loop {
                 if stop.load(Ordering::Acquire) {
                     break Ok(self.stats);
@@ -430,11 +437,6 @@ impl StepServer {
                     .timed_wait(|_| {}, Duration::from_millis(20))
                 {
                     break Err(IpcError::iox("wait for step requests", e));
-                }
-                if last_sweep.elapsed() > Duration::from_millis(200) {
-                    // Cleans up a dead hpd's node, which disconnects its requests.
-                    last_sweep = Instant::now();
-                    let _ = self.daemon.state();
                 }
                 if let Err(e) = self.drain(&handler, &watch_tx) {
                     break Err(e);
