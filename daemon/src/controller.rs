@@ -438,7 +438,9 @@ async fn fine_loop(
             resolution_rad: resolution.step_rad(),
             threshold_m,
             time_budget_s: ctx.reach.step_time_budget_s,
-            max_step_rad: gate.max_step_rad,
+            // The gate measures a move from wherever the arm reads back when it is checked:
+            // keep the learner's box inside the limit by the arrival tolerance.
+            max_step_rad: gate.max_step_rad - crate::ur::ARRIVED_TOLERANCE_RAD,
         };
         let timeout = Duration::from_secs_f64(ctx.reach.step_time_budget_s * 2.0 + 1.0);
         let response = tokio::select! {

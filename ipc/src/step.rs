@@ -303,7 +303,7 @@ pub struct ServerStats {
     pub rejected: u64,
 }
 
-/// hp-learner's side of `reach/step`: validates, computes on a worker thread, answers,
+/// hp-learner's side of `reach/step`: validates, computes on the thread that serves, answers,
 /// drops requests hpd abandoned, publishes [`Telemetry`].
 pub struct StepServer {
     ends: Endpoints,
