@@ -3,8 +3,9 @@
 //!
 //! `cargo bench -p hp-ipc --bench step_round_trip` runs criterion's estimate, then prints
 //! JSON lines of percentiles: 20 000 step round trips back to back, 5 000 each after a 2 ms
-//! pause (the p99 goal is 100 µs), and the same two for a bare iceoryx2 event ping-pong
-//! between two threads, the floor under any round trip woken by events.
+//! pause (the p99 goal is 100 µs), the same two for a bare iceoryx2 event ping-pong between
+//! two threads (the floor under any round trip woken by iceoryx2 events), and for a std
+//! channel ping-pong (a futex: the floor under any round trip that sleeps between wake-ups).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -189,6 +190,52 @@ criterion_group! {
     targets = criterion_round_trip
 }
 
+/// A std channel ping-pong with an echo thread: futex wake-ups, no iceoryx2.
+struct ThreadPingPong {
+    ping: std::sync::mpsc::Sender<u32>,
+    pong: std::sync::mpsc::Receiver<u32>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl ThreadPingPong {
+    fn new() -> ThreadPingPong {
+        let (ping, echo_rx) = std::sync::mpsc::channel::<u32>();
+        let (echo_tx, pong) = std::sync::mpsc::channel::<u32>();
+        let thread = std::thread::spawn(move || {
+            while let Ok(v) = echo_rx.recv() {
+                if echo_tx.send(v).is_err() {
+                    break;
+                }
+            }
+        });
+        ThreadPingPong {
+            ping,
+            pong,
+            thread: Some(thread),
+        }
+    }
+
+    fn round_trip(&mut self, i: u32) -> Duration {
+        let start = Instant::now();
+        self.ping.send(i).expect("send");
+        let back = self.pong.recv().expect("echo");
+        let took = start.elapsed();
+        assert_eq!(back, i);
+        took
+    }
+}
+
+impl Drop for ThreadPingPong {
+    fn drop(&mut self) {
+        // Closing the channel ends the echo thread.
+        let (closed, _) = std::sync::mpsc::channel();
+        self.ping = closed;
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
 fn main() {
     benches();
     Criterion::default().configure_from_args().final_summary();
@@ -212,5 +259,16 @@ fn main() {
         5_000,
         Duration::from_millis(2),
         |_| events.round_trip(),
+    );
+    drop(events);
+    let mut threads = ThreadPingPong::new();
+    percentiles("thread_round_trip", 20_000, Duration::ZERO, |i| {
+        threads.round_trip(i)
+    });
+    percentiles(
+        "thread_round_trip_after_pause",
+        5_000,
+        Duration::from_millis(2),
+        |i| threads.round_trip(i),
     );
 }
