@@ -175,6 +175,9 @@ pub struct IpcConfig {
     pub prefix: String,
     /// iceoryx2 root directory; `None` = iceoryx2's default.
     pub root_dir: Option<PathBuf>,
+    /// Poll for the learner's answer instead of sleeping on its event: a step's round trip
+    /// in tens of microseconds instead of hundreds, for a CPU kept busy while a step is out.
+    pub busy_poll: bool,
 }
 
 /// The control socket.
@@ -265,6 +268,7 @@ struct RawReach {
 struct RawIpc {
     prefix: Option<String>,
     root_dir: Option<PathBuf>,
+    busy_poll: Option<bool>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -279,6 +283,31 @@ struct RawJournal {
     path: Option<PathBuf>,
 }
 
+/// The dotted key and the value text of the TOML line holding byte `at` (where a parse
+/// error points), so that a wrong type is reported like any other bad value: by its key.
+fn key_at(text: &str, at: usize) -> (String, String) {
+    let at = at.min(text.len());
+    let line_start = text[..at].rfind('\n').map_or(0, |i| i + 1);
+    let line_end = text[at..].find('\n').map_or(text.len(), |i| at + i);
+    let line = &text[line_start..line_end];
+    let section = text[..line_start]
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| l.starts_with('[') && l.ends_with(']'))
+        .map(|l| l.trim_matches(|c| c == '[' || c == ']').trim().to_string());
+    match line.split_once('=') {
+        Some((k, v)) => {
+            let k = k.trim();
+            let key = match section {
+                Some(sec) if !sec.is_empty() => format!("{sec}.{k}"),
+                _ => k.to_string(),
+            };
+            (key, v.trim().to_string())
+        }
+        None => ("<file>".into(), line.trim().to_string()),
+    }
+}
 fn bad(key: &str, value: impl std::fmt::Display, reason: &str) -> DaemonError {
     DaemonError::Config {
         key: key.to_string(),
@@ -331,10 +360,16 @@ impl Config {
 
     /// Parses and validates a TOML document.
     pub fn from_toml(text: &str) -> Result<Self, DaemonError> {
-        let raw: RawConfig = toml::from_str(text).map_err(|e| DaemonError::Config {
-            key: "<file>".into(),
-            value: String::new(),
-            reason: e.message().to_string(),
+        let raw: RawConfig = toml::from_str(text).map_err(|e| {
+            let (key, value) = e
+                .span()
+                .map(|span| key_at(text, span.start))
+                .unwrap_or_else(|| ("<file>".into(), String::new()));
+            DaemonError::Config {
+                key,
+                value,
+                reason: e.message().to_string(),
+            }
         })?;
         Config::validate(raw)
     }
@@ -512,6 +547,7 @@ impl Config {
         let ipc = IpcConfig {
             prefix,
             root_dir: raw.ipc.root_dir,
+            busy_poll: raw.ipc.busy_poll.unwrap_or(false),
         };
         let control = ControlConfig {
             socket: absolute("control.socket", raw.control.socket, DEFAULT_SOCKET)?,
@@ -617,6 +653,7 @@ mod tests {
         );
         assert_eq!(c.motion.resolution.step_deg(), 1.0);
         assert_eq!(c.ipc.prefix, "hpreach");
+        assert!(!c.ipc.busy_poll, "sleeping on events by default");
         assert_eq!(c.control.socket, PathBuf::from(DEFAULT_SOCKET));
         assert!(!c.camera.enabled(), "no camera by default: blind only");
     }
@@ -625,6 +662,18 @@ mod tests {
     fn the_example_file_of_the_systemd_folder_is_valid() {
         let c = Config::from_toml(include_str!("../../systemd/hpd.toml")).unwrap();
         assert!(!c.camera.enabled());
+    }
+
+    #[test]
+    fn busy_polling_is_asked_for_by_name_and_a_wrong_type_names_the_key() {
+        let c = Config::from_toml("[ipc]\nbusy_poll = true\n").unwrap();
+        assert!(c.ipc.busy_poll);
+        assert_eq!(key_of("[ipc]\nbusy_poll = \"yes\"\n"), "ipc.busy_poll");
+        // Any value of a wrong type is named by its key, as out-of-range values are.
+        assert_eq!(
+            key_of("[robot]\nhost = \"ur3\"\n\n[motion]\nspeed_deg_s = \"fast\"\n"),
+            "motion.speed_deg_s"
+        );
     }
 
     #[test]

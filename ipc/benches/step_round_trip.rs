@@ -3,7 +3,8 @@
 //!
 //! `cargo bench -p hp-ipc --bench step_round_trip` runs criterion's estimate, then prints
 //! JSON lines of percentiles: 20 000 step round trips back to back, 5 000 each after a 2 ms
-//! pause (the p99 goal is 100 µs), the same two for a bare iceoryx2 event ping-pong between
+//! pause (the p99 goal is 100 µs), the same two with both sides busy polling
+//! ([`Wait::BusyPoll`]), the same two for a bare iceoryx2 event ping-pong between
 //! two threads (the floor under any round trip woken by iceoryx2 events), and for a std
 //! channel ping-pong (a futex: the floor under any round trip that sleeps between wake-ups).
 
@@ -12,7 +13,9 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, Criterion};
-use hp_ipc::{CancelFlag, Domain, StepClient, StepRequest, StepResponse, StepServer, StepStatus};
+use hp_ipc::{
+    CancelFlag, Domain, StepClient, StepRequest, StepResponse, StepServer, StepStatus, Wait,
+};
 
 struct Rig {
     client: StepClient,
@@ -23,11 +26,11 @@ struct Rig {
 }
 
 impl Rig {
-    fn new() -> Rig {
+    fn new(wait: Wait) -> Rig {
         let dir = tempfile::tempdir().expect("temp dir");
         let prefix = format!("bench-{}", std::process::id());
         let domain = Domain::isolated(&prefix, dir.path()).expect("domain");
-        let server = StepServer::new(&domain).expect("server");
+        let server = StepServer::new(&domain).expect("server").with_wait(wait);
         let stop = Arc::new(AtomicBool::new(false));
         let flag = Arc::clone(&stop);
         let thread = std::thread::spawn(move || {
@@ -36,7 +39,7 @@ impl Rig {
                 &flag,
             );
         });
-        let client = StepClient::new(&domain).expect("client");
+        let client = StepClient::new(&domain).expect("client").with_wait(wait);
         Rig {
             client,
             stop,
@@ -78,7 +81,7 @@ impl Drop for Rig {
 }
 
 fn criterion_round_trip(c: &mut Criterion) {
-    let mut rig = Rig::new();
+    let mut rig = Rig::new(Wait::Events);
     let mut i = 0u32;
     c.bench_function("step_round_trip", |b| {
         b.iter(|| {
@@ -239,12 +242,23 @@ impl Drop for ThreadPingPong {
 fn main() {
     benches();
     Criterion::default().configure_from_args().final_summary();
-    let mut rig = Rig::new();
+    let mut rig = Rig::new(Wait::Events);
     percentiles("step_round_trip", 20_000, Duration::ZERO, |i| {
         rig.round_trip(i)
     });
     percentiles(
         "step_round_trip_after_pause",
+        5_000,
+        Duration::from_millis(2),
+        |i| rig.round_trip(i),
+    );
+    drop(rig);
+    let mut rig = Rig::new(Wait::BusyPoll);
+    percentiles("step_round_trip_busy_poll", 20_000, Duration::ZERO, |i| {
+        rig.round_trip(i)
+    });
+    percentiles(
+        "step_round_trip_busy_poll_after_pause",
         5_000,
         Duration::from_millis(2),
         |i| rig.round_trip(i),

@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use tokio::sync::oneshot;
 
-use crate::{Domain, IpcError, PeerWatch, Role, StepClient, StepRequest, StepResponse};
+use crate::{Domain, IpcError, PeerWatch, Role, StepClient, StepRequest, StepResponse, Wait};
 
 struct Command {
     request: StepRequest,
@@ -28,6 +28,11 @@ pub struct AsyncStepClient {
 impl AsyncStepClient {
     /// Starts the bridge thread and opens the services of `domain` on it.
     pub fn spawn(domain: &Domain) -> Result<Self, IpcError> {
+        Self::spawn_with_wait(domain, Wait::Events)
+    }
+
+    /// [`AsyncStepClient::spawn`], the client waiting for responses the way `wait` says.
+    pub fn spawn_with_wait(domain: &Domain, wait: Wait) -> Result<Self, IpcError> {
         let (commands, rx) = mpsc::channel::<Command>();
         let (ready_tx, ready_rx) = mpsc::channel::<Result<(), IpcError>>();
         let thread_domain = domain.clone();
@@ -36,6 +41,7 @@ impl AsyncStepClient {
             .spawn(move || {
                 let mut client = match StepClient::new(&thread_domain) {
                     Ok(c) => {
+                        let c = c.with_wait(wait);
                         let _ = ready_tx.send(Ok(()));
                         c
                     }

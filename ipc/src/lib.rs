@@ -57,5 +57,5 @@ pub use messages::{
 };
 pub use signals::{install_termination_handler, termination_flag};
 pub use state::{StatePublisher, StateSubscriber};
-pub use step::{CancelFlag, ServerStats, StepClient, StepHandler, StepServer};
+pub use step::{CancelFlag, ServerStats, StepClient, StepHandler, StepServer, Wait};
 pub use telemetry::{TelemetryPublisher, TelemetrySubscriber};

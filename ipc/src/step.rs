@@ -40,6 +40,19 @@ pub const POLL_SLICE: Duration = Duration::from_millis(5);
 /// off the path of a request: at most once in this slice, while waiting.
 pub const LIVENESS_SLICE: Duration = Duration::from_millis(50);
 
+/// How a side waits for the other. Either side may use either; they interoperate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Wait {
+    /// Sleep until the peer's event wakes the thread: no CPU while idle, but a wake-up on a
+    /// virtual machine's idle CPU can take hundreds of microseconds (the round-trip bench
+    /// measures the floor).
+    #[default]
+    Events,
+    /// Poll without sleeping: a round trip in tens of microseconds, for one CPU kept busy
+    /// on each side that polls, all the time (the learner) or while a step is out (hpd).
+    BusyPoll,
+}
+
 struct Endpoints {
     node: Node<Svc>,
     request_notifier: Notifier<Svc>,
@@ -108,6 +121,7 @@ pub struct StepClient {
     ends: Endpoints,
     client: StepClientPort,
     learner: PeerWatch,
+    wait: Wait,
 }
 
 impl std::fmt::Debug for StepClient {
@@ -134,7 +148,14 @@ impl StepClient {
             ends,
             client,
             learner: PeerWatch::new(domain, Role::Learner),
+            wait: Wait::Events,
         })
+    }
+
+    /// This client, waiting for responses the way `wait` says.
+    pub fn with_wait(mut self, wait: Wait) -> Self {
+        self.wait = wait;
+        self
     }
 
     /// The learner's liveness watch.
@@ -241,11 +262,16 @@ impl StepClient {
                     });
                 }
             }
-            let slice = POLL_SLICE.min(timeout - waited);
-            self.ends
-                .response_listener
-                .timed_wait(|_| {}, slice)
-                .map_err(|e| IpcError::iox("wait for step response", e))?;
+            match self.wait {
+                Wait::Events => {
+                    let slice = POLL_SLICE.min(timeout - waited);
+                    self.ends
+                        .response_listener
+                        .timed_wait(|_| {}, slice)
+                        .map_err(|e| IpcError::iox("wait for step response", e))?;
+                }
+                Wait::BusyPoll => std::hint::spin_loop(),
+            }
         }
     }
 }
@@ -311,6 +337,7 @@ pub struct StepServer {
     telemetry: TelemetryPublisher,
     daemon: PeerWatch,
     stats: ServerStats,
+    wait: Wait,
 }
 
 impl std::fmt::Debug for StepServer {
@@ -342,14 +369,32 @@ const SWEEP_INTERVAL: Duration = Duration::from_millis(200);
 
 /// The watcher thread: for each computation, until the handler returns, cancels it when hpd
 /// abandons the request or dies, when `stop` is set, or past its deadline.
-fn watch(watches: mpsc::Receiver<Watch>, daemon: &PeerWatch, stop: &AtomicBool) {
+///
+/// Sleeping on the channel, the watcher is woken by every request; polling it (`wait` busy)
+/// it is never woken, so that it takes no CPU from the polling threads at the moment a
+/// request comes (a wake-up there cost 20 µs at p50 and 100 µs at p99).
+fn watch(watches: mpsc::Receiver<Watch>, daemon: &PeerWatch, stop: &AtomicBool, wait: Wait) {
+    let mut last_sweep = Instant::now();
     loop {
-        let w = match watches.recv_timeout(SWEEP_INTERVAL) {
+        let next = match wait {
+            Wait::Events => watches.recv_timeout(SWEEP_INTERVAL),
+            Wait::BusyPoll => watches.try_recv().map_err(|e| match e {
+                mpsc::TryRecvError::Empty => {
+                    std::thread::sleep(WATCH_SLICE);
+                    mpsc::RecvTimeoutError::Timeout
+                }
+                mpsc::TryRecvError::Disconnected => mpsc::RecvTimeoutError::Disconnected,
+            }),
+        };
+        let w = match next {
             Ok(w) => w,
             Err(mpsc::RecvTimeoutError::Timeout) => {
-                // Cleans up a dead hpd's node, which disconnects its requests; here, not
-                // on the serving thread, where it would hold up a request.
-                let _ = daemon.state();
+                if last_sweep.elapsed() >= SWEEP_INTERVAL {
+                    // Cleans up a dead hpd's node, which disconnects its requests; here,
+                    // not on the serving thread, where it would hold up a request.
+                    last_sweep = Instant::now();
+                    let _ = daemon.state();
+                }
                 continue;
             }
             Err(mpsc::RecvTimeoutError::Disconnected) => break,
@@ -407,7 +452,14 @@ impl StepServer {
             telemetry,
             daemon: PeerWatch::new(domain, Role::Daemon),
             stats: ServerStats::default(),
+            wait: Wait::Events,
         })
+    }
+
+    /// This server, waiting for requests the way `wait` says.
+    pub fn with_wait(mut self, wait: Wait) -> Self {
+        self.wait = wait;
+        self
     }
 
     /// Serves until `stop` becomes true; returns the counters.
@@ -421,21 +473,34 @@ impl StepServer {
         stop: &AtomicBool,
     ) -> Result<ServerStats, IpcError> {
         let daemon = self.daemon.clone();
+        let wait = self.wait;
         std::thread::scope(|scope| {
             let (watch_tx, watch_rx) = mpsc::channel::<Watch>();
             std::thread::Builder::new()
                 .name("step-watch".into())
-                .spawn_scoped(scope, || watch(watch_rx, &daemon, stop))
+                .spawn_scoped(scope, move || watch(watch_rx, &daemon, stop, wait))
                 .map_err(|e| IpcError::iox("spawn step watcher", e))?;
+            let mut last_clear = Instant::now();
             loop {
                 if stop.load(Ordering::Acquire) {
                     break Ok(self.stats);
                 }
-                if let Err(e) = self
-                    .ends
-                    .request_listener
-                    .timed_wait(|_| {}, Duration::from_millis(20))
-                {
+                let waited = match self.wait {
+                    Wait::Events => self
+                        .ends
+                        .request_listener
+                        .timed_wait(|_| {}, Duration::from_millis(20)),
+                    Wait::BusyPoll if last_clear.elapsed() > Duration::from_millis(1) => {
+                        // Clears the client's wake-ups, which nobody waits for here.
+                        last_clear = Instant::now();
+                        self.ends.request_listener.try_wait(|_| {})
+                    }
+                    Wait::BusyPoll => {
+                        std::hint::spin_loop();
+                        Ok(0)
+                    }
+                };
+                if let Err(e) = waited {
                     break Err(IpcError::iox("wait for step requests", e));
                 }
                 if let Err(e) = self.drain(&handler, &watch_tx) {

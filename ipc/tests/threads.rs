@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 use hp_ipc::{
     AsyncStepClient, CancelFlag, IpcError, RobotState, Role, StatePublisher, StateSubscriber,
     StepClient, StepRequest, StepResponse, StepServer, StepStatus, Strategy, TelemetrySubscriber,
+    Wait,
 };
 
 fn request(reach_id: u64, iteration: u32) -> StepRequest {
@@ -45,7 +46,15 @@ struct Running {
 
 impl Running {
     fn start<H: hp_ipc::StepHandler>(domain: &hp_ipc::Domain, handler: H) -> Running {
-        let server = StepServer::new(domain).expect("server");
+        Running::start_waiting(domain, handler, Wait::Events)
+    }
+
+    fn start_waiting<H: hp_ipc::StepHandler>(
+        domain: &hp_ipc::Domain,
+        handler: H,
+        wait: Wait,
+    ) -> Running {
+        let server = StepServer::new(domain).expect("server").with_wait(wait);
         let stop = Arc::new(AtomicBool::new(false));
         let flag = Arc::clone(&stop);
         let thread = std::thread::spawn(move || server.run(handler, &flag));
@@ -204,6 +213,52 @@ fn cancelling_returns_promptly() {
         .unwrap_err();
     assert!(matches!(err, IpcError::Cancelled { .. }), "{err}");
     assert!(start.elapsed() < Duration::from_secs(2));
+}
+
+/// Busy polling on either side or both: the same answers, and an abandoned request is still
+/// cancelled and dropped.
+#[test]
+fn busy_polling_sides_serve_and_drop_like_sleeping_ones() {
+    for (server_wait, client_wait) in [
+        (Wait::BusyPoll, Wait::BusyPoll),
+        (Wait::BusyPoll, Wait::Events),
+        (Wait::Events, Wait::BusyPoll),
+    ] {
+        let t = common::isolated("busy");
+        let server = Running::start_waiting(
+            &t.domain,
+            |r: &StepRequest, c: &CancelFlag| {
+                if r.reach_id == 1 {
+                    while !c.is_cancelled() {
+                        std::thread::sleep(Duration::from_millis(1));
+                    }
+                }
+                echo(r, c)
+            },
+            server_wait,
+        );
+        let mut client = StepClient::new(&t.domain).unwrap().with_wait(client_wait);
+        let err = client
+            .step(&request(1, 1), Duration::from_millis(50), || false)
+            .unwrap_err();
+        assert!(
+            matches!(err, IpcError::Timeout { reach_id: 1, .. }),
+            "{err}"
+        );
+        for i in 1..=20 {
+            let resp = client
+                .step(&request(2, i), Duration::from_secs(5), || false)
+                .unwrap();
+            assert_eq!((resp.reach_id, resp.iteration), (2, i));
+            assert_eq!(resp.dq, [0.01, -0.02, 0.003, 0.0, 0.0, 2.0]);
+        }
+        let stats = server.stop();
+        assert_eq!(
+            (stats.served, stats.dropped),
+            (20, 1),
+            "{server_wait:?} server, {client_wait:?} client"
+        );
+    }
 }
 
 #[test]

@@ -187,7 +187,13 @@ fn run(args: Args) -> Result<()> {
 async fn serve(config: Config) -> Result<()> {
     let shutdown = Shutdown::new();
     let domain = config.domain().context("iceoryx2 domain")?;
-    let learner = hp_ipc::AsyncStepClient::spawn(&domain).context("open reach/step")?;
+    let wait = if config.ipc.busy_poll {
+        hp_ipc::Wait::BusyPoll
+    } else {
+        hp_ipc::Wait::Events
+    };
+    let learner =
+        hp_ipc::AsyncStepClient::spawn_with_wait(&domain, wait).context("open reach/step")?;
     let state_pub = hp_ipc::StatePublisher::new(&domain).context("open robot/state")?;
     let journal = Journal::open(&config.journal.path).context("reach journal")?;
     let listener = server::bind(&config.control.socket).context("control socket")?;

@@ -12,7 +12,7 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use clap::Args;
 use hp_arm::{Arm, Isometry3, JointLimits, Resolution, Tool, Vector3};
-use hp_ipc::{CancelFlag, Domain, StepRequest, StepResponse, StepServer, StepStatus};
+use hp_ipc::{CancelFlag, Domain, StepRequest, StepResponse, StepServer, StepStatus, Wait};
 use hp_learn::model::InverseModel;
 use hp_learn::solver::{OnlineSettings, StepSolver, Strategy};
 
@@ -28,6 +28,10 @@ pub struct ServeArgs {
     /// iceoryx2 root directory shared with hpd (default: iceoryx2's own).
     #[arg(long)]
     ipc_root: Option<PathBuf>,
+    /// Poll for requests instead of sleeping on hpd's event: a step's round trip in tens of
+    /// microseconds instead of hundreds, for one CPU kept busy all the time.
+    #[arg(long)]
+    busy_poll: bool,
 }
 
 /// What `serve` needs from a solver: one step per request. The learn crate's
@@ -115,8 +119,15 @@ pub fn run(args: ServeArgs) -> Result<()> {
         None => Domain::new(&args.ipc_prefix),
     }
     .context("iceoryx2 domain")?;
-    let server = StepServer::new(&domain).context("open reach/step")?;
-    tracing::info!(prefix = %args.ipc_prefix, model = %args.model.display(), "serving reach/step");
+    let wait = if args.busy_poll {
+        Wait::BusyPoll
+    } else {
+        Wait::Events
+    };
+    let server = StepServer::new(&domain)
+        .context("open reach/step")?
+        .with_wait(wait);
+    tracing::info!(prefix = %args.ipc_prefix, model = %args.model.display(), busy_poll = args.busy_poll, "serving reach/step");
     // One line on stdout when ready, for scripts and tests.
     println!("{{\"serving\":true,\"prefix\":{:?}}}", args.ipc_prefix);
     let compute = SolverCompute { solver };
