@@ -239,50 +239,29 @@ impl Drop for ThreadPingPong {
     }
 }
 
+/// [`percentiles`] back to back (20 000 runs), then each after a 2 ms pause (5 000 runs).
+fn warm_and_after_pause(name: &str, mut op: impl FnMut(u32) -> Duration) {
+    percentiles(name, 20_000, Duration::ZERO, &mut op);
+    percentiles(
+        &format!("{name}_after_pause"),
+        5_000,
+        Duration::from_millis(2),
+        &mut op,
+    );
+}
+
 fn main() {
     benches();
     Criterion::default().configure_from_args().final_summary();
     let mut rig = Rig::new(Wait::Events);
-    percentiles("step_round_trip", 20_000, Duration::ZERO, |i| {
-        rig.round_trip(i)
-    });
-    percentiles(
-        "step_round_trip_after_pause",
-        5_000,
-        Duration::from_millis(2),
-        |i| rig.round_trip(i),
-    );
+    warm_and_after_pause("step_round_trip", |i| rig.round_trip(i));
     drop(rig);
     let mut rig = Rig::new(Wait::BusyPoll);
-    percentiles("step_round_trip_busy_poll", 20_000, Duration::ZERO, |i| {
-        rig.round_trip(i)
-    });
-    percentiles(
-        "step_round_trip_busy_poll_after_pause",
-        5_000,
-        Duration::from_millis(2),
-        |i| rig.round_trip(i),
-    );
+    warm_and_after_pause("step_round_trip_busy_poll", |i| rig.round_trip(i));
     drop(rig);
     let mut events = EventPingPong::new();
-    percentiles("event_round_trip", 20_000, Duration::ZERO, |_| {
-        events.round_trip()
-    });
-    percentiles(
-        "event_round_trip_after_pause",
-        5_000,
-        Duration::from_millis(2),
-        |_| events.round_trip(),
-    );
+    warm_and_after_pause("event_round_trip", |_| events.round_trip());
     drop(events);
     let mut threads = ThreadPingPong::new();
-    percentiles("thread_round_trip", 20_000, Duration::ZERO, |i| {
-        threads.round_trip(i)
-    });
-    percentiles(
-        "thread_round_trip_after_pause",
-        5_000,
-        Duration::from_millis(2),
-        |i| threads.round_trip(i),
-    );
+    warm_and_after_pause("thread_round_trip", |i| threads.round_trip(i));
 }

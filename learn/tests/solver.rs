@@ -245,38 +245,28 @@ fn a_bounded_step_keeps_every_joint_within_its_box() {
     ]));
     let dp = Vector3::new(0.06, -0.05, 0.04);
     let step = 10f64.to_radians();
-    let solve = |limits: Option<&hp_arm::JointLimits>| {
-        let budget = Duration::from_secs(5);
-        match limits {
-            Some(l) => solver.solve_within(
+    let solve = |limits: &hp_arm::JointLimits| {
+        solver
+            .solve_within(
                 &q,
                 &dp,
                 res,
                 0.0029,
                 Strategy::ParallelLattice,
-                budget,
-                l,
+                Duration::from_secs(5),
+                limits,
                 &cancel,
-            ),
-            None => solver.solve(
-                &q,
-                &dp,
-                res,
-                0.0029,
-                Strategy::ParallelLattice,
-                budget,
-                &cancel,
-            ),
-        }
-        .unwrap()
+            )
+            .unwrap()
     };
     let largest = |dq: &hp_arm::Joints| dq.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let free = solve(None);
+    // The settings' limits (the hardware's), as `solve` uses them.
+    let free = solve(&OnlineSettings::default().limits);
     assert!(largest(&free.dq) > step, "{:?}", free.dq);
     let bounds = hp_arm::JointLimits::working_range()
         .within_step_of(&q, step)
         .unwrap();
-    let bounded = solve(Some(&bounds));
+    let bounded = solve(&bounds);
     assert!(largest(&bounded.dq) <= step + 1e-9, "{:?}", bounded.dq);
     // Still the best it can do from here: closer than where it started, and predicted
     // the way the forward model sees it.
