@@ -305,6 +305,7 @@ async fn fine_loop(
     } else {
         0
     };
+    // The best pose measured below the threshold (on the grid) and its residual.
     let mut best: Option<(Joints, f64)> = None;
     // The last camera measurement: (q, Δp).
     let mut last: Option<(Joints, Vector3<f64>)> = None;
@@ -353,12 +354,7 @@ async fn fine_loop(
                 match best {
                     Some((best_q, best_residual)) => {
                         tracing::warn!(reach_id, error = %e, "no measurement after a polish step; back to the best pose");
-                        move_to(
-                            ctx,
-                            gate,
-                            &resolution.quantize_within(&best_q, &gate.working),
-                        )
-                        .await?;
+                        move_to(ctx, gate, &best_q).await?;
                         return Ok((reports, best_residual));
                     }
                     None if matches!(e, DaemonError::Camera(_))
@@ -408,21 +404,16 @@ async fn fine_loop(
                 // The polish measured worse: back to the best pose measured.
                 record(ctx, reach_id, &report).await?;
                 reports.push(report);
-                move_to(
-                    ctx,
-                    gate,
-                    &resolution.quantize_within(&best_q, &gate.working),
-                )
-                .await?;
+                move_to(ctx, gate, &best_q).await?;
                 return Ok((reports, best_residual));
             }
         }
         let below = residual < threshold_m;
         if below {
             // The joints read back after a move sit within the arrival tolerance of the grid,
-            // not on it: a return to this pose is commanded on the grid (see the two
-            // `move_to` calls above).
-            best = Some((q, residual));
+            // not on it: the best pose is kept on the grid, where a return to it is
+            // commanded (the two `move_to` calls above).
+            best = Some((resolution.quantize_within(&q, &gate.working), residual));
         }
         if (below && polish_left == 0) || iteration == max_iterations {
             record(ctx, reach_id, &report).await?;
