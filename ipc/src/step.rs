@@ -378,13 +378,14 @@ fn watch(watches: mpsc::Receiver<Watch>, daemon: &PeerWatch, stop: &AtomicBool, 
     loop {
         let next = match wait {
             Wait::Events => watches.recv_timeout(SWEEP_INTERVAL),
-            Wait::BusyPoll => watches.try_recv().map_err(|e| match e {
-                mpsc::TryRecvError::Empty => {
+            Wait::BusyPoll => match watches.try_recv() {
+                Ok(w) => Ok(w),
+                Err(mpsc::TryRecvError::Empty) => {
                     std::thread::sleep(WATCH_SLICE);
-                    mpsc::RecvTimeoutError::Timeout
+                    Err(mpsc::RecvTimeoutError::Timeout)
                 }
-                mpsc::TryRecvError::Disconnected => mpsc::RecvTimeoutError::Disconnected,
-            }),
+                Err(mpsc::TryRecvError::Disconnected) => Err(mpsc::RecvTimeoutError::Disconnected),
+            },
         };
         let w = match next {
             Ok(w) => w,
