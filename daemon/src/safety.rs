@@ -297,8 +297,8 @@ impl SafetyGate {
         // Segment length a grid multiple that stays below the limit. Rounding each waypoint
         // to the grid can add up to one grid step per segment, and the arm arrives within
         // the arrival tolerance of a waypoint, not on it (less than the finest step): at
-        // one grid step short of the limit, a 10.0000° segment from an arrival 2e-5 rad
-        // short was refused.
+        // one grid step short of the limit, a segment of the full 10° from an arrival a
+        // hair short of its waypoint was refused.
         let s = self.resolution.step_rad();
         let room = (self.max_step_rad - 2.0 * s).max(s);
         let n = ((largest / room) - 1e-12).ceil().max(1.0) as usize;
