@@ -227,15 +227,16 @@ mod tests {
         (q0, target)
     }
 
-    /// The lattice search with the default settings, no goal and time to spare.
-    fn refine_default<R: Rng + ?Sized>(
+    /// The lattice search with `settings`, no goal and time to spare.
+    fn refine_with<R: Rng + ?Sized>(
         lattice: &Lattice<'_>,
         q0: &Joints,
+        settings: &LatticeSettings,
         rng: &mut R,
     ) -> LatticeResult {
         lattice.refine(
             q0,
-            &LatticeSettings::default(),
+            settings,
             0.0,
             Instant::now() + std::time::Duration::from_secs(5),
             &AtomicBool::new(false),
@@ -279,7 +280,7 @@ mod tests {
                 target,
             };
             let start = lattice.residual(&q0);
-            let r = refine_default(&lattice, &q0, &mut rng);
+            let r = refine_with(&lattice, &q0, &LatticeSettings::default(), &mut rng);
             assert!(resolution.is_on_grid(&r.q, 1e-9) && limits.contains(&r.q));
             assert!((r.residual_m - lattice.residual(&r.q)).abs() < 1e-12);
             assert!(r.residual_m <= start);
@@ -327,14 +328,7 @@ mod tests {
                     limits: &limits,
                     target,
                 };
-                let r = lattice.refine(
-                    &q0,
-                    &settings,
-                    0.0,
-                    Instant::now() + std::time::Duration::from_secs(5),
-                    &AtomicBool::new(false),
-                    &mut rng,
-                );
+                let r = refine_with(&lattice, &q0, &settings, &mut rng);
                 sum += r.residual_m;
                 for (a, b) in r.q.iter().zip(q0.iter()) {
                     largest_move = largest_move.max((a - b).abs());
@@ -376,7 +370,7 @@ mod tests {
                     limits: &limits,
                     target,
                 };
-                let r = refine_default(&lattice, &q0, &mut rng);
+                let r = refine_with(&lattice, &q0, &LatticeSettings::default(), &mut rng);
                 sum += r.residual_m;
             }
             sum / 10.0
