@@ -280,7 +280,51 @@ impl Error {
             e => e,
         }
     }
+
+    /// Whether the connection itself is gone (closed by the peer, reset, a broken pipe): the
+    /// request never reached a live peer, so a caller may reconnect and send it again.
+    pub fn is_connection_lost(&self) -> bool {
+        use std::io::ErrorKind;
+        match self.kind() {
+            Error::Closed { .. } => true,
+            Error::Io(e) => matches!(
+                e.kind(),
+                ErrorKind::ConnectionReset
+                    | ErrorKind::ConnectionAborted
+                    | ErrorKind::BrokenPipe
+                    | ErrorKind::NotConnected
+                    | ErrorKind::UnexpectedEof
+            ),
+            _ => false,
+        }
+    }
 }
 
 /// Result with the crate's error.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_lost_connection_is_told_from_other_errors_through_the_wrappers() {
+        let reset = || Error::Io(std::io::Error::from(std::io::ErrorKind::ConnectionReset));
+        assert!(reset().is_connection_lost());
+        assert!(reset().at("ur", 30002, "send").is_connection_lost());
+        assert!(
+            Error::Shared(std::sync::Arc::new(Error::Closed { mid_package: false }))
+                .is_connection_lost()
+        );
+        assert!(
+            Error::Io(std::io::Error::from(std::io::ErrorKind::BrokenPipe)).is_connection_lost()
+        );
+        assert!(
+            !Error::Io(std::io::Error::from(std::io::ErrorKind::PermissionDenied))
+                .is_connection_lost()
+        );
+        assert!(!Error::Incomplete
+            .at("ur", 30002, "send")
+            .is_connection_lost());
+    }
+}

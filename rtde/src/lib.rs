@@ -67,3 +67,4 @@ pub mod script;
 mod wire;
 
 pub use error::{Error, Result};
+pub use modes::{ProgramState, RobotMode, RuntimeState, SafetyMode};

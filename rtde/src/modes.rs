@@ -117,6 +117,24 @@ wire_enum! {
 }
 
 wire_enum! {
+    /// Program runtime state (RTDE `runtime_state`).
+    RuntimeState: i32 {
+        /// 0.
+        Stopping = 0, "STOPPING";
+        /// 1: no program running.
+        Stopped = 1, "STOPPED";
+        /// 2.
+        Playing = 2, "PLAYING";
+        /// 3.
+        Pausing = 3, "PAUSING";
+        /// 4.
+        Paused = 4, "PAUSED";
+        /// 5.
+        Resuming = 5, "RESUMING";
+    }
+}
+
+wire_enum! {
     /// Program state as the dashboard's `programState` reports it.
     ProgramState: i32 {
         /// No program running.
@@ -146,5 +164,7 @@ mod tests {
         assert_eq!(RobotMode::from_value(7), RobotMode::Running);
         assert_eq!(SafetyMode::from_value(3).to_string(), "PROTECTIVE_STOP");
         assert_eq!(RobotMode::Unknown(42).to_string(), "42");
+        assert_eq!(RuntimeState::from_value(2), RuntimeState::Playing);
+        assert_eq!(RuntimeState::from_value(6), RuntimeState::Unknown(6));
     }
 }
