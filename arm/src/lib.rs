@@ -31,6 +31,7 @@ mod inverse;
 mod joint;
 mod kinematics;
 mod limits;
+mod profile;
 mod resolution;
 mod sampling;
 mod tool;
@@ -44,6 +45,7 @@ pub use joint::{
 };
 pub use kinematics::Arm;
 pub use limits::{JointLimits, MIN_INTERVAL_DEG};
+pub use profile::{movej_min_s, rest_to_rest_s};
 pub use resolution::{Resolution, DEFAULT_LEVER_M};
 pub use sampling::{
     max_relative_distance, sample_configuration, sample_delta, sample_relative, RelativeSample,
