@@ -23,7 +23,7 @@ use hp_stereo::{
 };
 
 use crate::config::{CameraConfig, CameraSource};
-use crate::robot::{BoxFut, Measure};
+use crate::robot::{BoxFut, Measure, Measurement, Mode};
 use crate::DaemonError;
 
 /// The camera link: connected at first use and again after a transport error, one grab at a
@@ -72,25 +72,28 @@ impl Camera {
     fn connect(&self, size: (u32, u32)) -> Result<Box<dyn FrameSource>, DaemonError> {
         let timeout = Duration::from_secs_f64(self.config.timeout_s);
         match &self.config.source {
-            None => Err(DaemonError::Camera("no camera is configured".into())),
+            None => Err(CameraError::NotConfigured.into()),
             Some(CameraSource::Mock(addr)) => {
+                let bad = |reason: String| CameraError::Address {
+                    address: addr.clone(),
+                    reason,
+                };
                 let addr = std::net::ToSocketAddrs::to_socket_addrs(addr.as_str())
-                    .map_err(|e| DaemonError::Camera(format!("camera address {addr}: {e}")))?
+                    .map_err(|e| bad(e.to_string()))?
                     .next()
-                    .ok_or_else(|| {
-                        DaemonError::Camera(format!("camera address {addr} resolves to nothing"))
-                    })?;
+                    .ok_or_else(|| bad("resolves to nothing".into()))?;
                 Ok(Box::new(
                     MockCameraSource::connect(addr, timeout).map_err(camera_error)?,
                 ))
             }
             Some(CameraSource::V4l2(device)) => {
                 let (w, h) = size;
-                let resolution = ZedResolution::from_side_by_side(2 * w, h).ok_or_else(|| {
-                    DaemonError::Camera(format!(
-                        "the calibration is for {w}x{h} per eye, which is no ZED resolution"
-                    ))
-                })?;
+                let resolution = ZedResolution::from_side_by_side(2 * w, h).ok_or(
+                    CameraError::NotZedResolution {
+                        width: w,
+                        height: h,
+                    },
+                )?;
                 Ok(Box::new(
                     UvcZedSource::open(*device, resolution, 30.0).map_err(camera_error)?,
                 ))
@@ -104,7 +107,7 @@ impl Camera {
         let mut link = self
             .link
             .lock()
-            .map_err(|_| DaemonError::Camera("camera lock poisoned".into()))?;
+            .map_err(|_| DaemonError::Internal("the camera lock is poisoned".into()))?;
         let mut source = match link.source.take() {
             Some(s) => s,
             None => self.connect(link.size)?,
@@ -125,8 +128,6 @@ pub struct StereoMeasure {
     flange_from_camera: Isometry3<f64>,
     arm: Arm,
     hint_radius_m: f64,
-    /// σ of the last measurement (m), as f64 bits; NaN before the first.
-    last_sigma_bits: Arc<std::sync::atomic::AtomicU64>,
 }
 
 impl std::fmt::Debug for StereoMeasure {
@@ -136,7 +137,52 @@ impl std::fmt::Debug for StereoMeasure {
 }
 
 fn camera_error(e: StereoError) -> DaemonError {
-    DaemonError::Camera(e.to_string())
+    DaemonError::Camera(CameraError::Stereo(Arc::new(e)))
+}
+
+/// Why the camera gave no measurement or frame.
+#[derive(Debug, Clone, thiserror::Error)]
+#[non_exhaustive]
+pub enum CameraError {
+    /// No camera in hpd.toml.
+    #[error("no camera is configured (camera.address or camera.device)")]
+    NotConfigured,
+    /// The camera address does not resolve.
+    #[error("camera address {address}: {reason}")]
+    Address {
+        /// As configured.
+        address: String,
+        /// What the resolver said.
+        reason: String,
+    },
+    /// The calibration's image size is no ZED mode.
+    #[error("the calibration is for {width}x{height} per eye, which is no ZED resolution")]
+    NotZedResolution {
+        /// Width of one eye (px).
+        width: u32,
+        /// Height (px).
+        height: u32,
+    },
+    /// The frame source or the measurement failed (mark not seen, ambiguous, link down …).
+    #[error("{0}")]
+    Stereo(#[source] Arc<StereoError>),
+    /// The source returned no frame.
+    #[error("the camera returned no frame")]
+    NoFrame,
+    /// A frame whose pixel count does not match its size.
+    #[error("frame {sequence} has {left} + {right} bytes for two {width}x{height} eyes")]
+    BadFrame {
+        /// The source's frame counter.
+        sequence: u64,
+        /// Bytes of the left eye.
+        left: usize,
+        /// Bytes of the right eye.
+        right: usize,
+        /// Width of one eye (px).
+        width: u32,
+        /// Height (px).
+        height: u32,
+    },
 }
 
 /// Reads the calibration file of `camera.calibration`; a file that cannot be read is a
@@ -206,7 +252,6 @@ impl StereoMeasure {
             flange_from_camera,
             arm,
             hint_radius_m,
-            last_sigma_bits: Arc::new(std::sync::atomic::AtomicU64::new(f64::NAN.to_bits())),
         })
     }
 
@@ -221,15 +266,15 @@ impl StereoMeasure {
 }
 
 impl Measure for StereoMeasure {
-    fn mode(&self) -> &'static str {
-        "stereo"
+    fn mode(&self) -> Mode {
+        Mode::Stereo
     }
 
     fn relative(
         &self,
         target_estimate: &Vector3<f64>,
         q: &Joints,
-    ) -> BoxFut<'_, Result<Vector3<f64>, DaemonError>> {
+    ) -> BoxFut<'_, Result<Measurement, DaemonError>> {
         let hint = (
             self.expected_in_camera(target_estimate, q),
             self.hint_radius_m,
@@ -238,36 +283,29 @@ impl Measure for StereoMeasure {
         let camera = Arc::clone(&self.camera);
         let measurer = Arc::clone(&self.measurer);
         let flange_from_camera = self.flange_from_camera;
-        let last_sigma = Arc::clone(&self.last_sigma_bits);
         Box::pin(async move {
             let m = tokio::task::spawn_blocking(move || {
                 let config = camera.config();
                 let frames = camera.grab(config.discard, config.frames)?;
                 let measurer = measurer
                     .lock()
-                    .map_err(|_| DaemonError::Camera("measurer lock poisoned".into()))?;
+                    .map_err(|_| DaemonError::Internal("the measurer lock is poisoned".into()))?;
                 let m = measurer.measure_near(&frames, hint).map_err(camera_error)?;
                 let sigma = measurer.config().hand_eye_sigma_rad;
                 Ok::<_, DaemonError>(m.in_base(&base_from_flange, &flange_from_camera, sigma))
             })
             .await
-            .map_err(|e| DaemonError::Camera(format!("camera task: {e}")))??;
+            .map_err(|e| DaemonError::Internal(format!("camera task: {e}")))??;
             tracing::debug!(
                 dp_mm = ?(m.delta_m * 1e3).as_slice(),
                 sigma_mm = m.sigma_m() * 1e3,
                 "stereo measurement"
             );
-            last_sigma.store(m.sigma_m().to_bits(), std::sync::atomic::Ordering::Relaxed);
-            Ok(m.delta_m)
+            Ok(Measurement {
+                dp: m.delta_m,
+                sigma_m: Some(m.sigma_m()),
+            })
         })
-    }
-
-    fn last_sigma_m(&self) -> Option<f64> {
-        let s = f64::from_bits(
-            self.last_sigma_bits
-                .load(std::sync::atomic::Ordering::Relaxed),
-        );
-        s.is_finite().then_some(s)
     }
 }
 
@@ -361,10 +399,10 @@ mod tests {
         assert!((expected - truth_cam).norm() < 1e-12);
         // A coarse estimate 5 mm off still finds it; the result is the true vector.
         let estimate = target + Vector3::new(0.003, 0.004, 0.0);
-        assert_eq!(m.last_sigma_m(), None, "no measurement yet");
-        let dp = m.relative(&estimate, &q).await.unwrap();
+        let measured = m.relative(&estimate, &q).await.unwrap();
+        let dp = measured.dp;
         // It says how sure it is: hundredths of a millimetre over 2 frames at 50 mm.
-        let sigma = m.last_sigma_m().expect("a σ after a measurement");
+        let sigma = measured.sigma_m.expect("a camera measurement has a σ");
         assert!(sigma > 0.0 && sigma < 0.2e-3, "σ {sigma}");
         let err = (dp - (target - tip)).norm();
         assert!(
@@ -372,7 +410,7 @@ mod tests {
             "Δp {dp:?} is {:.4} mm from the truth",
             err * 1e3
         );
-        assert_eq!(m.mode(), "stereo");
+        assert_eq!(m.mode(), Mode::Stereo);
     }
 
     #[tokio::test]
@@ -390,7 +428,10 @@ mod tests {
         .unwrap();
         let far = target + Vector3::new(0.06, 0.0, 0.0);
         match m.relative(&far, &q).await {
-            Err(DaemonError::Camera(msg)) => assert!(msg.contains("not seen"), "{msg}"),
+            Err(DaemonError::Camera(e)) => {
+                let msg = e.to_string();
+                assert!(msg.contains("not seen"), "{msg}")
+            }
             other => panic!("expected a camera error, got {other:?}"),
         }
     }

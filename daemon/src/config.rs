@@ -351,10 +351,10 @@ impl Config {
             Err(e) if !explicit && e.kind() == std::io::ErrorKind::NotFound => {
                 Ok((Config::default(), None))
             }
-            Err(e) => Err(DaemonError::Io {
-                what: format!("read config {}", path.display()),
-                detail: e.to_string(),
-            }),
+            Err(e) => Err(DaemonError::io(
+                format!("read config {}", path.display()),
+                e,
+            )),
         }
     }
 

@@ -7,22 +7,15 @@ use hp_arm::{joints_to_deg, Arm};
 use tokio::sync::{mpsc, Mutex};
 use tokio_util::sync::CancellationToken;
 
-use crate::camera::Camera;
+use crate::camera::{Camera, CameraError};
 use crate::config::Config;
-use crate::controller::{self, ReachContext};
+use crate::error::{Activity, Busy, Stopped, Unreachable};
 use crate::journal::Journal;
-use crate::protocol::{Command, FrameHeader, Reply, StatusReport};
-use crate::robot::{Measure, Robot, StepSource};
+use crate::protocol::{Command, Controller, FrameHeader, Reply, StatusReport};
+use crate::reach::{self, ReachContext};
+use crate::robot::{Measure, Robot, RobotError, StepSource};
 use crate::safety::SafetyGate;
 use crate::DaemonError;
-
-/// What is running.
-#[derive(Debug, Clone, PartialEq)]
-enum Activity {
-    Reach(u64),
-    Motion(&'static str),
-    Capture,
-}
 
 struct Running {
     activity: Activity,
@@ -39,6 +32,7 @@ pub struct Daemon {
     stereo: Option<Arc<dyn Measure>>,
     camera: Option<Arc<Camera>>,
     blind: crate::robot::BlindMeasure,
+    pbvs: crate::reach::pbvs::PbvsSteps,
     journal: Mutex<Journal>,
     running: std::sync::Mutex<Option<Running>>,
     next_reach: AtomicU64,
@@ -83,6 +77,7 @@ impl Daemon {
             stereo,
             camera: None,
             blind: crate::robot::BlindMeasure { arm },
+            pbvs: crate::reach::pbvs::PbvsSteps::new(arm),
             journal: Mutex::new(journal),
             running: std::sync::Mutex::new(None),
             next_reach: AtomicU64::new(1),
@@ -102,6 +97,7 @@ impl Daemon {
     pub fn with_arm(mut self, arm: Arm) -> Self {
         self.arm = arm;
         self.blind = crate::robot::BlindMeasure { arm };
+        self.pbvs = crate::reach::pbvs::PbvsSteps::new(arm);
         self
     }
 
@@ -119,16 +115,9 @@ impl Daemon {
         let mut r = self
             .running
             .lock()
-            .map_err(|_| DaemonError::Busy("internal lock poisoned".into()))?;
+            .map_err(|_| DaemonError::Internal("the activity lock is poisoned".into()))?;
         if let Some(run) = r.as_ref() {
-            let what = match &run.activity {
-                Activity::Reach(id) => format!("reach {id} is running"),
-                Activity::Motion(m) => format!("a {m} motion is running"),
-                Activity::Capture => "a capture is running".to_string(),
-            };
-            return Err(DaemonError::Busy(format!(
-                "{what}; one motion at a time (hpctl stop cancels it)"
-            )));
+            return Err(Busy::Running(run.activity.clone()).into());
         }
         let cancel = self.shutdown.child_token();
         *r = Some(Running {
@@ -175,34 +164,26 @@ impl Daemon {
             }
             Command::Home => {
                 let (_slot, cancel) = self.claim(Activity::Motion("home"))?;
-                let q = self.config.motion.home_rad;
-                let at =
-                    controller::move_to(&self.context(progress, cancel), &self.gate, &q).await?;
+                let ctx = self.context(progress, cancel);
+                let at = ctx
+                    .motion(&self.gate, Stopped::Motion)
+                    .travel(&self.config.motion.home_rad)
+                    .await?;
                 Ok(Reply::Done {
                     what: "home".into(),
-                    q_deg: Some(joints_to_deg(&at)),
+                    q_deg: Some(joints_to_deg(&at.q)),
                 })
             }
             Command::MoveJoints(q) => {
                 let (_slot, cancel) = self.claim(Activity::Motion("move-joints"))?;
+                let ctx = self.context(progress, cancel);
+                let motion = ctx.motion(&self.gate, Stopped::Motion);
                 // The target itself must pass the gate (grid, ranges) before any segment moves.
-                let live = self.robot.live();
-                let mut probe = live;
-                if let Some(p) = probe.as_mut() {
-                    p.q = q;
-                }
-                self.gate.check(
-                    probe.as_ref(),
-                    &q,
-                    self.config.motion.speed_rad_s,
-                    self.config.motion.acceleration_rad_s2,
-                    std::time::Instant::now(),
-                )?;
-                let at =
-                    controller::move_to(&self.context(progress, cancel), &self.gate, &q).await?;
+                motion.check_from(Some(q), &q)?;
+                let at = motion.travel(&q).await?;
                 Ok(Reply::Done {
                     what: "move-joints".into(),
-                    q_deg: Some(joints_to_deg(&at)),
+                    q_deg: Some(joints_to_deg(&at.q)),
                 })
             }
             Command::Capture => self.capture().await.map(Reply::Frame),
@@ -213,24 +194,18 @@ impl Daemon {
                 let measure: &dyn Measure = match (&self.stereo, blind) {
                     (Some(s), false) => s.as_ref(),
                     (None, false) if self.camera.is_some() => {
-                        return Err(DaemonError::Unreachable(
-                            "stereo mode needs a calibrated camera and this one has no \
-                             calibration yet: run `hpctl calib stereo|handeye|tip --live`, set \
-                             camera.calibration and restart hpd, or use --blind"
-                                .into(),
-                        ))
+                        return Err(Unreachable::NotCalibrated.into())
                     }
-                    (None, false) => {
-                        return Err(DaemonError::Unreachable(
-                            "stereo mode needs a camera and none is configured; use --blind".into(),
-                        ))
-                    }
+                    (None, false) => return Err(Unreachable::NoCamera.into()),
                     (_, true) => &self.blind,
                 };
                 let mut ctx = self.context(progress, cancel);
                 ctx.measure = measure;
+                if req.controller == Controller::Pbvs {
+                    ctx.learner = &self.pbvs;
+                }
                 tracing::info!(reach = id, target_m = ?req.target_m, blind, "reach started");
-                let result = controller::reach(&ctx, id, &req).await?;
+                let result = reach::reach(&ctx, id, &req).await?;
                 tracing::info!(
                     reach = id,
                     ok = result.ok,
@@ -245,33 +220,24 @@ impl Daemon {
     /// One frame with the pose it was taken at. It holds the one-at-a-time slot, so no
     /// motion of hpd's runs while the frame is grabbed.
     async fn capture(&self) -> Result<FrameHeader, DaemonError> {
-        let camera = self.camera.clone().ok_or_else(|| {
-            DaemonError::Camera("no camera is configured (camera.address or camera.device)".into())
-        })?;
+        let camera = self.camera.clone().ok_or(CameraError::NotConfigured)?;
         let (_slot, _cancel) = self.claim(Activity::Capture)?;
-        let live = self.robot.live().ok_or_else(|| {
-            DaemonError::Robot("no robot state: the pose of a frame is unknown".into())
-        })?;
+        let live = self.robot.live().ok_or(RobotError::NoState)?;
         let discard = camera.config().discard;
         let mut frames = tokio::task::spawn_blocking(move || camera.grab(discard, 1))
             .await
-            .map_err(|e| DaemonError::Camera(format!("camera task: {e}")))??;
-        let frame = frames
-            .pop()
-            .ok_or_else(|| DaemonError::Camera("the camera returned no frame".into()))?;
+            .map_err(|e| DaemonError::Internal(format!("camera task: {e}")))??;
+        let frame = frames.pop().ok_or(CameraError::NoFrame)?;
         // The arm must not have moved while the frame was taken (someone at the pendant).
         let after = self
             .robot
             .live()
-            .ok_or_else(|| DaemonError::Robot("lost the robot state during the capture".into()))?;
-        let moved = (0..6)
+            .ok_or(RobotError::StreamLost { during: "capture" })?;
+        let moved_rad = (0..6)
             .map(|i| (after.q[i] - live.q[i]).abs())
             .fold(0.0, f64::max);
-        if moved > 1e-4 {
-            return Err(DaemonError::Robot(format!(
-                "the arm moved {:.3}° during the capture; hold it still",
-                moved.to_degrees()
-            )));
+        if moved_rad > 1e-4 {
+            return Err(RobotError::MovedDuringCapture { moved_rad }.into());
         }
         let (pose, source) = match self.robot.controller_flange_pose() {
             Some(p) => (p, "controller"),
@@ -279,14 +245,14 @@ impl Daemon {
         };
         let expected = 2 * frame.width as usize * frame.height as usize;
         if frame.left.len() + frame.right.len() != expected {
-            return Err(DaemonError::Camera(format!(
-                "frame {} has {} + {} bytes for two {}x{} eyes",
-                frame.sequence,
-                frame.left.len(),
-                frame.right.len(),
-                frame.width,
-                frame.height
-            )));
+            return Err(CameraError::BadFrame {
+                sequence: frame.sequence,
+                left: frame.left.len(),
+                right: frame.right.len(),
+                width: frame.width,
+                height: frame.height,
+            }
+            .into());
         }
         let mut payload = frame.left;
         payload.extend_from_slice(&frame.right);
@@ -344,8 +310,8 @@ impl Daemon {
         StatusReport {
             robot_connected: live.is_some(),
             q_deg: live.map(|l| joints_to_deg(&l.q)),
-            robot_mode: live.map(|l| l.robot_mode),
-            safety_mode: live.map(|l| l.safety_mode),
+            robot_mode: live.map(|l| l.robot_mode.value()),
+            safety_mode: live.map(|l| l.safety_mode.value()),
             learner: learner.to_string(),
             activity,
             reaches: self.next_reach.load(Ordering::Relaxed) - 1,

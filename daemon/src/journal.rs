@@ -68,10 +68,8 @@ impl Journal {
 
     /// Appends one record as one line and fsyncs it.
     pub fn append<T: Serialize>(&mut self, record: &T) -> Result<(), DaemonError> {
-        let line = serde_json::to_vec(record).map_err(|e| DaemonError::Io {
-            what: "encode journal record".into(),
-            detail: e.to_string(),
-        })?;
+        let line = serde_json::to_vec(record)
+            .map_err(|e| DaemonError::io("encode journal record", std::io::Error::other(e)))?;
         self.write_line(&line)
     }
 

@@ -3,9 +3,11 @@
 //! # Layout
 //! - [`Config`]: the TOML configuration, validated with errors that name the key.
 //! - [`safety`]: the safety gate; the robot executes only an [`safety::ApprovedMove`].
-//! - [`controller`]: the reach loop (coarse approach, fine loop) over the [`robot`] seams:
-//!   [`robot::Robot`], [`robot::StepSource`] (hp-learner over iceoryx2), [`robot::Measure`]
-//!   (stereo or blind); [`camera::StereoMeasure`] is the stereo one.
+//! - [`reach`]: one reach as a state machine (plan, coarse approach, measure, recover,
+//!   judge, propose, step, finish) over the [`robot`] seams: [`robot::Robot`],
+//!   [`robot::StepSource`] (hp-learner over iceoryx2), [`robot::Measure`] (stereo or
+//!   blind); [`camera::StereoMeasure`] is the stereo one. [`reach::motion::GatedMotion`]
+//!   is the one way anything moves the arm.
 //! - [`Daemon`]: one motion at a time, stop at any time, status always.
 //! - [`protocol`] + [`server`]: the control socket (JSON lines over a Unix socket).
 //! - [`journal`]: the append-only, fsynced reach journal.
@@ -18,10 +20,11 @@ pub mod camera;
 mod config;
 pub mod controller;
 mod daemon;
-mod error;
+pub mod error;
 pub mod journal;
 pub mod notify;
 pub mod protocol;
+pub mod reach;
 pub mod robot;
 pub mod safety;
 pub mod server;

@@ -21,6 +21,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::error::Unreachable;
+use crate::reach::timing::PhaseTimes;
+use crate::robot::{Measurement, Mode};
 use crate::DaemonError;
 
 /// The longest request line accepted (bytes).
@@ -57,9 +60,40 @@ pub enum Request {
         /// Iteration budget; default: the configured one.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         max_iterations: Option<u32>,
+        /// Where the fine loop's steps come from; default: the learner.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        controller: Option<Controller>,
     },
     /// One still frame of the camera with the flange pose it was taken at (calibration).
     Capture,
+}
+
+/// Where a reach's fine-loop steps come from.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Controller {
+    /// hp-learner's inverse model (the method of the paper, and the lattice search).
+    #[default]
+    Learned,
+    /// Position-based visual servoing with the model Jacobian ([`crate::reach::pbvs`]): the
+    /// classical peer, for comparison.
+    Pbvs,
+}
+
+impl Controller {
+    /// The word on the wire and the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Controller::Learned => "learned",
+            Controller::Pbvs => "pbvs",
+        }
+    }
+}
+
+impl std::fmt::Display for Controller {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// A validated reach request, SI units.
@@ -75,6 +109,8 @@ pub struct ReachRequest {
     pub blind: Option<bool>,
     /// Iteration-budget override.
     pub max_iterations: Option<u32>,
+    /// Where the steps come from.
+    pub controller: Controller,
 }
 
 /// A validated request.
@@ -94,23 +130,69 @@ pub enum Command {
     Capture,
 }
 
+/// Why a request line is refused before anything sees its numbers.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BadRequest {
+    /// Not JSON, or not a request (serde's words: the line and column, the field).
+    #[error("{0}")]
+    Malformed(String),
+    /// A list has the wrong number of values.
+    #[error("{field} needs {expected} {what}, got {got}")]
+    WrongCount {
+        /// The field, e.g. `target_mm`.
+        field: &'static str,
+        /// How many it needs.
+        expected: usize,
+        /// What they are, e.g. "coordinates".
+        what: &'static str,
+        /// How many came.
+        got: usize,
+    },
+    /// A number is NaN or infinite.
+    #[error("{field} must be finite numbers, got {value}")]
+    NotFinite {
+        /// The field.
+        field: &'static str,
+        /// The value.
+        value: f64,
+    },
+    /// A number is outside what is allowed.
+    #[error("{field} must be in {allowed}, got {value}")]
+    OutOfRange {
+        /// The field.
+        field: &'static str,
+        /// The value.
+        value: f64,
+        /// The allowed range, in words, e.g. "(0, 100]".
+        allowed: &'static str,
+    },
+    /// The joint resolution is not one the grid supports.
+    #[error("resolution_deg: {0}")]
+    Resolution(hp_arm::ArmError),
+    /// A line longer than the limit.
+    #[error("request line longer than {limit} bytes")]
+    TooLong {
+        /// The limit (bytes).
+        limit: usize,
+    },
+}
+
 /// The farthest a reach target may be from the base origin (m): beyond the sum of a UR3's
 /// link lengths and the needle nothing is reachable (the IK check decides below this).
 pub const MAX_TARGET_DISTANCE_M: f64 = 0.9;
 
-fn finite(what: &str, values: &[f64]) -> Result<(), DaemonError> {
-    if let Some(v) = values.iter().find(|v| !v.is_finite()) {
-        return Err(DaemonError::BadRequest(format!(
-            "{what} must be finite numbers, got {v}"
-        )));
+fn finite(field: &'static str, values: &[f64]) -> Result<(), BadRequest> {
+    match values.iter().find(|v| !v.is_finite()) {
+        Some(&value) => Err(BadRequest::NotFinite { field, value }),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 impl Request {
     /// Parses one line (bad JSON is a [`DaemonError::BadRequest`] with serde's words).
     pub fn parse(line: &str) -> Result<Request, DaemonError> {
-        serde_json::from_str(line.trim()).map_err(|e| DaemonError::BadRequest(format!("{e}")))
+        serde_json::from_str(line.trim())
+            .map_err(|e| DaemonError::BadRequest(BadRequest::Malformed(e.to_string())))
     }
 
     /// Checks every number before anything else sees it.
@@ -121,12 +203,16 @@ impl Request {
             Request::Home => Ok(Command::Home),
             Request::Capture => Ok(Command::Capture),
             Request::MoveJoints { q_deg } => {
-                let q: [f64; 6] = q_deg.as_slice().try_into().map_err(|_| {
-                    DaemonError::BadRequest(format!(
-                        "q_deg needs 6 joint angles, got {}",
-                        q_deg.len()
-                    ))
-                })?;
+                let q: [f64; 6] =
+                    q_deg
+                        .as_slice()
+                        .try_into()
+                        .map_err(|_| BadRequest::WrongCount {
+                            field: "q_deg",
+                            expected: 6,
+                            what: "joint angles",
+                            got: q_deg.len(),
+                        })?;
                 finite("q_deg", &q)?;
                 Ok(Command::MoveJoints(hp_arm::joints_from_deg(&q)))
             }
@@ -136,44 +222,53 @@ impl Request {
                 threshold_mm,
                 blind,
                 max_iterations,
+                controller,
             } => {
-                let t: [f64; 3] = target_mm.as_slice().try_into().map_err(|_| {
-                    DaemonError::BadRequest(format!(
-                        "target_mm needs 3 coordinates, got {}",
-                        target_mm.len()
-                    ))
-                })?;
+                let t: [f64; 3] =
+                    target_mm
+                        .as_slice()
+                        .try_into()
+                        .map_err(|_| BadRequest::WrongCount {
+                            field: "target_mm",
+                            expected: 3,
+                            what: "coordinates",
+                            got: target_mm.len(),
+                        })?;
                 finite("target_mm", &t)?;
                 let target_m = t.map(|v| v / 1e3);
                 let dist = target_m.iter().map(|v| v * v).sum::<f64>().sqrt();
                 if dist > MAX_TARGET_DISTANCE_M {
-                    return Err(DaemonError::Unreachable(format!(
-                        "target ({:.1}, {:.1}, {:.1}) mm is {:.1} mm from the base, beyond the arm's {:.0} mm",
-                        t[0], t[1], t[2], dist * 1e3, MAX_TARGET_DISTANCE_M * 1e3
-                    )));
+                    return Err(Unreachable::TooFar {
+                        target_m,
+                        distance_m: dist,
+                        limit_m: MAX_TARGET_DISTANCE_M,
+                    }
+                    .into());
                 }
                 let resolution = resolution_deg
-                    .map(|d| {
-                        hp_arm::Resolution::from_deg(d)
-                            .map_err(|e| DaemonError::BadRequest(e.to_string()))
-                    })
+                    .map(|d| hp_arm::Resolution::from_deg(d).map_err(BadRequest::Resolution))
                     .transpose()?;
                 let threshold_m = threshold_mm
                     .map(|t| {
                         if t.is_finite() && t > 0.0 && t <= 100.0 {
                             Ok(t / 1e3)
                         } else {
-                            Err(DaemonError::BadRequest(format!(
-                                "threshold_mm must be in (0, 100], got {t}"
-                            )))
+                            Err(BadRequest::OutOfRange {
+                                field: "threshold_mm",
+                                value: t,
+                                allowed: "(0, 100]",
+                            })
                         }
                     })
                     .transpose()?;
                 if let Some(n) = max_iterations {
                     if n == 0 || n > 1000 {
-                        return Err(DaemonError::BadRequest(format!(
-                            "max_iterations must be in 1..=1000, got {n}"
-                        )));
+                        return Err(BadRequest::OutOfRange {
+                            field: "max_iterations",
+                            value: f64::from(n),
+                            allowed: "1..=1000",
+                        }
+                        .into());
                     }
                 }
                 Ok(Command::Reach(ReachRequest {
@@ -182,6 +277,7 @@ impl Request {
                     threshold_m,
                     blind,
                     max_iterations,
+                    controller: controller.unwrap_or_default(),
                 }))
             }
         }
@@ -216,6 +312,35 @@ pub struct IterationReport {
     /// move with the model kinematics.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub source: Option<String>,
+    /// The time spent since the iteration before: the move that brought the arm here, the
+    /// measurement here, the step computed from here.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub times: Option<PhaseTimes>,
+}
+
+impl IterationReport {
+    /// The report of a measurement, before any step is asked for.
+    pub fn measured(iteration: u32, m: &Measurement) -> Self {
+        IterationReport {
+            iteration,
+            measured_residual_mm: m.dp.norm() * 1e3,
+            measured_sigma_mm: m.sigma_m.map(|s| s * 1e3),
+            predicted_residual_mm: None,
+            strategy: None,
+            dq_deg: None,
+            compute_s: None,
+            source: None,
+            times: None,
+        }
+    }
+
+    /// The report of a last camera measurement carried over a move with the model.
+    pub fn carried(iteration: u32, dp: hp_arm::Vector3<f64>) -> Self {
+        IterationReport {
+            source: Some("camera+model".into()),
+            ..Self::measured(iteration, &Measurement { dp, sigma_m: None })
+        }
+    }
 }
 
 /// The result of a reach: what `hpctl reach --json` prints.
@@ -234,7 +359,17 @@ pub struct ReachResult {
     /// Wall-clock time of the reach (s).
     pub elapsed_s: f64,
     /// Blind or stereo.
-    pub mode: String,
+    pub mode: Mode,
+    /// Where the steps came from.
+    #[serde(default)]
+    pub controller: Controller,
+    /// Where the time went, by phase (s), over the whole reach.
+    #[serde(default)]
+    pub times: PhaseTimes,
+    /// The time-optimal duration of the reach's moves at the configured speed and
+    /// acceleration (s): the floor of [`PhaseTimes::moving_s`].
+    #[serde(default)]
+    pub optimal_motion_s: f64,
     /// Every iteration.
     pub per_iteration: Vec<IterationReport>,
 }
@@ -461,6 +596,10 @@ mod tests {
             dq_deg: None,
             compute_s: Some(0.1),
             source: Some("camera+model".into()),
+            times: Some(PhaseTimes {
+                moving_s: 0.5,
+                ..PhaseTimes::default()
+            }),
         });
         let line = r.to_line();
         assert!(
@@ -468,7 +607,9 @@ mod tests {
             "{line}"
         );
         assert_eq!(serde_json::from_str::<Reply>(&line).unwrap(), r);
-        let e = Reply::error(&DaemonError::Busy("reach 3 is running".into()));
+        let e = Reply::error(&DaemonError::Busy(crate::error::Busy::Running(
+            crate::error::Activity::Reach(3),
+        )));
         assert!(e.to_line().contains("\"code\":\"busy\""));
     }
 }

@@ -1,5 +1,5 @@
-//! The seams of the reach loop: the robot, the learner and the measurement, as traits, so
-//! the loop is one piece of code for the UR controller, the mock and the unit tests.
+//! The seams of the reach loop: the robot, the step source and the measurement, as traits,
+//! so the loop is one piece of code for the UR controller, the mock and the unit tests.
 
 use std::future::Future;
 use std::pin::Pin;
@@ -7,6 +7,8 @@ use std::time::Duration;
 
 use hp_arm::{Arm, Isometry3, Joints, Vector3};
 use hp_ipc::{AsyncStepClient, IpcError, PeerState, StepRequest, StepResponse};
+use hp_rtde::{RobotMode, SafetyMode};
+use serde::{Deserialize, Serialize};
 
 use crate::safety::{ApprovedMove, LiveState};
 use crate::DaemonError;
@@ -14,19 +16,103 @@ use crate::DaemonError;
 /// A boxed, sendable future (the traits below are used as `dyn`).
 pub type BoxFut<'a, T> = Pin<Box<dyn Future<Output = T> + Send + 'a>>;
 
+/// Where a move ended and how its time went: the reach reports time by phase.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Arrival {
+    /// The joints read back once the arm is steady (rad).
+    pub q: Joints,
+    /// From sending the move until the controller says it ended (s).
+    pub moving_s: f64,
+    /// From then until the joints are read back arrived and steady (s).
+    pub settling_s: f64,
+}
+
+/// Why the robot did not do what was asked.
+#[derive(Debug, Clone, thiserror::Error)]
+#[non_exhaustive]
+pub enum RobotError {
+    /// The script or dashboard connection failed.
+    #[error("{what}: {source}")]
+    Protocol {
+        /// What was being done, e.g. "send a script".
+        what: &'static str,
+        /// The protocol error.
+        #[source]
+        source: std::sync::Arc<hp_rtde::Error>,
+    },
+    /// No RTDE state is arriving (never connected, or the stream dropped).
+    #[error("no robot state: the RTDE stream is not connected")]
+    NoState,
+    /// The RTDE stream was lost while a motion or capture waited on it.
+    #[error("lost the RTDE stream during the {during}")]
+    StreamLost {
+        /// "motion" or "capture".
+        during: &'static str,
+    },
+    /// The controller left safety mode NORMAL during a motion (protective stop, e-stop …).
+    #[error("safety mode changed to {mode} during the motion; clear it on the pendant (or `hpctl dashboard 'unlock protective stop'`) and try again")]
+    SafetyModeChanged {
+        /// The mode it changed to.
+        mode: SafetyMode,
+    },
+    /// The motion did not end within its timeout.
+    #[error("the motion did not end within {timeout_s:.1} s")]
+    MotionTimeout {
+        /// The timeout (s).
+        timeout_s: f64,
+    },
+    /// The arm moved while a still frame was taken (someone at the pendant).
+    #[error("the arm moved {:.3}° during the capture; hold it still", .moved_rad.to_degrees())]
+    MovedDuringCapture {
+        /// The largest joint's motion (rad).
+        moved_rad: f64,
+    },
+    /// The start-up sequence waited for a robot mode that did not come.
+    #[error("the robot is still {mode} after {after_s:.0} s (waiting for {})", wanted.iter().map(|m| m.to_string()).collect::<Vec<_>>().join(" or "))]
+    ModeTimeout {
+        /// The mode it stayed in.
+        mode: RobotMode,
+        /// How long the sequence waited (s).
+        after_s: f64,
+        /// The modes it waited for.
+        wanted: Vec<RobotMode>,
+    },
+    /// The pendant holds local control: the start-up sequence may not start the robot.
+    #[error(
+        "the robot is in local control: switch the pendant to remote control to let hpd start it"
+    )]
+    LocalControl,
+    /// The start-up sequence does not power on a robot whose safety mode is not NORMAL.
+    #[error("safety mode is {mode}: clear it at the pendant; hpd does not power on a robot that is not NORMAL")]
+    NotNormal {
+        /// The safety mode.
+        mode: SafetyMode,
+    },
+}
+
+impl RobotError {
+    /// A protocol error while doing `what`.
+    pub fn protocol(what: &'static str, source: hp_rtde::Error) -> Self {
+        RobotError::Protocol {
+            what,
+            source: std::sync::Arc::new(source),
+        }
+    }
+}
+
 /// The robot: latest state, gated joint moves, stop.
 pub trait Robot: Send + Sync {
     /// The newest state of the RTDE stream, `None` before the first sample or when the stream
     /// is down.
     fn live(&self) -> Option<LiveState>;
 
-    /// Executes one gated move and waits until the arm is steady; returns the final joint
-    /// positions. Must stop the arm when the future is dropped or the timeout passes.
+    /// Executes one gated move and waits until the arm is steady. Must stop the arm when the
+    /// future is dropped or the timeout passes.
     fn move_joints(
         &self,
         mv: ApprovedMove,
         timeout: Duration,
-    ) -> BoxFut<'_, Result<Joints, DaemonError>>;
+    ) -> BoxFut<'_, Result<Arrival, DaemonError>>;
 
     /// Stops any motion at once (stopj).
     fn stop(&self) -> BoxFut<'_, Result<(), DaemonError>>;
@@ -38,12 +124,12 @@ pub trait Robot: Send + Sync {
     }
 }
 
-/// The learner: one step per call.
+/// Where the fine loop's joint steps come from: hp-learner, or a classical controller.
 pub trait StepSource: Send + Sync {
-    /// Whether the learner is alive right now.
+    /// Whether the source can answer right now (a learner: its node is alive).
     fn alive(&self) -> Result<bool, DaemonError>;
 
-    /// The learner's answer to `request`.
+    /// The answer to `request`.
     fn step(
         &self,
         request: StepRequest,
@@ -65,24 +151,54 @@ impl StepSource for AsyncStepClient {
     }
 }
 
+/// What closes the loop: the camera, or the model kinematics alone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// The stereo camera measures target − tip.
+    Stereo,
+    /// The model kinematics compute target − tip (no camera).
+    Blind,
+}
+
+impl Mode {
+    /// The word on the wire and in the journal.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Stereo => "stereo",
+            Mode::Blind => "blind",
+        }
+    }
+}
+
+impl std::fmt::Display for Mode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// One measurement of the relative position.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measurement {
+    /// Δp = target − tip (m), base frame.
+    pub dp: Vector3<f64>,
+    /// 1-σ uncertainty (m, √trace of the covariance), when the measurement has one: a
+    /// camera does, the model does not.
+    pub sigma_m: Option<f64>,
+}
+
 /// Measures the relative position target − tip in the base frame.
 pub trait Measure: Send + Sync {
-    /// `"stereo"` or `"blind"`.
-    fn mode(&self) -> &'static str;
+    /// Camera or model.
+    fn mode(&self) -> Mode;
 
-    /// Δp = target − tip (m), base frame, with the arm at `q`. `target_estimate` is the
-    /// requested target; a camera measures the real one near it.
+    /// Δp = target − tip with the arm at `q`. `target_estimate` is the requested target; a
+    /// camera measures the real one near it.
     fn relative(
         &self,
         target_estimate: &Vector3<f64>,
         q: &Joints,
-    ) -> BoxFut<'_, Result<Vector3<f64>, DaemonError>>;
-
-    /// 1-σ uncertainty (m, √trace of the covariance) of the last successful
-    /// [`Self::relative`], when the measurement has one: a camera does, the model does not.
-    fn last_sigma_m(&self) -> Option<f64> {
-        None
-    }
+    ) -> BoxFut<'_, Result<Measurement, DaemonError>>;
 }
 
 /// Blind mode: Δp from the model kinematics alone (no camera). What the arm does is only as
@@ -94,16 +210,16 @@ pub struct BlindMeasure {
 }
 
 impl Measure for BlindMeasure {
-    fn mode(&self) -> &'static str {
-        "blind"
+    fn mode(&self) -> Mode {
+        Mode::Blind
     }
 
     fn relative(
         &self,
         target_estimate: &Vector3<f64>,
         q: &Joints,
-    ) -> BoxFut<'_, Result<Vector3<f64>, DaemonError>> {
+    ) -> BoxFut<'_, Result<Measurement, DaemonError>> {
         let dp = target_estimate - self.arm.tip_position(q);
-        Box::pin(async move { Ok(dp) })
+        Box::pin(async move { Ok(Measurement { dp, sigma_m: None }) })
     }
 }

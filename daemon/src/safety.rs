@@ -7,11 +7,12 @@
 use std::time::{Duration, Instant};
 
 use hp_arm::{Joint, JointLimits, Joints, Resolution};
+use hp_rtde::{RobotMode, RuntimeState, SafetyMode};
 
-/// RTDE safety mode NORMAL: the only mode in which hpd moves the arm.
-pub const SAFETY_MODE_NORMAL: i32 = 1;
-/// RTDE robot mode RUNNING (powered, brakes released).
-pub const ROBOT_MODE_RUNNING: i32 = 7;
+/// A move has arrived when every joint reads back within this of its target (rad): far
+/// below the finest grid step. The robot waits for it; the gate allows for it, since it
+/// measures a move from the joints read back, which sit this far off the grid.
+pub const ARRIVED_TOLERANCE_RAD: f64 = 1e-4;
 
 /// The rules of the gate, in the order they are checked.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -82,11 +83,11 @@ pub struct LiveState {
     /// Actual joint positions (rad).
     pub q: Joints,
     /// RTDE robot_mode.
-    pub robot_mode: i32,
+    pub robot_mode: RobotMode,
     /// RTDE safety_mode.
-    pub safety_mode: i32,
-    /// RTDE runtime_state (0 STOPPING … 5 RESUMING).
-    pub runtime_state: i32,
+    pub safety_mode: SafetyMode,
+    /// RTDE runtime_state.
+    pub runtime_state: RuntimeState,
     /// When the sample arrived.
     pub received: Instant,
 }
@@ -169,6 +170,12 @@ impl SafetyGate {
         }
     }
 
+    /// The largest per-joint move a step planner may propose (rad): the step limit less the
+    /// arrival tolerance, since the gate measures the move from the joints read back.
+    pub fn step_room_rad(&self) -> f64 {
+        self.max_step_rad - ARRIVED_TOLERANCE_RAD
+    }
+
     /// Checks one motion from the live state to `target`; every rule, in [`Rule`] order.
     pub fn check(
         &self,
@@ -190,33 +197,30 @@ impl SafetyGate {
                 ),
             ));
         }
-        if live.robot_mode != ROBOT_MODE_RUNNING {
+        if live.robot_mode != RobotMode::Running {
             return Err(refuse(
                 Rule::RobotRunning,
                 format!(
                     "robot mode is {} ({}), not 7 (RUNNING)",
-                    live.robot_mode,
-                    robot_mode_word(live.robot_mode)
+                    live.robot_mode.value(),
+                    live.robot_mode.word().unwrap_or("unknown")
                 ),
             ));
         }
-        if live.safety_mode != SAFETY_MODE_NORMAL {
+        if live.safety_mode != SafetyMode::Normal {
             return Err(refuse(
                 Rule::SafetyNormal,
                 format!(
                     "safety mode is {} ({}), not 1 (NORMAL)",
-                    live.safety_mode,
-                    safety_mode_word(live.safety_mode)
+                    live.safety_mode.value(),
+                    live.safety_mode.word().unwrap_or("unknown")
                 ),
             ));
         }
-        if !(0..=5).contains(&live.runtime_state) {
+        if let RuntimeState::Unknown(v) = live.runtime_state {
             return Err(refuse(
                 Rule::ProgramStateKnown,
-                format!(
-                    "runtime state {} is not a known program state",
-                    live.runtime_state
-                ),
+                format!("runtime state {v} is not a known program state"),
             ));
         }
         for j in Joint::ALL {
@@ -326,37 +330,6 @@ impl SafetyGate {
     }
 }
 
-fn robot_mode_word(m: i32) -> &'static str {
-    match m {
-        -1 => "NO_CONTROLLER",
-        0 => "DISCONNECTED",
-        1 => "CONFIRM_SAFETY",
-        2 => "BOOTING",
-        3 => "POWER_OFF",
-        4 => "POWER_ON",
-        5 => "IDLE",
-        6 => "BACKDRIVE",
-        7 => "RUNNING",
-        8 => "UPDATING_FIRMWARE",
-        _ => "unknown",
-    }
-}
-
-fn safety_mode_word(m: i32) -> &'static str {
-    match m {
-        1 => "NORMAL",
-        2 => "REDUCED",
-        3 => "PROTECTIVE_STOP",
-        4 => "RECOVERY",
-        5 => "SAFEGUARD_STOP",
-        6 => "SYSTEM_EMERGENCY_STOP",
-        7 => "ROBOT_EMERGENCY_STOP",
-        8 => "VIOLATION",
-        9 => "FAULT",
-        _ => "unknown",
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -369,9 +342,9 @@ mod tests {
     fn live(q_deg: Joints) -> LiveState {
         LiveState {
             q: joints_from_deg(&q_deg),
-            robot_mode: ROBOT_MODE_RUNNING,
-            safety_mode: SAFETY_MODE_NORMAL,
-            runtime_state: 1,
+            robot_mode: RobotMode::Running,
+            safety_mode: SafetyMode::Normal,
+            runtime_state: RuntimeState::Stopped,
             received: Instant::now(),
         }
     }
@@ -407,17 +380,17 @@ mod tests {
     #[test]
     fn robot_mode_safety_mode_and_program_state_are_checked() {
         let mut l = live(HOME);
-        l.robot_mode = 5;
+        l.robot_mode = RobotMode::Idle;
         let e = check(Some(&l), HOME).unwrap_err();
         assert_eq!(e.rule, Rule::RobotRunning);
         assert!(e.to_string().contains("IDLE"), "{e}");
         let mut l = live(HOME);
-        l.safety_mode = 3;
+        l.safety_mode = SafetyMode::ProtectiveStop;
         let e = check(Some(&l), HOME).unwrap_err();
         assert_eq!(e.rule, Rule::SafetyNormal);
         assert!(e.to_string().contains("PROTECTIVE_STOP"), "{e}");
         let mut l = live(HOME);
-        l.runtime_state = 17;
+        l.runtime_state = RuntimeState::Unknown(17);
         assert_eq!(rule(check(Some(&l), HOME)), Rule::ProgramStateKnown);
     }
 
@@ -540,7 +513,7 @@ mod tests {
                     g.check(Some(&l), &s, 0.5, 1.0, Instant::now())
                         .unwrap_or_else(|e| panic!("{deg}°, a move of {k} steps: {e}"));
                     at = std::array::from_fn(|i| {
-                        s[i] - (to[i] - from[i]).signum() * crate::ur::ARRIVED_TOLERANCE_RAD
+                        s[i] - (to[i] - from[i]).signum() * ARRIVED_TOLERANCE_RAD
                     });
                 }
             }

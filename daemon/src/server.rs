@@ -13,7 +13,8 @@ use tokio::net::{UnixListener, UnixStream};
 use tokio::sync::mpsc;
 
 use crate::daemon::Daemon;
-use crate::protocol::{Command, Reply, Request, MAX_LINE};
+use crate::error::Busy;
+use crate::protocol::{BadRequest, Command, Reply, Request, MAX_LINE};
 use crate::shutdown::ShutdownGuard;
 use crate::DaemonError;
 
@@ -22,10 +23,13 @@ use crate::DaemonError;
 pub fn bind(path: &Path) -> Result<UnixListener, DaemonError> {
     if path.exists() {
         if std::os::unix::net::UnixStream::connect(path).is_ok() {
-            return Err(DaemonError::Io {
-                what: format!("bind control socket {}", path.display()),
-                detail: "another hpd is listening on it".into(),
-            });
+            return Err(DaemonError::io(
+                format!("bind control socket {}", path.display()),
+                std::io::Error::new(
+                    std::io::ErrorKind::AddrInUse,
+                    "another hpd is listening on it",
+                ),
+            ));
         }
         std::fs::remove_file(path)
             .map_err(|e| DaemonError::io(format!("remove stale socket {}", path.display()), e))?;
@@ -106,9 +110,9 @@ async fn connection(
             continue;
         }
         let command = if line.starts_with('\u{0}') {
-            Err(DaemonError::BadRequest(format!(
-                "request line longer than {MAX_LINE} bytes"
-            )))
+            Err(DaemonError::BadRequest(BadRequest::TooLong {
+                limit: MAX_LINE,
+            }))
         } else {
             Request::parse(&line).and_then(Request::validate)
         };
@@ -135,7 +139,7 @@ async fn connection(
         let mut task = tokio::spawn(async move { d.execute(command, Some(tx)).await });
         let reply = loop {
             tokio::select! {
-                r = &mut task => break r.unwrap_or_else(|e| Reply::error(&DaemonError::Robot(format!("internal: {e}")))),
+                r = &mut task => break r.unwrap_or_else(|e| Reply::error(&DaemonError::Internal(format!("a command task failed: {e}")))),
                 Some(p) = rx.recv() => write.write_all(p.to_line().as_bytes()).await?,
                 l = read_line(&mut reader, &mut buf) => match l? {
                     None => {
@@ -148,7 +152,7 @@ async fn connection(
                     Some(l) => {
                         let reply = match Request::parse(&l).and_then(Request::validate) {
                             Ok(c @ (Command::Stop | Command::Status)) => daemon.execute(c, None).await,
-                            Ok(_) => Reply::error(&DaemonError::Busy("this connection's command is still running".into())),
+                            Ok(_) => Reply::error(&DaemonError::Busy(Busy::ThisConnection)),
                             Err(e) => Reply::error(&e),
                         };
                         write.write_all(reply.to_line().as_bytes()).await?;

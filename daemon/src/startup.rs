@@ -10,13 +10,14 @@ use std::time::{Duration, Instant};
 use hp_rtde::client::DashboardClient;
 use hp_rtde::modes::{RobotMode, SafetyMode};
 
+use crate::robot::RobotError;
 use crate::DaemonError;
 
 /// How often the robot mode is polled while waiting.
 const POLL: Duration = Duration::from_millis(200);
 
-fn dashboard_error(what: &str, e: hp_rtde::Error) -> DaemonError {
-    DaemonError::Robot(format!("dashboard {what}: {e}"))
+fn dashboard_error(what: &'static str, e: hp_rtde::Error) -> RobotError {
+    RobotError::protocol(what, e)
 }
 
 async fn wait_for_mode(
@@ -29,20 +30,17 @@ async fn wait_for_mode(
         let mode = d
             .robot_mode()
             .await
-            .map_err(|e| dashboard_error("robotmode", e))?;
+            .map_err(|e| dashboard_error("dashboard robotmode", e))?;
         if wanted.contains(&mode) {
             return Ok(mode);
         }
         if Instant::now() >= deadline {
-            return Err(DaemonError::Robot(format!(
-                "the robot is still {mode} after {:.0} s (waiting for {})",
-                timeout.as_secs_f64(),
-                wanted
-                    .iter()
-                    .map(|m| m.to_string())
-                    .collect::<Vec<_>>()
-                    .join(" or ")
-            )));
+            return Err(RobotError::ModeTimeout {
+                mode,
+                after_s: timeout.as_secs_f64(),
+                wanted: wanted.to_vec(),
+            }
+            .into());
         }
         tokio::time::sleep(POLL).await;
     }
@@ -58,42 +56,35 @@ pub async fn startup_sequence(
 ) -> Result<(), DaemonError> {
     let mut d = DashboardClient::connect(host, port, Duration::from_secs(3))
         .await
-        .map_err(|e| dashboard_error("connect", e))?;
+        .map_err(|e| dashboard_error("dashboard connect", e))?;
     // e-Series only: a CB3 does not know the command, which is no reason to stop.
     if let Ok(false) = d.is_in_remote_control().await {
-        return Err(DaemonError::Robot(
-            "the robot is in local control: switch the pendant to remote control to let hpd \
-             start it"
-                .into(),
-        ));
+        return Err(RobotError::LocalControl.into());
     }
     let safety = d
         .safety_mode()
         .await
-        .map_err(|e| dashboard_error("safetymode", e))?;
+        .map_err(|e| dashboard_error("dashboard safetymode", e))?;
     if safety != SafetyMode::Normal {
-        return Err(DaemonError::Robot(format!(
-            "safety mode is {safety}: clear it at the pendant; hpd does not power on a robot \
-             that is not NORMAL"
-        )));
+        return Err(RobotError::NotNormal { mode: safety }.into());
     }
     let mode = d
         .robot_mode()
         .await
-        .map_err(|e| dashboard_error("robotmode", e))?;
+        .map_err(|e| dashboard_error("dashboard robotmode", e))?;
     if mode == RobotMode::Running {
         return Ok(());
     }
     if mode != RobotMode::Idle {
         d.power_on()
             .await
-            .map_err(|e| dashboard_error("power on", e))?;
+            .map_err(|e| dashboard_error("dashboard power on", e))?;
         tracing::info!("dashboard: powering on");
         wait_for_mode(&mut d, &[RobotMode::Idle, RobotMode::Running], step_timeout).await?;
     }
     d.brake_release()
         .await
-        .map_err(|e| dashboard_error("brake release", e))?;
+        .map_err(|e| dashboard_error("dashboard brake release", e))?;
     tracing::info!("dashboard: releasing the brakes");
     wait_for_mode(&mut d, &[RobotMode::Running], step_timeout).await?;
     tracing::info!("dashboard: powered on, brakes released");

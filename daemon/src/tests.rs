@@ -9,9 +9,9 @@ use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::UnixStream;
 use tokio_util::sync::CancellationToken;
 
-use crate::controller::{self, ReachContext};
 use crate::journal::{read_records, Journal};
 use crate::protocol::{Command, ReachRequest, Reply};
+use crate::reach::{self, ReachContext};
 use crate::robot::StepSource;
 use crate::safety::SafetyGate;
 use crate::testutil::{JacobianLearner, SimRobot, TrueCamera};
@@ -76,8 +76,9 @@ async fn run_reach(
         threshold_m: None,
         blind: Some(blind),
         max_iterations: None,
+        controller: Default::default(),
     };
-    (controller::reach(&ctx, 1, &req).await, dir)
+    (reach::reach(&ctx, 1, &req).await, dir)
 }
 
 #[tokio::test]
@@ -103,7 +104,7 @@ async fn blind_mode_trusts_the_model() {
     let learner = JacobianLearner::new();
     let (r, _dir) = run_reach(&robot, &learner, true, 1.0).await;
     let r = r.unwrap();
-    assert_eq!(r.mode, "blind");
+    assert_eq!(r.mode, crate::robot::Mode::Blind);
     assert!(r.ok, "{r:?}");
 }
 
@@ -113,12 +114,12 @@ async fn no_learner_unreachable_targets_and_a_protective_stop_move_nothing() {
     let learner = JacobianLearner::new();
     learner.alive.store(false, Ordering::SeqCst);
     let (r, _d) = run_reach(&robot, &learner, false, 1.0).await;
-    assert!(matches!(r, Err(DaemonError::NoLearner(_))), "{r:?}");
+    assert!(matches!(r, Err(DaemonError::NoLearner)), "{r:?}");
     assert!(r.as_ref().unwrap_err().is_refusal());
     assert_eq!(robot.moves.load(Ordering::SeqCst), 0);
 
     let learner = JacobianLearner::new();
-    *robot.safety_mode.lock().unwrap() = 3;
+    *robot.safety_mode.lock().unwrap() = hp_rtde::SafetyMode::ProtectiveStop;
     let (r, _d) = run_reach(&robot, &learner, false, 1.0).await;
     let Err(DaemonError::Safety(e)) = r else {
         panic!("{r:?}")
@@ -144,8 +145,9 @@ async fn an_unreachable_target_is_refused_before_motion() {
         threshold_m: None,
         blind: None,
         max_iterations: None,
+        controller: Default::default(),
     };
-    let r = controller::reach(&ctx, 1, &req).await;
+    let r = reach::reach(&ctx, 1, &req).await;
     assert!(matches!(r, Err(DaemonError::Unreachable(_))), "{r:?}");
     assert_eq!(robot.moves.load(Ordering::SeqCst), 0);
     assert!(read_records(&dir.path().join("j.jsonl"))
@@ -400,6 +402,14 @@ impl Script {
     }
 }
 
+/// The camera's error when the mark is not in view.
+fn lost_the_mark() -> crate::camera::CameraError {
+    crate::camera::CameraError::Stereo(std::sync::Arc::new(hp_stereo::StereoError::NotSeen {
+        feature: hp_stereo::Feature::Target,
+        eye: hp_stereo::Eye::Left,
+    }))
+}
+
 /// A true camera that follows a [`Script`].
 struct ScriptedCamera<'a> {
     inner: TrueCamera<'a>,
@@ -408,18 +418,18 @@ struct ScriptedCamera<'a> {
 }
 
 impl crate::robot::Measure for ScriptedCamera<'_> {
-    fn mode(&self) -> &'static str {
-        "stereo"
+    fn mode(&self) -> crate::robot::Mode {
+        crate::robot::Mode::Stereo
     }
 
     fn relative(
         &self,
         target: &hp_arm::Vector3<f64>,
         q: &hp_arm::Joints,
-    ) -> crate::robot::BoxFut<'_, Result<hp_arm::Vector3<f64>, DaemonError>> {
+    ) -> crate::robot::BoxFut<'_, Result<crate::robot::Measurement, DaemonError>> {
         let k = self.taken.fetch_add(1, Ordering::SeqCst);
         if self.script.fail.contains(&k) {
-            return Box::pin(async { Err(DaemonError::Camera("lost the mark".into())) });
+            return Box::pin(async { Err(DaemonError::Camera(lost_the_mark())) });
         }
         let bias = if k >= self.script.worse_from {
             self.script.bias_m
@@ -427,7 +437,12 @@ impl crate::robot::Measure for ScriptedCamera<'_> {
             hp_arm::Vector3::zeros()
         };
         let inner = self.inner.relative(target, q);
-        Box::pin(async move { inner.await.map(|dp| dp + bias) })
+        Box::pin(async move {
+            inner.await.map(|m| crate::robot::Measurement {
+                dp: m.dp + bias,
+                ..m
+            })
+        })
     }
 }
 
@@ -480,8 +495,9 @@ async fn scripted_reach(
         threshold_m: Some(threshold_m),
         blind: Some(false),
         max_iterations: None,
+        controller: Default::default(),
     };
-    let r = controller::reach(&ctx, 1, &req).await;
+    let r = reach::reach(&ctx, 1, &req).await;
     let records = read_records(&dir.path().join("j.jsonl")).unwrap();
     (r, robot.q(), records)
 }
@@ -552,6 +568,7 @@ async fn a_learner_move_that_would_carry_the_tip_far_past_the_target_stops_the_r
     let Err(DaemonError::Aborted(m)) = r else {
         panic!("{r:?}")
     };
+    let m = m.to_string();
     assert!(m.contains("would carry the tip"), "{m}");
     // Only the coarse approach moved the arm.
     let moves = robot.moves.load(Ordering::SeqCst);

@@ -9,8 +9,10 @@ use std::time::{Duration, Instant};
 use hp_arm::{joints_add, joints_from_deg, Arm, DhParams, Joints, Resolution, Tool, Vector3};
 use hp_ipc::{IpcError, StepRequest, StepResponse, StepStatus, Strategy};
 
-use crate::robot::{BoxFut, Measure, Robot, StepSource};
-use crate::safety::{ApprovedMove, LiveState, ROBOT_MODE_RUNNING, SAFETY_MODE_NORMAL};
+use hp_rtde::{RobotMode, RuntimeState, SafetyMode};
+
+use crate::robot::{Arrival, BoxFut, Measure, Measurement, Mode, Robot, StepSource};
+use crate::safety::{ApprovedMove, LiveState};
 use crate::DaemonError;
 
 pub const START_DEG: Joints = [-30.0, -130.0, -50.0, -90.0, 90.0, 135.0];
@@ -22,7 +24,7 @@ pub const ENCODER_OFFSET_RAD: f64 = 2e-5;
 pub struct SimRobot {
     pub truth: Arm,
     pub q: Mutex<Joints>,
-    pub safety_mode: Mutex<i32>,
+    pub safety_mode: Mutex<SafetyMode>,
     pub moves: AtomicUsize,
     pub stops: AtomicUsize,
     /// Each move takes this long (to test stop and busy).
@@ -37,7 +39,7 @@ impl SimRobot {
                 Tool::default(),
             ),
             q: Mutex::new(joints_from_deg(&START_DEG)),
-            safety_mode: Mutex::new(SAFETY_MODE_NORMAL),
+            safety_mode: Mutex::new(SafetyMode::Normal),
             moves: AtomicUsize::new(0),
             stops: AtomicUsize::new(0),
             move_time: Duration::ZERO,
@@ -53,9 +55,9 @@ impl Robot for SimRobot {
     fn live(&self) -> Option<LiveState> {
         Some(LiveState {
             q: self.q(),
-            robot_mode: ROBOT_MODE_RUNNING,
+            robot_mode: RobotMode::Running,
             safety_mode: *self.safety_mode.lock().unwrap(),
-            runtime_state: 1,
+            runtime_state: RuntimeState::Stopped,
             received: Instant::now(),
         })
     }
@@ -64,7 +66,7 @@ impl Robot for SimRobot {
         &self,
         mv: ApprovedMove,
         _timeout: Duration,
-    ) -> BoxFut<'_, Result<Joints, DaemonError>> {
+    ) -> BoxFut<'_, Result<Arrival, DaemonError>> {
         Box::pin(async move {
             tokio::time::sleep(self.move_time).await;
             // Read back like encoders: within the arrival tolerance of the target, off the
@@ -72,7 +74,11 @@ impl Robot for SimRobot {
             let reached = mv.target().map(|v| v + ENCODER_OFFSET_RAD);
             *self.q.lock().unwrap() = reached;
             self.moves.fetch_add(1, Ordering::SeqCst);
-            Ok(reached)
+            Ok(Arrival {
+                q: reached,
+                moving_s: self.move_time.as_secs_f64(),
+                settling_s: 0.0,
+            })
         })
     }
 
@@ -86,17 +92,17 @@ impl Robot for SimRobot {
 pub struct TrueCamera<'a>(pub &'a SimRobot);
 
 impl Measure for TrueCamera<'_> {
-    fn mode(&self) -> &'static str {
-        "stereo"
+    fn mode(&self) -> Mode {
+        Mode::Stereo
     }
 
     fn relative(
         &self,
         target: &Vector3<f64>,
         q: &Joints,
-    ) -> BoxFut<'_, Result<Vector3<f64>, DaemonError>> {
+    ) -> BoxFut<'_, Result<Measurement, DaemonError>> {
         let dp = target - self.0.truth.tip_position(q);
-        Box::pin(async move { Ok(dp) })
+        Box::pin(async move { Ok(Measurement { dp, sigma_m: None }) })
     }
 }
 

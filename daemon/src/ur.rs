@@ -8,14 +8,15 @@ use std::time::{Duration, Instant};
 
 use hp_arm::{Isometry3, Joints, UnitQuaternion, Vector3};
 use hp_rtde::client::{LinkState, PrimaryClient, RtdeClient, RtdeConfig, Sample, WaitFor};
-use hp_rtde::rtde::Value;
+use hp_rtde::rtde::{Recipe, Value};
 use hp_rtde::script::{MoveJ, Program, ScriptText};
+use hp_rtde::{RobotMode, RuntimeState, SafetyMode};
 use nalgebra::Translation3;
 use tokio::sync::{watch, Mutex};
 
 use crate::config::RobotConfig;
-use crate::robot::{BoxFut, Robot};
-use crate::safety::{ApprovedMove, LiveState};
+use crate::robot::{Arrival, BoxFut, Robot, RobotError};
+use crate::safety::{ApprovedMove, LiveState, ARRIVED_TOLERANCE_RAD};
 use crate::DaemonError;
 
 /// The RTDE outputs hpd subscribes to, in this order.
@@ -50,43 +51,76 @@ pub struct UrState {
     pub seq: u64,
 }
 
-fn decode(s: &Sample) -> Option<UrState> {
-    if s.seq == 0 || s.values.len() != OUTPUTS.len() {
-        return None;
+/// Where each output hpd reads sits in a sample: looked up by name in the recipe the
+/// controller accepted, so the order of [`OUTPUTS`] is nobody's business.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Fields {
+    timestamp: usize,
+    actual_q: usize,
+    actual_qd: usize,
+    target_q: usize,
+    actual_tcp_pose: usize,
+    robot_mode: usize,
+    safety_mode: usize,
+    runtime_state: usize,
+    tcp_offset: usize,
+}
+
+impl Fields {
+    fn of(recipe: &Recipe) -> Option<Fields> {
+        let at = |name: &str| recipe.index_of(name);
+        Some(Fields {
+            timestamp: at("timestamp")?,
+            actual_q: at("actual_q")?,
+            actual_qd: at("actual_qd")?,
+            target_q: at("target_q")?,
+            actual_tcp_pose: at("actual_TCP_pose")?,
+            robot_mode: at("robot_mode")?,
+            safety_mode: at("safety_mode")?,
+            runtime_state: at("runtime_state")?,
+            tcp_offset: at("tcp_offset")?,
+        })
     }
-    let v6 = |v: &Value| match v {
-        Value::Vector6d(a) => Some(*a),
-        _ => None,
-    };
-    let int = |v: &Value| match v {
-        Value::Int32(i) => Some(*i),
-        Value::Uint32(u) => i32::try_from(*u).ok(),
-        _ => None,
-    };
-    let Value::Double(t) = s.values[0] else {
-        return None;
-    };
-    Some(UrState {
-        live: LiveState {
-            q: v6(&s.values[1])?,
-            robot_mode: int(&s.values[5])?,
-            safety_mode: int(&s.values[6])?,
-            runtime_state: int(&s.values[7])?,
-            received: s.received_at,
-        },
-        timestamp_s: t,
-        qd: v6(&s.values[2])?,
-        target_q: v6(&s.values[3])?,
-        tcp_pose: v6(&s.values[4])?,
-        tcp_offset: v6(&s.values[8])?,
-        seq: s.seq,
-    })
+
+    fn decode(&self, s: &Sample) -> Option<UrState> {
+        if s.seq == 0 {
+            return None;
+        }
+        let v6 = |i: usize| match s.values.get(i)? {
+            Value::Vector6d(a) => Some(*a),
+            _ => None,
+        };
+        let int = |i: usize| match s.values.get(i)? {
+            Value::Int32(v) => Some(*v),
+            Value::Uint32(u) => i32::try_from(*u).ok(),
+            _ => None,
+        };
+        let Some(Value::Double(t)) = s.values.get(self.timestamp) else {
+            return None;
+        };
+        Some(UrState {
+            live: LiveState {
+                q: v6(self.actual_q)?,
+                robot_mode: RobotMode::from_value(int(self.robot_mode)?),
+                safety_mode: SafetyMode::from_value(int(self.safety_mode)?),
+                runtime_state: RuntimeState::from_value(int(self.runtime_state)?),
+                received: s.received_at,
+            },
+            timestamp_s: *t,
+            qd: v6(self.actual_qd)?,
+            target_q: v6(self.target_q)?,
+            tcp_pose: v6(self.actual_tcp_pose)?,
+            tcp_offset: v6(self.tcp_offset)?,
+            seq: s.seq,
+        })
+    }
 }
 
 /// A UR controller reached over TCP.
 pub struct UrRobot {
     config: RobotConfig,
     samples: RwLock<Option<watch::Receiver<Sample>>>,
+    fields: RwLock<Option<Fields>>,
     link: RwLock<Option<watch::Receiver<LinkState>>>,
     motion: Mutex<Option<PrimaryClient>>,
     stopper: Mutex<Option<PrimaryClient>>,
@@ -101,8 +135,6 @@ impl std::fmt::Debug for UrRobot {
     }
 }
 
-/// Joint positions count as arrived within this (rad): far below the finest grid step.
-pub const ARRIVED_TOLERANCE_RAD: f64 = 1e-4;
 /// Joint speeds count as steady below this (rad/s).
 pub const STEADY_SPEED_RAD_S: f64 = 1e-3;
 
@@ -112,6 +144,7 @@ impl UrRobot {
         Arc::new(UrRobot {
             config,
             samples: RwLock::new(None),
+            fields: RwLock::new(None),
             link: RwLock::new(None),
             motion: Mutex::new(None),
             stopper: Mutex::new(None),
@@ -134,6 +167,13 @@ impl UrRobot {
             match attempt {
                 Ok(client) => {
                     tracing::info!(host = %self.config.host, port = self.config.rtde_port, "RTDE stream connected");
+                    let fields = Fields::of(&client.info().outputs.recipe);
+                    if fields.is_none() {
+                        tracing::error!("the controller's output recipe lacks a field hpd reads; no state will be decoded");
+                    }
+                    if let Ok(mut f) = self.fields.write() {
+                        *f = fields;
+                    }
                     if let Ok(mut s) = self.samples.write() {
                         *s = Some(client.subscribe());
                     }
@@ -175,8 +215,9 @@ impl UrRobot {
         if !streaming {
             return None;
         }
+        let fields = self.fields.read().ok().and_then(|f| *f)?;
         let s = rx.borrow();
-        decode(&s)
+        fields.decode(&s)
     }
 
     async fn send_program(
@@ -185,23 +226,23 @@ impl UrRobot {
         program: &Program,
         until: Option<WaitFor>,
         timeout: Duration,
-    ) -> Result<(), DaemonError> {
+    ) -> Result<(), RobotError> {
         let text = ScriptText::parse(&program.to_script())
-            .map_err(|e| DaemonError::Robot(e.to_string()))?;
+            .map_err(|e| RobotError::protocol("render a script", e))?;
         let mut guard = slot.lock().await;
+        // A connection that went stale since the last program is reconnected once.
         for attempt in 0..2 {
-            if guard.is_none() {
-                let c = PrimaryClient::connect(
-                    &self.config.host,
-                    self.config.script_port,
-                    Duration::from_secs(3),
-                )
-                .await
-                .map_err(|e| DaemonError::Robot(e.to_string()))?;
-                *guard = Some(c);
-            }
-            let Some(client) = guard.as_mut() else {
-                continue;
+            let client = match guard.as_mut() {
+                Some(c) => c,
+                None => guard.insert(
+                    PrimaryClient::connect(
+                        &self.config.host,
+                        self.config.script_port,
+                        Duration::from_secs(3),
+                    )
+                    .await
+                    .map_err(|e| RobotError::protocol("connect the script interface", e))?,
+                ),
             };
             let r = match until {
                 Some(w) => client.run_program(&text, w, timeout).await.map(|_| ()),
@@ -209,59 +250,57 @@ impl UrRobot {
             };
             match r {
                 Ok(()) => return Ok(()),
-                Err(e) if attempt == 0 && e.to_string().contains("connection") => {
-                    // A stale connection: reconnect once.
-                    *guard = None;
-                }
                 Err(e) => {
                     *guard = None;
-                    return Err(DaemonError::Robot(e.to_string()));
+                    if attempt == 0 && e.is_connection_lost() {
+                        continue;
+                    }
+                    return Err(RobotError::protocol("send a script", e));
                 }
             }
         }
-        Err(DaemonError::Robot(
-            "the script connection failed twice".into(),
-        ))
+        unreachable!("the second attempt returns")
     }
 
     async fn stop_now(&self) -> Result<(), DaemonError> {
-        let mut p = Program::def("hp_stop").map_err(|e| DaemonError::Robot(e.to_string()))?;
+        let mut p = Program::def("hp_stop").map_err(|e| RobotError::protocol("write stopj", e))?;
         p.stopj(3.0)
-            .map_err(|e| DaemonError::Robot(e.to_string()))?;
-        self.send_program(&self.stopper, &p, None, Duration::from_secs(2))
-            .await
+            .map_err(|e| RobotError::protocol("write stopj", e))?;
+        Ok(self
+            .send_program(&self.stopper, &p, None, Duration::from_secs(2))
+            .await?)
     }
 
-    async fn wait_steady(&self, target: &Joints, deadline: Instant) -> Result<Joints, DaemonError> {
-        let mut rx = self
-            .subscribe()
-            .ok_or_else(|| DaemonError::Robot("the RTDE stream is not connected".into()))?;
+    async fn wait_steady(
+        &self,
+        target: &Joints,
+        deadline: Instant,
+        timeout: Duration,
+    ) -> Result<Joints, RobotError> {
+        let mut rx = self.subscribe().ok_or(RobotError::NoState)?;
         loop {
-            if let Some(s) = self.state() {
-                let arrived =
-                    (0..6).all(|i| (s.live.q[i] - target[i]).abs() < ARRIVED_TOLERANCE_RAD);
-                let steady = s.qd.iter().all(|v| v.abs() < STEADY_SPEED_RAD_S);
-                if arrived && steady {
-                    return Ok(s.live.q);
-                }
-                if s.live.safety_mode != crate::safety::SAFETY_MODE_NORMAL {
-                    return Err(DaemonError::Robot(format!(
-                        "safety mode changed to {} during the motion",
-                        s.live.safety_mode
-                    )));
-                }
-            } else {
-                return Err(DaemonError::Robot(
-                    "lost the RTDE stream during the motion".into(),
-                ));
+            let s = self
+                .state()
+                .ok_or(RobotError::StreamLost { during: "motion" })?;
+            let arrived = (0..6).all(|i| (s.live.q[i] - target[i]).abs() < ARRIVED_TOLERANCE_RAD);
+            let steady = s.qd.iter().all(|v| v.abs() < STEADY_SPEED_RAD_S);
+            if arrived && steady {
+                return Ok(s.live.q);
+            }
+            if s.live.safety_mode != SafetyMode::Normal {
+                return Err(RobotError::SafetyModeChanged {
+                    mode: s.live.safety_mode,
+                });
             }
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
-                return Err(DaemonError::Robot("the motion did not end in time".into()));
+                return Err(RobotError::MotionTimeout {
+                    timeout_s: timeout.as_secs_f64(),
+                });
             }
             match tokio::time::timeout(left.min(Duration::from_millis(500)), rx.changed()).await {
                 Ok(Ok(())) => {}
-                Ok(Err(_)) => return Err(DaemonError::Robot("the RTDE stream ended".into())),
+                Ok(Err(_)) => return Err(RobotError::StreamLost { during: "motion" }),
                 Err(_) => {} // re-check freshness above
             }
         }
@@ -319,30 +358,32 @@ impl Robot for SharedUr {
         &self,
         mv: ApprovedMove,
         timeout: Duration,
-    ) -> BoxFut<'_, Result<Joints, DaemonError>> {
+    ) -> BoxFut<'_, Result<Arrival, DaemonError>> {
         Box::pin(async move {
             let robot = &self.0;
-            let deadline = Instant::now() + timeout;
+            let start = Instant::now();
+            let deadline = start + timeout;
             let movej = MoveJ::new(*mv.target())
                 .and_then(|m| m.a(mv.acceleration_rad_s2()))
                 .and_then(|m| m.v(mv.speed_rad_s()))
-                .map_err(|e| DaemonError::Robot(e.to_string()))?;
-            let mut p = Program::def("hp_move").map_err(|e| DaemonError::Robot(e.to_string()))?;
+                .map_err(|e| RobotError::protocol("write movej", e))?;
+            let mut p =
+                Program::def("hp_move").map_err(|e| RobotError::protocol("write movej", e))?;
             p.movej(movej);
             let mut guard = StopOnDrop {
                 robot: Some(Arc::clone(robot)),
             };
-            let sent = robot
+            robot
                 .send_program(&robot.motion, &p, Some(WaitFor::Ended), timeout)
-                .await;
-            let result = match sent {
-                Ok(()) => robot.wait_steady(mv.target(), deadline).await,
-                Err(e) => Err(e),
-            };
-            if result.is_ok() {
-                guard.robot = None;
-            }
-            result
+                .await?;
+            let ended = Instant::now();
+            let q = robot.wait_steady(mv.target(), deadline, timeout).await?;
+            guard.robot = None;
+            Ok(Arrival {
+                q,
+                moving_s: (ended - start).as_secs_f64(),
+                settling_s: ended.elapsed().as_secs_f64(),
+            })
         })
     }
 
@@ -361,6 +402,51 @@ mod tests {
         [t.x, t.y, t.z, r.x, r.y, r.z]
     }
 
+    /// A sample in the recipe's order, whatever that order is.
+    fn sample(names: &[&str]) -> (Recipe, Sample) {
+        let recipe = Recipe::from_names(names).unwrap();
+        let values = names
+            .iter()
+            .map(|n| match *n {
+                "timestamp" => Value::Double(12.5),
+                "actual_q" => Value::Vector6d([0.1, 0.2, 0.3, 0.4, 0.5, 0.6]),
+                "actual_qd" => Value::Vector6d([0.0; 6]),
+                "target_q" => Value::Vector6d([1.0; 6]),
+                "actual_TCP_pose" => Value::Vector6d([0.3, 0.0, 0.2, 0.0, 3.0, 0.0]),
+                "robot_mode" => Value::Int32(7),
+                "safety_mode" => Value::Int32(3),
+                "runtime_state" => Value::Uint32(2),
+                "tcp_offset" => Value::Vector6d([0.0, 0.0, 0.0848, 0.0, 0.0, 0.0]),
+                other => panic!("{other}"),
+            })
+            .collect();
+        let s = Sample {
+            seq: 4,
+            generation: 1,
+            received_at: Instant::now(),
+            values,
+        };
+        (recipe, s)
+    }
+
+    #[test]
+    fn samples_are_read_by_field_name_in_any_recipe_order() {
+        let (recipe, s) = sample(&OUTPUTS);
+        let a = Fields::of(&recipe).unwrap().decode(&s).unwrap();
+        let mut reversed = OUTPUTS;
+        reversed.reverse();
+        let (recipe, s) = sample(&reversed);
+        let b = Fields::of(&recipe).unwrap().decode(&s).unwrap();
+        assert_eq!(a.live.q, b.live.q);
+        assert_eq!(b.live.q, [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]);
+        assert_eq!(b.live.safety_mode, SafetyMode::ProtectiveStop);
+        assert_eq!(b.live.runtime_state, RuntimeState::Playing);
+        assert_eq!((a.timestamp_s, b.tcp_offset[2]), (12.5, 0.0848));
+        // A recipe without a field hpd reads decodes nothing.
+        let (recipe, _) = sample(&OUTPUTS[..8]);
+        assert_eq!(Fields::of(&recipe), None);
+    }
+
     #[test]
     fn the_flange_pose_is_the_tcp_pose_without_the_tcp_offset() {
         let flange = hp_arm::Arm::default().flange_pose(&hp_arm::joints_from_deg(&[
@@ -374,9 +460,9 @@ mod tests {
         let state = UrState {
             live: LiveState {
                 q: [0.0; 6],
-                robot_mode: 7,
-                safety_mode: 1,
-                runtime_state: 1,
+                robot_mode: RobotMode::Running,
+                safety_mode: SafetyMode::Normal,
+                runtime_state: RuntimeState::Stopped,
                 received: Instant::now(),
             },
             timestamp_s: 0.0,

@@ -467,6 +467,7 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
                 threshold_mm: None,
                 blind: args.blind.then_some(true),
                 max_iterations: None,
+                controller: None,
             },
         )?;
         let took = t0.elapsed().as_secs_f64();

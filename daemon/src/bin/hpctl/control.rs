@@ -11,7 +11,7 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use hp_daemon::protocol::{Reply, Request};
+use hp_daemon::protocol::{Controller, Reply, Request};
 
 /// Where hpctl finds hpd.
 #[derive(Debug, Clone, Args)]
@@ -48,8 +48,20 @@ pub struct ReachArgs {
     /// Fine-loop iteration budget; default: hpd's configured one.
     #[arg(long)]
     pub max_iterations: Option<u32>,
+    /// Where the fine loop's steps come from: `learned` (hp-learner) or `pbvs`
+    /// (position-based visual servoing with the model Jacobian, the classical peer).
+    #[arg(long, value_parser = parse_controller)]
+    pub controller: Option<Controller>,
     #[command(flatten)]
     pub socket: SocketArgs,
+}
+
+fn parse_controller(s: &str) -> Result<Controller, String> {
+    match s {
+        "learned" => Ok(Controller::Learned),
+        "pbvs" => Ok(Controller::Pbvs),
+        other => Err(format!("{other:?} is no controller: learned or pbvs")),
+    }
 }
 
 /// `hpctl move-joints Q1..Q6`.
@@ -164,6 +176,7 @@ pub fn reach(args: ReachArgs) -> Result<ExitCode> {
         threshold_mm: args.threshold_mm,
         blind: args.blind.then_some(true),
         max_iterations: args.max_iterations,
+        controller: args.controller,
     })?;
     let json = args.socket.json;
     let live = !json && std::io::stderr().is_terminal();

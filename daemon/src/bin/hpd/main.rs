@@ -333,9 +333,9 @@ async fn publish_state(
             qd: s.qd,
             target_q: s.target_q,
             tcp_pose: s.tcp_pose,
-            robot_mode: s.live.robot_mode,
-            safety_mode: s.live.safety_mode,
-            runtime_state: s.live.runtime_state,
+            robot_mode: s.live.robot_mode.value(),
+            safety_mode: s.live.safety_mode.value(),
+            runtime_state: s.live.runtime_state.value(),
             flags: hp_ipc::RobotState::FLAG_CONNECTED,
         };
         if let Err(e) = publisher.publish(&msg) {

@@ -1,0 +1,531 @@
+//! One reach, as a small state machine: plan → coarse approach → (measure → judge →
+//! propose → step)* → finish, the way SPEC.md's data flow describes it.
+//!
+//! A [`Reach`] owns its state (where the arm is, the best pose measured, the last camera
+//! measurement, the polish budget, the clock) and has one method per phase:
+//! - [`Reach::plan`]: the refusals (no step source, no configuration, the gate), before
+//!   anything moves;
+//! - [`Reach::coarse_approach`]: gated segments to the planned goal;
+//! - [`Reach::measure`]: Δp = target − tip from the camera (or the model, blind);
+//! - [`Reach::recover`]: what to do when the camera loses the mark;
+//! - [`Reach::judge`]: the stopping rule (below the threshold, polish, back to the best);
+//! - [`Reach::propose`]: the step source's Δq on the grid, and the overshoot check;
+//! - [`Reach::step`]: the gated move;
+//! - [`Reach::finish`]: the result, the arm stopped on any error, the journal's last line.
+//!
+//! Every motion goes through [`motion::GatedMotion`]; every journal line is written by
+//! [`Reach::record`] or [`Reach::journal`].
+
+pub mod motion;
+pub mod pbvs;
+pub mod timing;
+
+use std::time::{Duration, Instant};
+
+use hp_arm::{joints_add, joints_to_deg, Arm, Joints, Resolution, Vector3};
+use hp_ipc::{StepRequest, StepStatus, Strategy};
+use serde_json::json;
+use tokio::sync::mpsc;
+use tokio_util::sync::CancellationToken;
+
+use crate::config::{MotionConfig, ReachConfig};
+use crate::controller::{centre_in_working_range, inverse_kinematics};
+use crate::error::{Abort, Stopped, Unreachable};
+use crate::journal::Journal;
+use crate::protocol::{Controller, IterationReport, ReachRequest, ReachResult, Reply};
+use crate::robot::{Measure, Measurement, Mode, Robot, StepSource};
+use crate::safety::SafetyGate;
+use crate::DaemonError;
+use motion::{GatedMotion, Travel};
+use timing::{Phase, PhaseClock};
+
+/// How far the needle backs off along its shaft (m) when the camera cannot see the mark.
+const LIFT_M: f64 = 0.010;
+
+/// Largest last camera residual (m) that may be carried over a move with the model when
+/// the camera then loses the mark: the model's relative motion is trusted over millimetres.
+const CARRY_MAX_M: f64 = 0.010;
+
+/// Everything one reach needs, borrowed from the daemon.
+pub struct ReachContext<'a> {
+    /// The robot.
+    pub robot: &'a dyn Robot,
+    /// Where the fine loop's steps come from.
+    pub learner: &'a dyn StepSource,
+    /// The measurement (stereo or blind).
+    pub measure: &'a dyn Measure,
+    /// The model kinematics (coarse approach, back-off, carry and overshoot checks).
+    pub arm: Arm,
+    /// The gate.
+    pub gate: &'a SafetyGate,
+    /// Motion settings.
+    pub motion: &'a MotionConfig,
+    /// Reach settings.
+    pub reach: &'a ReachConfig,
+    /// The journal.
+    pub journal: &'a tokio::sync::Mutex<Journal>,
+    /// Where progress goes (the client's connection).
+    pub progress: Option<mpsc::Sender<Reply>>,
+    /// Stop, shutdown, or a lost client.
+    pub cancel: CancellationToken,
+}
+
+impl std::fmt::Debug for ReachContext<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ReachContext").finish_non_exhaustive()
+    }
+}
+
+impl ReachContext<'_> {
+    /// Gated motion of this context's robot through `gate`; a cancel says `stopped`.
+    pub fn motion<'g>(&'g self, gate: &'g SafetyGate, stopped: Stopped) -> GatedMotion<'g> {
+        GatedMotion::new(self.robot, gate, self.motion, &self.cancel, stopped)
+    }
+}
+
+/// Runs one reach. Refusals (unreachable target, no learner, gate) come before any motion.
+pub async fn reach(
+    ctx: &ReachContext<'_>,
+    reach_id: u64,
+    req: &ReachRequest,
+) -> Result<ReachResult, DaemonError> {
+    let start = Instant::now();
+    let mut reach = Reach::plan(ctx, reach_id, req)?;
+    reach.journal_start().await?;
+    let outcome = reach.run().await.map_err(DaemonError::after_motion);
+    reach.finish(outcome, start).await
+}
+
+/// What the judge decided after a measurement.
+pub enum Verdict {
+    /// The reach ends here with this residual (m).
+    End(f64),
+    /// A polish step measured worse: the reach ends back on the best pose, with its
+    /// residual (m).
+    BackToBest(f64),
+    /// Ask for a step.
+    Step {
+        /// The residual is already under the threshold: the step is a polish.
+        below: bool,
+    },
+}
+
+/// What a lost measurement leads to.
+pub enum Recovery {
+    /// The reach ends with this residual (m).
+    End(f64),
+    /// Look again from where the arm is now.
+    LookAgain,
+}
+
+/// One reach in progress.
+pub struct Reach<'a> {
+    ctx: &'a ReachContext<'a>,
+    id: u64,
+    target: Vector3<f64>,
+    resolution: Resolution,
+    threshold_m: f64,
+    max_iterations: u32,
+    controller: Controller,
+    gate: SafetyGate,
+    /// The coarse approach's goal, on the grid.
+    goal: Joints,
+    /// Where the arm is (read back after the last move).
+    q: Joints,
+    /// The best pose measured below the threshold (on the grid) and its residual (m).
+    best: Option<(Joints, f64)>,
+    /// The last camera measurement: where it was taken and Δp.
+    last: Option<(Joints, Vector3<f64>)>,
+    /// Polish steps left below the threshold (camera only: blind residuals are the model's
+    /// own guess).
+    polish_left: u32,
+    /// Whether the arm backed off once already because the camera lost the mark.
+    backed_off: bool,
+    reports: Vec<IterationReport>,
+    clock: PhaseClock,
+}
+
+impl std::fmt::Debug for Reach<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Reach")
+            .field("id", &self.id)
+            .field("q", &self.q)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<'a> Reach<'a> {
+    /// Checks everything that can refuse the reach before the arm moves: a live step
+    /// source, a configuration that puts the tip on the target, and the first segment of
+    /// the coarse approach through the gate.
+    pub fn plan(
+        ctx: &'a ReachContext<'a>,
+        id: u64,
+        req: &ReachRequest,
+    ) -> Result<Self, DaemonError> {
+        let planning = Instant::now();
+        let resolution = req.resolution.unwrap_or(ctx.motion.resolution);
+        let threshold_m = req
+            .threshold_m
+            .unwrap_or_else(|| resolution.min_displacement_m(ctx.reach.lever_m));
+        let gate = ctx.gate.with_resolution(resolution);
+        let target = Vector3::from(req.target_m);
+        if !ctx.learner.alive()? {
+            return Err(DaemonError::NoLearner);
+        }
+        let live = ctx.robot.live().map(|l| l.q);
+        let seeds: Vec<Joints> = live.into_iter().chain([ctx.motion.home_rad]).collect();
+        let (goal, _) =
+            inverse_kinematics(&ctx.arm, &target, &seeds).ok_or(Unreachable::NoConfiguration {
+                target_m: req.target_m,
+            })?;
+        let goal = centre_in_working_range(&ctx.arm, &target, &goal).unwrap_or(goal);
+        let goal = resolution.quantize_within(&goal, &gate.working);
+        let mut clock = PhaseClock::default();
+        clock.charge(Phase::Computing, planning);
+        let reach = Reach {
+            ctx,
+            id,
+            target,
+            resolution,
+            threshold_m,
+            max_iterations: req.max_iterations.unwrap_or(ctx.reach.max_iterations),
+            controller: req.controller,
+            gate,
+            goal,
+            q: live.unwrap_or(goal),
+            best: None,
+            last: None,
+            polish_left: match ctx.measure.mode() {
+                Mode::Stereo => ctx.reach.polish_steps,
+                Mode::Blind => 0,
+            },
+            backed_off: false,
+            reports: Vec::new(),
+            clock,
+        };
+        let checking = Instant::now();
+        reach.motion().check_travel(&goal)?;
+        let mut reach = reach;
+        reach.clock.charge(Phase::Waiting, checking);
+        Ok(reach)
+    }
+
+    /// The coarse approach, then the fine loop: the final residual (m).
+    async fn run(&mut self) -> Result<f64, DaemonError> {
+        self.coarse_approach().await?;
+        for iteration in 0..=self.max_iterations {
+            if self.ctx.cancel.is_cancelled() {
+                return Err(DaemonError::Stopped(Stopped::Reach(self.id)));
+            }
+            let m = match self.measure().await {
+                Ok(m) => m,
+                Err(e) => match self.recover(iteration, e).await? {
+                    Recovery::End(residual) => return Ok(residual),
+                    Recovery::LookAgain => continue,
+                },
+            };
+            let mut report = IterationReport::measured(iteration, &m);
+            if let Some(tx) = &self.ctx.progress {
+                let _ = tx.try_send(Reply::Progress(report.clone()));
+            }
+            let below = match self.judge(iteration, &m) {
+                Verdict::Step { below } => below,
+                Verdict::End(residual) => {
+                    self.record(report).await?;
+                    return Ok(residual);
+                }
+                Verdict::BackToBest(residual) => {
+                    self.record(report).await?;
+                    self.return_to_best().await?;
+                    return Ok(residual);
+                }
+            };
+            let proposal = self.propose(iteration, &m, &mut report).await;
+            self.record(report).await?;
+            let Some(target_q) = proposal? else {
+                return Ok(m.dp.norm());
+            };
+            if below {
+                self.polish_left -= 1;
+            }
+            self.step(&target_q).await?;
+        }
+        // `judge` ends the reach at the last iteration; this is never reached.
+        Err(DaemonError::Stopped(Stopped::Reach(self.id)))
+    }
+
+    /// Gated segments to the planned goal.
+    pub async fn coarse_approach(&mut self) -> Result<(), DaemonError> {
+        let goal = self.goal;
+        let travel = self.motion().travel(&goal).await?;
+        self.arrived(travel);
+        Ok(())
+    }
+
+    /// Δp from the camera (or the model) with the arm where it is.
+    pub async fn measure(&mut self) -> Result<Measurement, DaemonError> {
+        let measuring = Instant::now();
+        let m = self.ctx.measure.relative(&self.target, &self.q).await;
+        self.clock.charge(Phase::Measuring, measuring);
+        let m = m?;
+        self.last = Some((self.q, m.dp));
+        Ok(m)
+    }
+
+    /// The camera lost the mark (`error`). Near contact the needle may hide it:
+    /// 1. the last camera measurement, carried over the one move since with the model
+    ///    kinematics, may end the reach below the threshold (never start another move);
+    /// 2. after a polish step, the arm goes back to the best pose measured;
+    /// 3. once per reach, the needle backs off along its shaft and looks again;
+    /// 4. otherwise the reach ends with the error.
+    pub async fn recover(
+        &mut self,
+        iteration: u32,
+        error: DaemonError,
+    ) -> Result<Recovery, DaemonError> {
+        let camera_lost =
+            matches!(error, DaemonError::Camera(_)) && self.ctx.measure.mode() == Mode::Stereo;
+        if let Some(dp) = self.carried().filter(|_| camera_lost) {
+            tracing::warn!(reach_id = self.id, %error, "the camera lost the mark; the last measurement carried over the move ends the reach");
+            self.record(IterationReport::carried(iteration, dp)).await?;
+            return Ok(Recovery::End(dp.norm()));
+        }
+        if let Some((_, best_residual)) = self.best {
+            tracing::warn!(reach_id = self.id, %error, "no measurement after a polish step; back to the best pose");
+            self.return_to_best().await?;
+            return Ok(Recovery::End(best_residual));
+        }
+        if !camera_lost || self.backed_off {
+            return Err(error);
+        }
+        self.backed_off = true;
+        let axis = self.ctx.arm.tip_pose(&self.q).rotation * Vector3::z();
+        let away = self.ctx.arm.tip_position(&self.q) - axis * LIFT_M;
+        let Some((q_away, _)) = inverse_kinematics(&self.ctx.arm, &away, &[self.q]) else {
+            return Err(error);
+        };
+        let q_away = self.resolution.quantize_within(&q_away, &self.gate.working);
+        tracing::warn!(reach_id = self.id, %error, "the camera does not see the mark; backing off along the needle");
+        self.journal(
+            json!({"type": "back_off", "reach_id": self.id, "iteration": iteration,
+                            "distance_mm": LIFT_M * 1e3, "reason": error.to_string()}),
+        )
+        .await?;
+        let travel = self.motion().travel(&q_away).await?;
+        self.arrived(travel);
+        Ok(Recovery::LookAgain)
+    }
+
+    /// The last camera measurement carried to where the arm is now, when it may end the
+    /// reach: small enough to trust the model over the move, below the threshold, and
+    /// better than the best pose measured.
+    fn carried(&self) -> Option<Vector3<f64>> {
+        let (q_m, dp_m) = self.last?;
+        if dp_m.norm() > CARRY_MAX_M {
+            return None;
+        }
+        let arm = &self.ctx.arm;
+        let dp = dp_m - (arm.tip_position(&self.q) - arm.tip_position(&q_m));
+        (dp.norm() < self.threshold_m && self.best.is_none_or(|(_, b)| dp.norm() < b)).then_some(dp)
+    }
+
+    /// The stopping rule after a measurement: a polish that measured worse ends on the
+    /// best pose; below the threshold with no polish left, or at the last iteration, the
+    /// reach ends here; otherwise a step is asked for.
+    pub fn judge(&mut self, iteration: u32, m: &Measurement) -> Verdict {
+        let residual = m.dp.norm();
+        if let Some((_, best_residual)) = self.best {
+            if residual >= best_residual {
+                return Verdict::BackToBest(best_residual);
+            }
+        }
+        let below = residual < self.threshold_m;
+        if below {
+            // The joints read back after a move sit within the arrival tolerance of the grid,
+            // not on it: the best pose is kept on the grid, where a return to it is commanded.
+            let on_grid = self.resolution.quantize_within(&self.q, &self.gate.working);
+            self.best = Some((on_grid, residual));
+        }
+        if (below && self.polish_left == 0) || iteration == self.max_iterations {
+            return Verdict::End(residual);
+        }
+        Verdict::Step { below }
+    }
+
+    /// Asks the step source for Δq from here, fills the report with its answer, and returns
+    /// the grid target to move to; `None` when there is nothing worth moving for (no grid
+    /// point better, or below the threshold none better by more than the step source's own
+    /// prediction error).
+    pub async fn propose(
+        &mut self,
+        iteration: u32,
+        m: &Measurement,
+        report: &mut IterationReport,
+    ) -> Result<Option<Joints>, DaemonError> {
+        let residual = m.dp.norm();
+        let request = StepRequest {
+            reach_id: self.id,
+            iteration: iteration + 1,
+            strategy: self.ctx.reach.strategy.code(),
+            q: self.q,
+            dp: m.dp.into(),
+            resolution_rad: self.resolution.step_rad(),
+            threshold_m: self.threshold_m,
+            time_budget_s: self.ctx.reach.step_time_budget_s,
+            max_step_rad: self.gate.step_room_rad(),
+        };
+        let timeout = Duration::from_secs_f64(self.ctx.reach.step_time_budget_s * 2.0 + 1.0);
+        let computing = Instant::now();
+        let response = tokio::select! {
+            r = self.ctx.learner.step(request, timeout) => r,
+            _ = self.ctx.cancel.cancelled() => return Err(DaemonError::Stopped(Stopped::Reach(self.id))),
+        };
+        self.clock.charge(Phase::Computing, computing);
+        let response = response?;
+        let status = response.status();
+        if !status.is_some_and(StepStatus::has_motion) {
+            return Err(Abort::NoStep {
+                reach_id: self.id,
+                iteration: iteration + 1,
+                status: format!("{status:?}"),
+            }
+            .into());
+        }
+        report.predicted_residual_mm = Some(response.predicted_residual_m * 1e3);
+        report.strategy = Some(
+            response
+                .strategy_used()
+                .map(Strategy::name)
+                .unwrap_or("unknown")
+                .to_string(),
+        );
+        report.dq_deg = Some(joints_to_deg(&response.dq));
+        report.compute_s = Some(response.compute_s);
+        // A proposal beyond the step limit is cut to it, joint by joint (the limit is a
+        // grid multiple): a smaller move the same way, which the next iteration corrects;
+        // and projected into the working ranges, on the grid.
+        let limit = self.gate.max_step_rad;
+        let dq: Joints = std::array::from_fn(|i| response.dq[i].clamp(-limit, limit));
+        let target_q = self
+            .resolution
+            .quantize_within(&joints_add(&self.q, &dq), &self.gate.working);
+        let here = self.resolution.quantize(&self.q);
+        let no_motion =
+            (0..6).all(|i| (target_q[i] - here[i]).abs() < SafetyGate::GRID_TOLERANCE_RAD);
+        // A move that would carry the tip (by the model) far past the measured target is no
+        // correction of it: a wrong measurement or a confused learner. Stop there.
+        let arm = &self.ctx.arm;
+        let carry_m = (arm.tip_position(&target_q) - arm.tip_position(&self.q)).norm();
+        let min_displacement_m = self.resolution.min_displacement_m(self.ctx.reach.lever_m);
+        let limit_m = 2.0 * residual + 2.0 * min_displacement_m;
+        if carry_m > limit_m {
+            return Err(Abort::WouldOvershoot {
+                carry_m,
+                residual_m: residual,
+                limit_m,
+            }
+            .into());
+        }
+        let below = residual < self.threshold_m;
+        let min_gain_m = self.ctx.reach.polish_min_gain * min_displacement_m;
+        if no_motion || (below && response.predicted_residual_m > residual - min_gain_m) {
+            return Ok(None);
+        }
+        Ok(Some(target_q))
+    }
+
+    /// One gated move to `target_q`.
+    pub async fn step(&mut self, target_q: &Joints) -> Result<(), DaemonError> {
+        let travel = self.motion().step(target_q).await?;
+        self.arrived(travel);
+        Ok(())
+    }
+
+    /// Back to the best pose measured.
+    async fn return_to_best(&mut self) -> Result<(), DaemonError> {
+        if let Some((best_q, _)) = self.best {
+            let travel = self.motion().travel(&best_q).await?;
+            self.arrived(travel);
+        }
+        Ok(())
+    }
+
+    /// The result of the reach, and its last journal line. On any error the arm is stopped
+    /// before the line is written.
+    pub async fn finish(
+        mut self,
+        outcome: Result<f64, DaemonError>,
+        start: Instant,
+    ) -> Result<ReachResult, DaemonError> {
+        let elapsed_s = start.elapsed().as_secs_f64();
+        let times = self.clock.total();
+        let optimal_motion_s = self.clock.optimal_motion_s();
+        match outcome {
+            Ok(residual) => {
+                let iterations = self.reports.iter().filter(|r| r.dq_deg.is_some()).count() as u32;
+                let result = ReachResult {
+                    ok: residual < self.threshold_m,
+                    reach_id: self.id,
+                    iterations,
+                    measured_residual_mm: residual * 1e3,
+                    threshold_mm: self.threshold_m * 1e3,
+                    elapsed_s,
+                    mode: self.ctx.measure.mode(),
+                    controller: self.controller,
+                    times,
+                    optimal_motion_s,
+                    per_iteration: std::mem::take(&mut self.reports),
+                };
+                self.journal(json!({"type": "reach_end", "reach_id": self.id, "ok": result.ok,
+                                    "iterations": iterations, "measured_residual_mm": result.measured_residual_mm,
+                                    "elapsed_s": elapsed_s, "times": times, "optimal_motion_s": optimal_motion_s}))
+                    .await?;
+                Ok(result)
+            }
+            Err(e) => {
+                let stop = self.ctx.robot.stop().await;
+                self.journal(json!({"type": "reach_end", "reach_id": self.id, "ok": false,
+                                    "error": e.to_string(), "code": e.code(), "arm_stopped": stop.is_ok(),
+                                    "elapsed_s": elapsed_s, "times": times, "optimal_motion_s": optimal_motion_s}))
+                    .await?;
+                Err(e)
+            }
+        }
+    }
+
+    fn motion(&self) -> GatedMotion<'_> {
+        self.ctx.motion(&self.gate, Stopped::Reach(self.id))
+    }
+
+    fn arrived(&mut self, travel: Travel) {
+        self.q = travel.q;
+        self.clock.add_motion(travel.times, travel.optimal_s);
+    }
+
+    async fn journal_start(&mut self) -> Result<(), DaemonError> {
+        self.journal(json!({"type": "reach", "reach_id": self.id, "target_mm": (self.target * 1e3).as_slice(),
+                            "resolution_deg": self.resolution.step_deg(), "threshold_mm": self.threshold_m * 1e3,
+                            "mode": self.ctx.measure.mode(), "controller": self.controller,
+                            "max_iterations": self.max_iterations,
+                            "stamp_ns": hp_ipc::now_ns()}))
+            .await
+    }
+
+    /// One iteration's line, with the time spent since the line before it.
+    async fn record(&mut self, mut report: IterationReport) -> Result<(), DaemonError> {
+        report.times = Some(self.clock.take());
+        let mut rec = serde_json::to_value(&report).unwrap_or_default();
+        if let Some(obj) = rec.as_object_mut() {
+            obj.insert("type".into(), json!("iteration"));
+            obj.insert("reach_id".into(), json!(self.id));
+        }
+        self.journal(rec).await?;
+        self.reports.push(report);
+        Ok(())
+    }
+
+    async fn journal(&self, record: serde_json::Value) -> Result<(), DaemonError> {
+        self.ctx.journal.lock().await.append(&record)
+    }
+}

@@ -1,0 +1,161 @@
+//! The one way hpd moves the arm. Every motion, of a reach or of `home` and `move-joints`,
+//! goes through [`GatedMotion`]: the gate checks it against the live state, it races the
+//! cancel token (a stop sends stopj at once), it has a timeout, and its time is measured.
+
+use std::time::{Duration, Instant};
+
+use hp_arm::{movej_min_s, Joints};
+use tokio_util::sync::CancellationToken;
+
+use crate::config::MotionConfig;
+use crate::error::Stopped;
+use crate::reach::timing::PhaseTimes;
+use crate::robot::Robot;
+use crate::safety::{ApprovedMove, SafetyError, SafetyGate};
+use crate::DaemonError;
+
+/// Where a motion ended and what it cost.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Travel {
+    /// The joints read back at the end (rad).
+    pub q: Joints,
+    /// Moving, settling (as waiting) and the gate's checks (as waiting).
+    pub times: PhaseTimes,
+    /// The time-optimal duration of the same joint path at the configured limits (s).
+    pub optimal_s: f64,
+}
+
+/// Gated, cancellable, timed motion of one robot.
+pub struct GatedMotion<'a> {
+    robot: &'a dyn Robot,
+    gate: &'a SafetyGate,
+    speed_rad_s: f64,
+    acceleration_rad_s2: f64,
+    timeout: Duration,
+    cancel: &'a CancellationToken,
+    /// What a stop says was stopped.
+    stopped: Stopped,
+}
+
+impl std::fmt::Debug for GatedMotion<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("GatedMotion")
+            .field("gate", self.gate)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<'a> GatedMotion<'a> {
+    /// Motion of `robot` through `gate` at the configured speed, acceleration and timeout;
+    /// `stopped` names what a cancel stops.
+    pub fn new(
+        robot: &'a dyn Robot,
+        gate: &'a SafetyGate,
+        motion: &MotionConfig,
+        cancel: &'a CancellationToken,
+        stopped: Stopped,
+    ) -> Self {
+        GatedMotion {
+            robot,
+            gate,
+            speed_rad_s: motion.speed_rad_s,
+            acceleration_rad_s2: motion.acceleration_rad_s2,
+            timeout: Duration::from_secs_f64(motion.motion_timeout_s),
+            cancel,
+            stopped,
+        }
+    }
+
+    /// The gate this motion passes.
+    pub fn gate(&self) -> &SafetyGate {
+        self.gate
+    }
+
+    /// Whether a move from the arm's live joints to `target` would pass; nothing moves.
+    pub fn check(&self, target: &Joints) -> Result<ApprovedMove, SafetyError> {
+        self.check_from(self.robot.live().map(|l| l.q), target)
+    }
+
+    /// Whether a move to `target` would pass with the arm at `from` (the live joints when
+    /// `None`): the robot's modes and state age are the live ones either way.
+    pub fn check_from(
+        &self,
+        from: Option<Joints>,
+        target: &Joints,
+    ) -> Result<ApprovedMove, SafetyError> {
+        let mut live = self.robot.live();
+        if let (Some(l), Some(q)) = (live.as_mut(), from) {
+            l.q = q;
+        }
+        self.gate.check(
+            live.as_ref(),
+            target,
+            self.speed_rad_s,
+            self.acceleration_rad_s2,
+            Instant::now(),
+        )
+    }
+
+    /// Whether [`GatedMotion::travel`] to `target` would start: its first segment passes.
+    pub fn check_travel(&self, target: &Joints) -> Result<(), SafetyError> {
+        let from = self.robot.live().map(|l| l.q).unwrap_or(*target);
+        let first = self.gate.segments(&from, target)[0];
+        self.check(&first).map(|_| ())
+    }
+
+    /// One gated move to `target` (within one step limit of the arm).
+    pub async fn step(&self, target: &Joints) -> Result<Travel, DaemonError> {
+        if self.cancel.is_cancelled() {
+            return Err(DaemonError::Stopped(self.stopped.clone()));
+        }
+        let checked = Instant::now();
+        let mv = self.check(target)?;
+        let gate_s = checked.elapsed().as_secs_f64();
+        let optimal_s = movej_min_s(
+            mv.from(),
+            mv.target(),
+            self.speed_rad_s,
+            self.acceleration_rad_s2,
+        );
+        let arrival = tokio::select! {
+            r = self.robot.move_joints(mv, self.timeout) => r?,
+            _ = self.cancel.cancelled() => {
+                self.robot.stop().await?;
+                return Err(DaemonError::Stopped(self.stopped.clone()));
+            }
+        };
+        Ok(Travel {
+            q: arrival.q,
+            times: PhaseTimes {
+                moving_s: arrival.moving_s,
+                waiting_s: arrival.settling_s + gate_s,
+                ..PhaseTimes::default()
+            },
+            optimal_s,
+        })
+    }
+
+    /// To `target` through grid segments of at most the step limit, each gated on its own;
+    /// a refusal of the first segment comes before any motion.
+    pub async fn travel(&self, target: &Joints) -> Result<Travel, DaemonError> {
+        let start = self.robot.live().map(|l| l.q).ok_or_else(no_state)?;
+        let mut done = Travel {
+            q: start,
+            times: PhaseTimes::default(),
+            optimal_s: movej_min_s(&start, target, self.speed_rad_s, self.acceleration_rad_s2),
+        };
+        for waypoint in self.gate.segments(&start, target) {
+            let leg = self.step(&waypoint).await?;
+            done.q = leg.q;
+            done.times += leg.times;
+        }
+        Ok(done)
+    }
+}
+
+fn no_state() -> SafetyError {
+    SafetyError {
+        rule: crate::safety::Rule::FreshState,
+        detail: "no robot state received yet".into(),
+    }
+}
