@@ -1,20 +1,38 @@
 //! hpd's configuration: one TOML file, every value validated at start with an error that
 //! names its key. With no file at the default path, the defaults drive the mock UR3 on
 //! localhost.
+//!
+//! # The model
+//! Each `[section]` of the file is one struct below: its `Default` impl holds the defaults,
+//! its `validate` the allowed values, and serde maps it to the file (every key optional,
+//! unknown keys refused). Fields hold SI units; a key written in another unit says so
+//! (`speed_deg_s`), and a serde adapter (`deg`, `mm`) converts. A value that can be of
+//! the wrong kind (a model name, a strategy, a camera address) is refused while parsing;
+//! numbers are checked by `validate`, in SI units, and shown in the key's unit. Every error
+//! is a [`DaemonError::Config`] naming the key as the file writes it.
 
+use std::fmt::Display;
+use std::ops::RangeInclusive;
 use std::path::{Path, PathBuf};
 
 use hp_arm::{Resolution, RobotModel, DEFAULT_LEVER_M};
-use hp_ipc::Strategy;
-use serde::Deserialize;
+use hp_ipc::{StepRequest, Strategy};
+use serde::de::Error as _;
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use crate::DaemonError;
 
 /// Where hpd looks for its configuration when no `--config` is given.
 pub const DEFAULT_CONFIG_PATH: &str = "/etc/hpreach/hpd.toml";
+/// The control socket path when nothing else is configured.
+pub const DEFAULT_SOCKET: &str = "/run/hpreach/hpd.sock";
+/// The journal path when nothing else is configured.
+pub const DEFAULT_JOURNAL: &str = "/var/lib/hpreach/reach-journal.jsonl";
 
-/// Every setting of hpd, validated. Build with [`Config::load`] or [`Config::from_toml`].
-#[derive(Debug, Clone, PartialEq)]
+/// Every setting of hpd. Build with [`Config::load`] or [`Config::from_toml`], which
+/// validate; the default is valid.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct Config {
     /// The robot controller.
     pub robot: RobotConfig,
@@ -30,307 +48,6 @@ pub struct Config {
     pub journal: JournalConfig,
     /// The stereo camera (stereo mode needs a source and a calibration).
     pub camera: CameraConfig,
-}
-
-/// Where frames come from.
-#[derive(Debug, Clone, PartialEq)]
-pub enum CameraSource {
-    /// The mock ZED Mini's frame server, `host:port`.
-    Mock(String),
-    /// A ZED on V4L2, `/dev/videoN` (the number).
-    V4l2(i32),
-}
-
-/// The stereo camera.
-#[derive(Debug, Clone, PartialEq)]
-pub struct CameraConfig {
-    /// Where frames come from; `None` = no camera (blind only).
-    pub source: Option<CameraSource>,
-    /// The calibration file (stereo and hand-eye sections, as `hpctl calib` writes it).
-    pub calibration: Option<PathBuf>,
-    /// Frames averaged per measurement.
-    pub frames: usize,
-    /// Frames thrown away before measuring (stale buffers queued during the motion).
-    pub discard: usize,
-    /// Radius around the expected target position the cross mark is looked for in (m).
-    pub search_radius_m: f64,
-    /// Connect and frame timeout (s).
-    pub timeout_s: f64,
-}
-
-impl CameraConfig {
-    /// Whether stereo mode is available (a source and a calibration).
-    pub fn enabled(&self) -> bool {
-        self.source.is_some() && self.calibration.is_some()
-    }
-
-    /// Checks the combination: a calibration without a source is an error naming the
-    /// missing key. A source without a calibration is allowed: hpd then serves captures for
-    /// `hpctl calib` and reaches blind only.
-    pub fn validate(&self) -> Result<(), DaemonError> {
-        match (&self.source, &self.calibration) {
-            (None, Some(c)) => Err(bad(
-                "camera.address",
-                c.display(),
-                "camera.calibration is set but no camera.address or camera.device",
-            )),
-            _ => Ok(()),
-        }
-    }
-}
-
-/// Parses `host:port` of a camera frame server.
-pub fn parse_camera_address(key: &str, v: &str) -> Result<CameraSource, DaemonError> {
-    let ok = v
-        .rsplit_once(':')
-        .is_some_and(|(h, p)| !h.is_empty() && p.parse::<u16>().is_ok_and(|p| p != 0));
-    if !ok || v.chars().any(char::is_whitespace) {
-        return Err(bad(key, v, "must be host:port with a port in 1..=65535"));
-    }
-    Ok(CameraSource::Mock(v.to_string()))
-}
-
-/// Parses `/dev/videoN`.
-pub fn parse_camera_device(key: &str, v: &str) -> Result<CameraSource, DaemonError> {
-    v.strip_prefix("/dev/video")
-        .and_then(|n| n.parse::<i32>().ok())
-        .filter(|n| (0..=255).contains(n))
-        .map(CameraSource::V4l2)
-        .ok_or_else(|| bad(key, v, "must be a V4L2 device /dev/videoN"))
-}
-
-/// The robot controller's address and start-up.
-#[derive(Debug, Clone, PartialEq)]
-pub struct RobotConfig {
-    /// Controller host name or address.
-    pub host: String,
-    /// RTDE port (30004).
-    pub rtde_port: u16,
-    /// Port URScript programs are sent to (30001, the primary interface: it reports program
-    /// start, end and errors back).
-    pub script_port: u16,
-    /// Dashboard server port (29999).
-    pub dashboard_port: u16,
-    /// Robot model, for nominal kinematics.
-    pub model: RobotModel,
-    /// RTDE output frequency (Hz): at most 125 on CB3, 500 on e-Series.
-    pub rtde_frequency_hz: f64,
-    /// Power on and release the brakes through the dashboard at start.
-    pub startup_sequence: bool,
-}
-
-/// Limits every motion must respect.
-#[derive(Debug, Clone, PartialEq)]
-pub struct MotionConfig {
-    /// The joint grid the controller executes on.
-    pub resolution: Resolution,
-    /// The largest move of one joint in one motion (rad); at most 10°.
-    pub max_step_rad: f64,
-    /// Joint speed of movej (rad/s).
-    pub speed_rad_s: f64,
-    /// Joint acceleration of movej (rad/s²).
-    pub acceleration_rad_s2: f64,
-    /// The highest speed the gate lets through (rad/s).
-    pub max_speed_rad_s: f64,
-    /// The highest acceleration the gate lets through (rad/s²).
-    pub max_acceleration_rad_s2: f64,
-    /// How long a motion may take before it is stopped as failed (s).
-    pub motion_timeout_s: f64,
-    /// Joint positions of `hpctl home` (rad), inside the working ranges.
-    pub home_rad: [f64; 6],
-}
-
-/// How reaches are run.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ReachConfig {
-    /// Lever of the minimum displacement (m): the default threshold is resolution × lever.
-    pub lever_m: f64,
-    /// Fine-loop iteration budget.
-    pub max_iterations: u32,
-    /// Learner time budget per step (s).
-    pub step_time_budget_s: f64,
-    /// Strategy asked of the learner.
-    pub strategy: Strategy,
-    /// Blind mode by default (the model kinematics close the loop, no camera).
-    pub blind: bool,
-    /// Coarse approach: bring the target within this distance of the tip (m).
-    pub coarse_distance_m: f64,
-    /// Stereo mode: moves still tried once the measured residual is below the threshold,
-    /// when the learner predicts a gain of at least [`Self::polish_min_gain`]. The threshold
-    /// says when a reach succeeded, not how close a camera-measured grid point can come; a
-    /// polish that measures worse returns to the best pose measured.
-    pub polish_steps: u32,
-    /// The least predicted gain that is worth a polish move, as a fraction of the minimum
-    /// displacement. At 1° the learner's predictions came within 0.05 mm of the camera's
-    /// next measurement for half the moves and within 0.12 mm for nine in ten (50 moves of
-    /// up to 10°, 40 targets); 0.04 × 2.91 mm = 0.12 mm. A polish that measures worse only
-    /// costs the way back to the best pose.
-    pub polish_min_gain: f64,
-}
-
-/// The iceoryx2 link.
-#[derive(Debug, Clone, PartialEq)]
-pub struct IpcConfig {
-    /// Service-name prefix shared with hp-learner.
-    pub prefix: String,
-    /// iceoryx2 root directory; `None` = iceoryx2's default.
-    pub root_dir: Option<PathBuf>,
-    /// Poll for the learner's answer instead of sleeping on its event: a step's round trip
-    /// in tens of microseconds instead of hundreds, for a CPU kept busy while a step is out.
-    pub busy_poll: bool,
-}
-
-/// The control socket.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ControlConfig {
-    /// Path of the Unix socket hpctl connects to.
-    pub socket: PathBuf,
-}
-
-/// The reach journal.
-#[derive(Debug, Clone, PartialEq)]
-pub struct JournalConfig {
-    /// Append-only JSON-lines file.
-    pub path: PathBuf,
-}
-
-/// The control socket path when nothing else is configured.
-pub const DEFAULT_SOCKET: &str = "/run/hpreach/hpd.sock";
-/// The journal path when nothing else is configured.
-pub const DEFAULT_JOURNAL: &str = "/var/lib/hpreach/reach-journal.jsonl";
-
-// ---- the file format (everything optional, unknown keys refused) ----
-
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-struct RawConfig {
-    robot: RawRobot,
-    motion: RawMotion,
-    reach: RawReach,
-    ipc: RawIpc,
-    control: RawControl,
-    journal: RawJournal,
-    camera: RawCamera,
-}
-
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-struct RawCamera {
-    address: Option<String>,
-    device: Option<String>,
-    calibration: Option<PathBuf>,
-    frames: Option<u32>,
-    discard: Option<u32>,
-    search_radius_mm: Option<f64>,
-    timeout_s: Option<f64>,
-}
-
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-struct RawRobot {
-    host: Option<String>,
-    rtde_port: Option<u16>,
-    script_port: Option<u16>,
-    dashboard_port: Option<u16>,
-    model: Option<String>,
-    rtde_frequency_hz: Option<f64>,
-    startup_sequence: Option<bool>,
-}
-
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-struct RawMotion {
-    resolution_deg: Option<f64>,
-    max_step_deg: Option<f64>,
-    speed_deg_s: Option<f64>,
-    acceleration_deg_s2: Option<f64>,
-    max_speed_deg_s: Option<f64>,
-    max_acceleration_deg_s2: Option<f64>,
-    motion_timeout_s: Option<f64>,
-    home_deg: Option<Vec<f64>>,
-}
-
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-struct RawReach {
-    lever_mm: Option<f64>,
-    max_iterations: Option<u32>,
-    step_time_budget_s: Option<f64>,
-    strategy: Option<String>,
-    blind: Option<bool>,
-    coarse_distance_mm: Option<f64>,
-    polish_steps: Option<u32>,
-    polish_min_gain: Option<f64>,
-}
-
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-struct RawIpc {
-    prefix: Option<String>,
-    root_dir: Option<PathBuf>,
-    busy_poll: Option<bool>,
-}
-
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-struct RawControl {
-    socket: Option<PathBuf>,
-}
-
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-struct RawJournal {
-    path: Option<PathBuf>,
-}
-
-/// The dotted key and the value text of the TOML line holding byte `at` (where a parse
-/// error points), so that a wrong type is reported like any other bad value: by its key.
-fn key_at(text: &str, at: usize) -> (String, String) {
-    let at = at.min(text.len());
-    let line_start = text[..at].rfind('\n').map_or(0, |i| i + 1);
-    let line_end = text[at..].find('\n').map_or(text.len(), |i| at + i);
-    let line = &text[line_start..line_end];
-    let section = text[..line_start]
-        .lines()
-        .rev()
-        .map(str::trim)
-        .find(|l| l.starts_with('[') && l.ends_with(']'))
-        .map(|l| l.trim_matches(|c| c == '[' || c == ']').trim().to_string());
-    match line.split_once('=') {
-        Some((k, v)) => {
-            let k = k.trim();
-            let key = match section {
-                Some(sec) if !sec.is_empty() => format!("{sec}.{k}"),
-                _ => k.to_string(),
-            };
-            (key, v.trim().to_string())
-        }
-        None => ("<file>".into(), line.trim().to_string()),
-    }
-}
-fn bad(key: &str, value: impl std::fmt::Display, reason: &str) -> DaemonError {
-    DaemonError::Config {
-        key: key.to_string(),
-        value: value.to_string(),
-        reason: reason.to_string(),
-    }
-}
-
-/// A finite number in (lo, hi].
-fn in_range(key: &str, v: f64, lo: f64, hi: f64) -> Result<f64, DaemonError> {
-    if !v.is_finite() {
-        return Err(bad(key, v, "must be a finite number"));
-    }
-    if v <= lo || v > hi {
-        return Err(bad(key, v, &format!("must be in ({lo}, {hi}]")));
-    }
-    Ok(v)
-}
-
-impl Default for Config {
-    fn default() -> Self {
-        Config::from_toml("").expect("the defaults are valid")
-    }
 }
 
 impl Config {
@@ -360,7 +77,7 @@ impl Config {
 
     /// Parses and validates a TOML document.
     pub fn from_toml(text: &str) -> Result<Self, DaemonError> {
-        let raw: RawConfig = toml::from_str(text).map_err(|e| {
+        let parse_error = |e: toml::de::Error| {
             let (key, value) = e
                 .span()
                 .map(|span| key_at(text, span.start))
@@ -370,244 +87,34 @@ impl Config {
                 value,
                 reason: e.message().to_string(),
             }
-        })?;
-        Config::validate(raw)
+        };
+        let mut config: Config = toml::from_str(text).map_err(parse_error)?;
+        // Two rules the parsed values cannot tell, as they depend on which keys are given.
+        let doc: toml::Table = text.parse().map_err(parse_error)?;
+        let given = |section: &str, key: &str| doc.get(section).and_then(|s| s.get(key));
+        if let (Some(_), Some(device)) = (given("camera", "address"), given("camera", "device")) {
+            return Err(bad(
+                "camera.device",
+                device.as_str().unwrap_or_default(),
+                "give camera.address or camera.device, not both",
+            ));
+        }
+        if given("robot", "rtde_frequency_hz").is_none() {
+            config.robot.rtde_frequency_hz = max_rtde_frequency_hz(config.robot.model);
+        }
+        config.validate()?;
+        Ok(config)
     }
 
-    fn validate(raw: RawConfig) -> Result<Self, DaemonError> {
-        let r = raw.robot;
-        let host = r.host.unwrap_or_else(|| "127.0.0.1".into());
-        if host.is_empty() || host.len() > 253 || host.chars().any(|c| c.is_whitespace()) {
-            return Err(bad("robot.host", &host, "must be a host name or address"));
-        }
-        let port = |key: &str, v: Option<u16>, default: u16| match v.unwrap_or(default) {
-            0 => Err(bad(key, 0, "must be a port in 1..=65535")),
-            p => Ok(p),
-        };
-        let model_name = r.model.unwrap_or_else(|| "ur3".into());
-        let model = model_name
-            .parse::<RobotModel>()
-            .map_err(|_| bad("robot.model", &model_name, "must be \"ur3\" or \"ur3e\""))?;
-        let max_hz = match model {
-            RobotModel::Ur3 => 125.0,
-            RobotModel::Ur3e => 500.0,
-        };
-        let robot = RobotConfig {
-            rtde_port: port("robot.rtde_port", r.rtde_port, 30004)?,
-            script_port: port("robot.script_port", r.script_port, 30001)?,
-            dashboard_port: port("robot.dashboard_port", r.dashboard_port, 29999)?,
-            rtde_frequency_hz: in_range(
-                "robot.rtde_frequency_hz",
-                r.rtde_frequency_hz.unwrap_or(max_hz),
-                0.0,
-                max_hz,
-            )?,
-            startup_sequence: r.startup_sequence.unwrap_or(false),
-            model,
-            host,
-        };
-
-        let m = raw.motion;
-        let res_deg = m.resolution_deg.unwrap_or(1.0);
-        let resolution = Resolution::from_deg(res_deg)
-            .map_err(|e| bad("motion.resolution_deg", res_deg, &e.to_string()))?;
-        let max_step_deg = in_range(
-            "motion.max_step_deg",
-            m.max_step_deg.unwrap_or(10.0),
-            0.0,
-            10.0,
-        )?;
-        let max_speed = in_range(
-            "motion.max_speed_deg_s",
-            m.max_speed_deg_s.unwrap_or(60.0),
-            0.0,
-            Self::UR3_MAX_SPEED_RAD_S.to_degrees(),
-        )?;
-        let max_acc = in_range(
-            "motion.max_acceleration_deg_s2",
-            m.max_acceleration_deg_s2.unwrap_or(80.0),
-            0.0,
-            Self::UR3_MAX_ACCELERATION_RAD_S2.to_degrees(),
-        )?;
-        let speed = in_range(
-            "motion.speed_deg_s",
-            m.speed_deg_s.unwrap_or(30.0),
-            0.0,
-            max_speed,
-        )?;
-        let acc = in_range(
-            "motion.acceleration_deg_s2",
-            m.acceleration_deg_s2.unwrap_or(60.0),
-            0.0,
-            max_acc,
-        )?;
-        let home_deg = m
-            .home_deg
-            .unwrap_or_else(|| vec![-45.0, -135.0, -45.0, -90.0, 90.0, 135.0]);
-        let home_deg: [f64; 6] = home_deg.as_slice().try_into().map_err(|_| {
-            bad(
-                "motion.home_deg",
-                format!("{home_deg:?}"),
-                "must hold 6 joint angles",
-            )
-        })?;
-        let home_rad = hp_arm::joints_from_deg(&home_deg);
-        hp_arm::JointLimits::working_range()
-            .check(&home_rad)
-            .map_err(|e| bad("motion.home_deg", format!("{home_deg:?}"), &e.to_string()))?;
-        if !resolution.is_on_grid(&home_rad, 1e-9) {
-            return Err(bad(
-                "motion.home_deg",
-                format!("{home_deg:?}"),
-                &format!("must lie on the {resolution} grid"),
-            ));
-        }
-        let motion = MotionConfig {
-            resolution,
-            max_step_rad: max_step_deg.to_radians(),
-            speed_rad_s: speed.to_radians(),
-            acceleration_rad_s2: acc.to_radians(),
-            max_speed_rad_s: max_speed.to_radians(),
-            max_acceleration_rad_s2: max_acc.to_radians(),
-            motion_timeout_s: in_range(
-                "motion.motion_timeout_s",
-                m.motion_timeout_s.unwrap_or(30.0),
-                0.0,
-                600.0,
-            )?,
-            home_rad,
-        };
-
-        let re = raw.reach;
-        let strategy_name = re.strategy.unwrap_or_else(|| "parallel+lattice".into());
-        let strategy = Strategy::from_name(&strategy_name)
-            .ok_or_else(|| {
-                bad(
-                    "reach.strategy",
-                    &strategy_name,
-                    "must be one of baseline-no-update, basic, strategy1, strategy2, parallel, parallel+lattice",
-                )
-            })?;
-        let max_iterations = re.max_iterations.unwrap_or(30);
-        if max_iterations == 0 || max_iterations > 1000 {
-            return Err(bad(
-                "reach.max_iterations",
-                max_iterations,
-                "must be in 1..=1000",
-            ));
-        }
-        let reach = ReachConfig {
-            lever_m: in_range(
-                "reach.lever_mm",
-                re.lever_mm.unwrap_or(DEFAULT_LEVER_M * 1e3),
-                0.0,
-                1000.0,
-            )? / 1e3,
-            max_iterations,
-            step_time_budget_s: in_range(
-                "reach.step_time_budget_s",
-                re.step_time_budget_s.unwrap_or(2.0),
-                0.0,
-                hp_ipc::StepRequest::MAX_TIME_BUDGET_S,
-            )?,
-            strategy,
-            blind: re.blind.unwrap_or(false),
-            coarse_distance_m: in_range(
-                "reach.coarse_distance_mm",
-                re.coarse_distance_mm.unwrap_or(150.0),
-                0.0,
-                220.0,
-            )? / 1e3,
-            polish_steps: match re.polish_steps.unwrap_or(2) {
-                n @ 0..=20 => n,
-                n => return Err(bad("reach.polish_steps", n, "must be in 0..=20")),
-            },
-            polish_min_gain: in_range(
-                "reach.polish_min_gain",
-                re.polish_min_gain.unwrap_or(0.04),
-                0.0,
-                1.0,
-            )?,
-        };
-
-        let prefix = raw
-            .ipc
-            .prefix
-            .unwrap_or_else(|| hp_ipc::Domain::DEFAULT_PREFIX.into());
-        hp_ipc::Domain::new(&prefix).map_err(|e| bad("ipc.prefix", &prefix, &e.to_string()))?;
-        if let Some(root) = &raw.ipc.root_dir {
-            if !root.is_absolute() {
-                return Err(bad(
-                    "ipc.root_dir",
-                    root.display(),
-                    "must be an absolute path",
-                ));
-            }
-        }
-        let ipc = IpcConfig {
-            prefix,
-            root_dir: raw.ipc.root_dir,
-            busy_poll: raw.ipc.busy_poll.unwrap_or(false),
-        };
-        let control = ControlConfig {
-            socket: absolute("control.socket", raw.control.socket, DEFAULT_SOCKET)?,
-        };
-        let journal = JournalConfig {
-            path: absolute("journal.path", raw.journal.path, DEFAULT_JOURNAL)?,
-        };
-        let c = raw.camera;
-        let source = match (&c.address, &c.device) {
-            (Some(_), Some(d)) => {
-                return Err(bad(
-                    "camera.device",
-                    d,
-                    "give camera.address or camera.device, not both",
-                ))
-            }
-            (Some(a), None) => Some(parse_camera_address("camera.address", a)?),
-            (None, Some(d)) => Some(parse_camera_device("camera.device", d)?),
-            (None, None) => None,
-        };
-        if let Some(p) = &c.calibration {
-            if !p.is_absolute() {
-                return Err(bad(
-                    "camera.calibration",
-                    p.display(),
-                    "must be an absolute path",
-                ));
-            }
-        }
-        let count = |key: &str, v: Option<u32>, default: u32, lo: u32| {
-            let v = v.unwrap_or(default);
-            if v < lo || v > 100 {
-                Err(bad(key, v, &format!("must be in {lo}..=100")))
-            } else {
-                Ok(v as usize)
-            }
-        };
-        let camera = CameraConfig {
-            source,
-            calibration: c.calibration,
-            frames: count("camera.frames", c.frames, 5, 1)?,
-            discard: count("camera.discard", c.discard, 2, 0)?,
-            search_radius_m: in_range(
-                "camera.search_radius_mm",
-                c.search_radius_mm.unwrap_or(25.0),
-                0.0,
-                200.0,
-            )? / 1e3,
-            timeout_s: in_range("camera.timeout_s", c.timeout_s.unwrap_or(5.0), 0.0, 60.0)?,
-        };
-        camera.validate()?;
-        Ok(Config {
-            robot,
-            motion,
-            reach,
-            ipc,
-            control,
-            journal,
-            camera,
-        })
+    /// Checks every section; the first value out of range is the error.
+    pub fn validate(&self) -> Result<(), DaemonError> {
+        self.robot.validate()?;
+        self.motion.validate()?;
+        self.reach.validate()?;
+        self.ipc.validate()?;
+        absolute("control.socket", &self.control.socket)?;
+        absolute("journal.path", &self.journal.path)?;
+        self.camera.validate()
     }
 
     /// The iceoryx2 domain of this configuration.
@@ -620,23 +127,658 @@ impl Config {
     }
 }
 
-fn absolute(key: &str, v: Option<PathBuf>, default: &str) -> Result<PathBuf, DaemonError> {
-    let p = v.unwrap_or_else(|| PathBuf::from(default));
+/// `[robot]`: the controller's address and start-up.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RobotConfig {
+    /// Controller host name or address.
+    pub host: String,
+    /// RTDE port.
+    pub rtde_port: u16,
+    /// Port URScript programs are sent to (the primary interface: it reports program start,
+    /// end and errors back).
+    pub script_port: u16,
+    /// Dashboard server port.
+    pub dashboard_port: u16,
+    /// Robot model, for nominal kinematics.
+    #[serde(with = "model")]
+    pub model: RobotModel,
+    /// RTDE output frequency (Hz); a file that does not give it gets the model's highest.
+    pub rtde_frequency_hz: f64,
+    /// Power on and release the brakes through the dashboard at start.
+    pub startup_sequence: bool,
+}
+
+impl Default for RobotConfig {
+    fn default() -> Self {
+        RobotConfig {
+            host: "127.0.0.1".into(),
+            rtde_port: 30004,
+            script_port: 30001,
+            dashboard_port: 29999,
+            model: RobotModel::Ur3,
+            rtde_frequency_hz: max_rtde_frequency_hz(RobotModel::Ur3),
+            startup_sequence: false,
+        }
+    }
+}
+
+/// The highest RTDE output rate of a model (Hz): 125 on CB3, 500 on e-Series.
+fn max_rtde_frequency_hz(model: RobotModel) -> f64 {
+    match model {
+        RobotModel::Ur3 => 125.0,
+        RobotModel::Ur3e => 500.0,
+    }
+}
+
+impl RobotConfig {
+    fn validate(&self) -> Result<(), DaemonError> {
+        let host = &self.host;
+        if host.is_empty() || host.len() > 253 || host.chars().any(char::is_whitespace) {
+            return Err(bad("robot.host", host, "must be a host name or address"));
+        }
+        within("robot.rtde_port", self.rtde_port, 1..=u16::MAX)?;
+        within("robot.script_port", self.script_port, 1..=u16::MAX)?;
+        within("robot.dashboard_port", self.dashboard_port, 1..=u16::MAX)?;
+        let max_hz = max_rtde_frequency_hz(self.model);
+        Unit::Si.up_to("robot.rtde_frequency_hz", self.rtde_frequency_hz, max_hz)
+    }
+}
+
+/// `[motion]`: limits every motion must respect.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MotionConfig {
+    /// The joint grid the controller executes on.
+    #[serde(rename = "resolution_deg", with = "resolution_deg")]
+    pub resolution: Resolution,
+    /// The largest move of one joint in one motion (rad); at most 10°.
+    #[serde(rename = "max_step_deg", with = "deg")]
+    pub max_step_rad: f64,
+    /// Joint speed of movej (rad/s).
+    #[serde(rename = "speed_deg_s", with = "deg")]
+    pub speed_rad_s: f64,
+    /// Joint acceleration of movej (rad/s²).
+    #[serde(rename = "acceleration_deg_s2", with = "deg")]
+    pub acceleration_rad_s2: f64,
+    /// The highest speed the gate lets through (rad/s).
+    #[serde(rename = "max_speed_deg_s", with = "deg")]
+    pub max_speed_rad_s: f64,
+    /// The highest acceleration the gate lets through (rad/s²).
+    #[serde(rename = "max_acceleration_deg_s2", with = "deg")]
+    pub max_acceleration_rad_s2: f64,
+    /// How long a motion may take before it is stopped as failed (s).
+    pub motion_timeout_s: f64,
+    /// Joint positions of `hpctl home` (rad), inside the working ranges, on the grid.
+    #[serde(rename = "home_deg", with = "deg")]
+    pub home_rad: [f64; 6],
+}
+
+impl Default for MotionConfig {
+    fn default() -> Self {
+        let deg = |v: f64| Unit::Deg.to_si(v);
+        MotionConfig {
+            resolution: Resolution::from_deg(1.0).expect("1° is a resolution"),
+            max_step_rad: deg(10.0),
+            speed_rad_s: deg(30.0),
+            acceleration_rad_s2: deg(60.0),
+            max_speed_rad_s: deg(60.0),
+            max_acceleration_rad_s2: deg(80.0),
+            motion_timeout_s: 30.0,
+            home_rad: [-45.0, -135.0, -45.0, -90.0, 90.0, 135.0].map(deg),
+        }
+    }
+}
+
+impl MotionConfig {
+    fn validate(&self) -> Result<(), DaemonError> {
+        use Unit::{Deg, Si};
+        let (speed, max_speed) = (self.speed_rad_s, self.max_speed_rad_s);
+        let (acc, max_acc) = (self.acceleration_rad_s2, self.max_acceleration_rad_s2);
+        let ur3_speed = Config::UR3_MAX_SPEED_RAD_S;
+        let ur3_acc = Config::UR3_MAX_ACCELERATION_RAD_S2;
+        Deg.up_to("motion.max_step_deg", self.max_step_rad, Deg.to_si(10.0))?;
+        Deg.up_to("motion.max_speed_deg_s", max_speed, ur3_speed)?;
+        Deg.up_to("motion.max_acceleration_deg_s2", max_acc, ur3_acc)?;
+        Deg.up_to("motion.speed_deg_s", speed, max_speed)?;
+        Deg.up_to("motion.acceleration_deg_s2", acc, max_acc)?;
+        let home = || format!("{:?}", self.home_rad.map(|v| Deg.as_written(v)));
+        hp_arm::JointLimits::working_range()
+            .check(&self.home_rad)
+            .map_err(|e| bad("motion.home_deg", home(), &e.to_string()))?;
+        if !self.resolution.is_on_grid(&self.home_rad, 1e-9) {
+            let why = format!("must lie on the {} grid", self.resolution);
+            return Err(bad("motion.home_deg", home(), &why));
+        }
+        Si.up_to("motion.motion_timeout_s", self.motion_timeout_s, 600.0)
+    }
+}
+
+/// `[reach]`: how reaches are run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ReachConfig {
+    /// Lever of the minimum displacement (m): the default threshold is resolution × lever.
+    #[serde(rename = "lever_mm", with = "mm")]
+    pub lever_m: f64,
+    /// Fine-loop iteration budget.
+    pub max_iterations: u32,
+    /// Learner time budget per step (s).
+    pub step_time_budget_s: f64,
+    /// Strategy asked of the learner.
+    #[serde(with = "strategy")]
+    pub strategy: Strategy,
+    /// Blind mode by default (the model kinematics close the loop, no camera).
+    pub blind: bool,
+    /// Stereo mode: moves still tried once the measured residual is below the threshold,
+    /// when the learner predicts a gain of at least [`Self::polish_min_gain`]. The threshold
+    /// says when a reach succeeded, not how close a camera-measured grid point can come; a
+    /// polish that measures worse returns to the best pose measured.
+    pub polish_steps: u32,
+    /// The least predicted gain that is worth a polish move, as a fraction of the minimum
+    /// displacement. At 1° the learner's predictions came within 0.05 mm of the camera's
+    /// next measurement for half the moves and within 0.12 mm for nine in ten (50 moves of
+    /// up to 10°, 40 targets); 0.04 × 2.91 mm = 0.12 mm. A polish that measures worse only
+    /// costs the way back to the best pose.
+    pub polish_min_gain: f64,
+}
+
+impl Default for ReachConfig {
+    fn default() -> Self {
+        ReachConfig {
+            lever_m: DEFAULT_LEVER_M,
+            max_iterations: 30,
+            step_time_budget_s: 2.0,
+            strategy: Strategy::ParallelLattice,
+            blind: false,
+            polish_steps: 2,
+            polish_min_gain: 0.04,
+        }
+    }
+}
+
+impl ReachConfig {
+    fn validate(&self) -> Result<(), DaemonError> {
+        use Unit::{Mm, Si};
+        within("reach.max_iterations", self.max_iterations, 1..=1000)?;
+        Mm.up_to("reach.lever_mm", self.lever_m, Mm.to_si(1000.0))?;
+        let (budget, max_budget) = (self.step_time_budget_s, StepRequest::MAX_TIME_BUDGET_S);
+        Si.up_to("reach.step_time_budget_s", budget, max_budget)?;
+        within("reach.polish_steps", self.polish_steps, 0..=20)?;
+        Si.up_to("reach.polish_min_gain", self.polish_min_gain, 1.0)
+    }
+}
+
+/// `[ipc]`: the iceoryx2 link.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct IpcConfig {
+    /// Service-name prefix shared with hp-learner.
+    pub prefix: String,
+    /// iceoryx2 root directory; `None` = iceoryx2's default.
+    pub root_dir: Option<PathBuf>,
+    /// Poll for the learner's answer instead of sleeping on its event: a step's round trip
+    /// in tens of microseconds instead of hundreds, for a CPU kept busy while a step is out.
+    pub busy_poll: bool,
+}
+
+impl Default for IpcConfig {
+    fn default() -> Self {
+        IpcConfig {
+            prefix: hp_ipc::Domain::DEFAULT_PREFIX.into(),
+            root_dir: None,
+            busy_poll: false,
+        }
+    }
+}
+
+impl IpcConfig {
+    fn validate(&self) -> Result<(), DaemonError> {
+        hp_ipc::Domain::new(&self.prefix)
+            .map_err(|e| bad("ipc.prefix", &self.prefix, &e.to_string()))?;
+        match &self.root_dir {
+            Some(root) => absolute("ipc.root_dir", root),
+            None => Ok(()),
+        }
+    }
+}
+
+/// `[control]`: the control socket.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ControlConfig {
+    /// Path of the Unix socket hpctl connects to (absolute).
+    pub socket: PathBuf,
+}
+
+impl Default for ControlConfig {
+    fn default() -> Self {
+        ControlConfig {
+            socket: DEFAULT_SOCKET.into(),
+        }
+    }
+}
+
+/// `[journal]`: the reach journal.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct JournalConfig {
+    /// Append-only JSON-lines file (absolute).
+    pub path: PathBuf,
+}
+
+impl Default for JournalConfig {
+    fn default() -> Self {
+        JournalConfig {
+            path: DEFAULT_JOURNAL.into(),
+        }
+    }
+}
+
+/// `[camera]`: the stereo camera. The file gives the source as one of two keys (`address`
+/// or `device`) where this struct holds one value, so serde reads and writes this section
+/// through `CameraFile`, the file's shape.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(from = "CameraFile", into = "CameraFile")]
+pub struct CameraConfig {
+    /// Where frames come from; `None` = no camera (blind only).
+    pub source: Option<CameraSource>,
+    /// The calibration file (stereo and hand-eye sections, as `hpctl calib` writes it).
+    pub calibration: Option<PathBuf>,
+    /// Frames averaged per measurement.
+    pub frames: usize,
+    /// Frames thrown away before measuring (stale buffers queued during the motion).
+    pub discard: usize,
+    /// Radius around the expected target position the cross mark is looked for in (m).
+    pub search_radius_m: f64,
+    /// Connect and frame timeout (s).
+    pub timeout_s: f64,
+}
+
+impl Default for CameraConfig {
+    fn default() -> Self {
+        CameraConfig {
+            source: None,
+            calibration: None,
+            frames: 5,
+            discard: 2,
+            search_radius_m: Unit::Mm.to_si(25.0),
+            timeout_s: 5.0,
+        }
+    }
+}
+
+impl CameraConfig {
+    /// Whether stereo mode is available (a source and a calibration).
+    pub fn enabled(&self) -> bool {
+        self.source.is_some() && self.calibration.is_some()
+    }
+
+    /// Checks the values and their combination: a calibration without a source is an error
+    /// naming the missing key. A source without a calibration is allowed: hpd then serves
+    /// captures for `hpctl calib` and reaches blind only.
+    pub fn validate(&self) -> Result<(), DaemonError> {
+        if let Some(c) = &self.calibration {
+            absolute("camera.calibration", c)?;
+        }
+        within("camera.frames", self.frames, 1..=100)?;
+        within("camera.discard", self.discard, 0..=100)?;
+        let radius_max = Unit::Mm.to_si(200.0);
+        Unit::Mm.up_to("camera.search_radius_mm", self.search_radius_m, radius_max)?;
+        Unit::Si.up_to("camera.timeout_s", self.timeout_s, 60.0)?;
+        match (&self.source, &self.calibration) {
+            (None, Some(c)) => Err(bad(
+                "camera.address",
+                c.display(),
+                "camera.calibration is set but no camera.address or camera.device",
+            )),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// Where frames come from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CameraSource {
+    /// The mock ZED Mini's frame server, `host:port`.
+    Mock(String),
+    /// A ZED on V4L2, `/dev/videoN` (the number).
+    V4l2(i32),
+}
+
+impl CameraSource {
+    fn from_address(v: &str) -> Result<Self, &'static str> {
+        let ok = v
+            .rsplit_once(':')
+            .is_some_and(|(h, p)| !h.is_empty() && p.parse::<u16>().is_ok_and(|p| p != 0));
+        if !ok || v.chars().any(char::is_whitespace) {
+            return Err("must be host:port with a port in 1..=65535");
+        }
+        Ok(CameraSource::Mock(v.to_string()))
+    }
+
+    fn from_device(v: &str) -> Result<Self, &'static str> {
+        v.strip_prefix("/dev/video")
+            .and_then(|n| n.parse::<i32>().ok())
+            .filter(|n| (0..=255).contains(n))
+            .map(CameraSource::V4l2)
+            .ok_or("must be a V4L2 device /dev/videoN")
+    }
+}
+
+/// As the file writes it: `host:port` or `/dev/videoN`.
+impl Display for CameraSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            CameraSource::Mock(address) => f.write_str(address),
+            CameraSource::V4l2(n) => write!(f, "/dev/video{n}"),
+        }
+    }
+}
+
+impl Serialize for CameraSource {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+/// Parses `host:port` of a camera frame server; errors name `key`.
+pub fn parse_camera_address(key: &str, v: &str) -> Result<CameraSource, DaemonError> {
+    CameraSource::from_address(v).map_err(|why| bad(key, v, why))
+}
+
+/// Parses `/dev/videoN`; errors name `key`.
+pub fn parse_camera_device(key: &str, v: &str) -> Result<CameraSource, DaemonError> {
+    CameraSource::from_device(v).map_err(|why| bad(key, v, why))
+}
+
+/// The `[camera]` section as the file writes it, defaults and all from [`CameraConfig`].
+/// Giving both `address` and `device` is refused by [`Config::from_toml`].
+#[derive(Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+struct CameraFile {
+    #[serde(deserialize_with = "camera_address")]
+    address: Option<CameraSource>,
+    #[serde(deserialize_with = "camera_device")]
+    device: Option<CameraSource>,
+    calibration: Option<PathBuf>,
+    frames: usize,
+    discard: usize,
+    #[serde(rename = "search_radius_mm", with = "mm")]
+    search_radius_m: f64,
+    timeout_s: f64,
+}
+
+impl Default for CameraFile {
+    fn default() -> Self {
+        CameraConfig::default().into()
+    }
+}
+
+impl From<CameraConfig> for CameraFile {
+    fn from(c: CameraConfig) -> Self {
+        let (address, device) = match c.source {
+            Some(s @ CameraSource::Mock(_)) => (Some(s), None),
+            Some(s @ CameraSource::V4l2(_)) => (None, Some(s)),
+            None => (None, None),
+        };
+        CameraFile {
+            address,
+            device,
+            calibration: c.calibration,
+            frames: c.frames,
+            discard: c.discard,
+            search_radius_m: c.search_radius_m,
+            timeout_s: c.timeout_s,
+        }
+    }
+}
+
+impl From<CameraFile> for CameraConfig {
+    fn from(f: CameraFile) -> Self {
+        CameraConfig {
+            source: f.address.or(f.device),
+            calibration: f.calibration,
+            frames: f.frames,
+            discard: f.discard,
+            search_radius_m: f.search_radius_m,
+            timeout_s: f.timeout_s,
+        }
+    }
+}
+
+fn camera_address<'de, D: Deserializer<'de>>(d: D) -> Result<Option<CameraSource>, D::Error> {
+    let v = String::deserialize(d)?;
+    CameraSource::from_address(&v)
+        .map(Some)
+        .map_err(D::Error::custom)
+}
+
+fn camera_device<'de, D: Deserializer<'de>>(d: D) -> Result<Option<CameraSource>, D::Error> {
+    let v = String::deserialize(d)?;
+    CameraSource::from_device(&v)
+        .map(Some)
+        .map_err(D::Error::custom)
+}
+
+// ---- units and checks ----
+
+/// The unit a key is written in, for the SI value its field holds.
+#[derive(Debug, Clone, Copy)]
+enum Unit {
+    /// The file's unit is the field's (s, Hz, a count).
+    Si,
+    /// Degrees in the file, radians in the field.
+    Deg,
+    /// Millimetres in the file, metres in the field.
+    Mm,
+}
+
+impl Unit {
+    fn to_si(self, v: f64) -> f64 {
+        match self {
+            Unit::Si => v,
+            Unit::Deg => v.to_radians(),
+            Unit::Mm => v / 1e3,
+        }
+    }
+
+    /// Back to the file's unit, to 12 significant digits: the conversions' last-bit noise
+    /// would show 30° as 29.999999999999996.
+    fn as_written(self, v: f64) -> f64 {
+        let v = match self {
+            Unit::Si => v,
+            Unit::Deg => v.to_degrees(),
+            Unit::Mm => v * 1e3,
+        };
+        format!("{v:.11e}").parse().unwrap_or(v)
+    }
+
+    /// Checks that the SI value `v` of `key` is finite, positive and at most `max`; the
+    /// error shows them in this unit.
+    fn up_to(self, key: &str, v: f64, max: f64) -> Result<(), DaemonError> {
+        let shown = self.as_written(v);
+        if !v.is_finite() {
+            return Err(bad(key, shown, "must be a finite number"));
+        }
+        if v <= 0.0 || v > max {
+            let why = format!("must be in (0, {}]", self.as_written(max));
+            return Err(bad(key, shown, &why));
+        }
+        Ok(())
+    }
+}
+
+/// A field value a [`Unit`] converts: one number, or the six joints of a pose.
+trait Scaled: Sized + Serialize + for<'de> Deserialize<'de> {
+    fn scaled(&self, f: impl Fn(f64) -> f64) -> Self;
+}
+
+impl Scaled for f64 {
+    fn scaled(&self, f: impl Fn(f64) -> f64) -> Self {
+        f(*self)
+    }
+}
+
+impl Scaled for [f64; 6] {
+    fn scaled(&self, f: impl Fn(f64) -> f64) -> Self {
+        self.map(f)
+    }
+}
+
+/// `#[serde(with = "deg")]`: a field in radians, written in degrees.
+mod deg {
+    use super::{Scaled, Unit};
+
+    pub fn serialize<T: Scaled, S: serde::Serializer>(v: &T, s: S) -> Result<S::Ok, S::Error> {
+        v.scaled(|v| Unit::Deg.as_written(v)).serialize(s)
+    }
+
+    pub fn deserialize<'de, T: Scaled, D: serde::Deserializer<'de>>(d: D) -> Result<T, D::Error> {
+        Ok(T::deserialize(d)?.scaled(|v| Unit::Deg.to_si(v)))
+    }
+}
+
+/// `#[serde(with = "mm")]`: a field in metres, written in millimetres.
+mod mm {
+    use super::{Scaled, Unit};
+
+    pub fn serialize<T: Scaled, S: serde::Serializer>(v: &T, s: S) -> Result<S::Ok, S::Error> {
+        v.scaled(|v| Unit::Mm.as_written(v)).serialize(s)
+    }
+
+    pub fn deserialize<'de, T: Scaled, D: serde::Deserializer<'de>>(d: D) -> Result<T, D::Error> {
+        Ok(T::deserialize(d)?.scaled(|v| Unit::Mm.to_si(v)))
+    }
+}
+
+/// `motion.resolution_deg`: the grid step in degrees.
+mod resolution_deg {
+    use super::*;
+
+    pub fn serialize<S: Serializer>(r: &Resolution, s: S) -> Result<S::Ok, S::Error> {
+        Unit::Deg.as_written(r.step_rad()).serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Resolution, D::Error> {
+        Resolution::from_deg(f64::deserialize(d)?).map_err(D::Error::custom)
+    }
+}
+
+/// `robot.model`: `"ur3"` or `"ur3e"`, in any case.
+mod model {
+    use super::*;
+
+    pub fn serialize<S: Serializer>(m: &RobotModel, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(m.name())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<RobotModel, D::Error> {
+        let name = String::deserialize(d)?;
+        name.parse()
+            .map_err(|_| D::Error::custom("must be \"ur3\" or \"ur3e\""))
+    }
+}
+
+/// `reach.strategy`: a strategy by its name.
+mod strategy {
+    use super::*;
+
+    pub fn serialize<S: Serializer>(st: &Strategy, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(st.name())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Strategy, D::Error> {
+        let name = String::deserialize(d)?;
+        Strategy::from_name(&name).ok_or_else(|| {
+            let names: Vec<_> = Strategy::ALL.iter().map(|s| s.name()).collect();
+            D::Error::custom(format!("must be one of {}", names.join(", ")))
+        })
+    }
+}
+
+fn bad(key: &str, value: impl Display, reason: &str) -> DaemonError {
+    DaemonError::Config {
+        key: key.to_string(),
+        value: value.to_string(),
+        reason: reason.to_string(),
+    }
+}
+
+/// A count or port in `range`.
+fn within<T: PartialOrd + Display>(
+    key: &str,
+    v: T,
+    range: RangeInclusive<T>,
+) -> Result<(), DaemonError> {
+    if !range.contains(&v) {
+        let why = format!("must be in {}..={}", range.start(), range.end());
+        return Err(bad(key, v, &why));
+    }
+    Ok(())
+}
+
+fn absolute(key: &str, p: &Path) -> Result<(), DaemonError> {
     if !p.is_absolute() {
         return Err(bad(key, p.display(), "must be an absolute path"));
     }
-    Ok(p)
+    Ok(())
+}
+
+/// The dotted key and the value text of the TOML line holding byte `at` (where a parse
+/// error points), so that a wrong type is reported like any other bad value: by its key.
+fn key_at(text: &str, at: usize) -> (String, String) {
+    let at = at.min(text.len());
+    let line_start = text[..at].rfind('\n').map_or(0, |i| i + 1);
+    let line_end = text[at..].find('\n').map_or(text.len(), |i| at + i);
+    let line = &text[line_start..line_end];
+    let section = text[..line_start]
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| l.starts_with('[') && l.ends_with(']'))
+        .map(|l| l.trim_matches(|c| c == '[' || c == ']').trim().to_string());
+    match line.split_once('=') {
+        Some((k, v)) => {
+            let k = k.trim();
+            let key = match section {
+                Some(sec) if !sec.is_empty() => format!("{sec}.{k}"),
+                _ => k.to_string(),
+            };
+            (key, written(v.trim()))
+        }
+        None => ("<file>".into(), line.trim().to_string()),
+    }
+}
+
+/// A value's text as written, without a trailing comment; a string without its quotes.
+fn written(text: &str) -> String {
+    let value = |v: &str| format!("v = {v}").parse::<toml::Table>().ok()?.remove("v");
+    match value(text) {
+        Some(toml::Value::String(s)) => s,
+        Some(_) => match text.split_once('#') {
+            Some((v, _)) if value(v).is_some() => v.trim().to_string(),
+            _ => text.to_string(),
+        },
+        None => text.to_string(),
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn key_of(text: &str) -> String {
+    /// The key, value and reason of the error `text` gives.
+    fn error_of(text: &str) -> [String; 3] {
         match Config::from_toml(text) {
-            Err(DaemonError::Config { key, .. }) => key,
+            Err(DaemonError::Config { key, value, reason }) => [key, value, reason],
             other => panic!("expected a config error for {text:?}, got {other:?}"),
         }
+    }
+
+    fn key_of(text: &str) -> String {
+        let [key, ..] = error_of(text);
+        key
     }
 
     #[test]
@@ -837,5 +979,85 @@ mod tests {
         let (c, used) = Config::load(Some(&path)).unwrap();
         assert!(c.reach.blind);
         assert_eq!(used, Some(path));
+    }
+
+    #[test]
+    fn the_defaults_are_what_an_empty_file_gives_and_they_are_valid() {
+        assert_eq!(Config::from_toml("").unwrap(), Config::default());
+        Config::default().validate().unwrap();
+    }
+
+    #[test]
+    fn keys_in_other_units_are_held_in_si_units() {
+        let c = Config::from_toml(
+            "[motion]\nspeed_deg_s = 20\nhome_deg = [0, -90, -90, -90, 90, 90]\n\
+             [reach]\nlever_mm = 100\n[camera]\nsearch_radius_mm = 10\n",
+        )
+        .unwrap();
+        assert_eq!(c.motion.speed_rad_s, 20f64.to_radians());
+        assert_eq!(c.motion.home_rad[1], (-90f64).to_radians());
+        assert_eq!(c.reach.lever_m, 0.1);
+        assert_eq!(c.camera.search_radius_m, 0.01);
+    }
+
+    #[test]
+    fn an_error_shows_the_value_and_the_bounds_in_the_keys_unit() {
+        assert_eq!(
+            error_of("[motion]\nspeed_deg_s = 100"),
+            ["motion.speed_deg_s", "100", "must be in (0, 60]"]
+        );
+        assert_eq!(
+            error_of("[reach]\nlever_mm = -1"),
+            ["reach.lever_mm", "-1", "must be in (0, 1000]"]
+        );
+    }
+
+    #[test]
+    fn the_upper_bounds_are_allowed_in_the_keys_unit() {
+        // Checked in SI units, the bounds hold as written: 10° and 180°/s are not refused
+        // for a last bit of their conversion to radians.
+        Config::from_toml(
+            "[motion]\nresolution_deg = 10\nmax_step_deg = 10\nmax_speed_deg_s = 180\n\
+             speed_deg_s = 180\nhome_deg = [-40, -130, -40, -90, 90, 130]\n\
+             [reach]\nlever_mm = 1000\n[camera]\nsearch_radius_mm = 200\n",
+        )
+        .unwrap();
+        assert_eq!(
+            key_of("[motion]\nmax_speed_deg_s = 180.000001"),
+            "motion.max_speed_deg_s"
+        );
+    }
+
+    #[test]
+    fn a_value_refused_while_parsing_is_shown_as_written_without_its_comment() {
+        assert_eq!(
+            error_of("[robot]\nmodel = \"ur5\"   # or \"ur3e\"\n"),
+            ["robot.model", "ur5", "must be \"ur3\" or \"ur3e\""]
+        );
+        let [_, value, _] = error_of("[motion]\nhome_deg = [0, 0]  # six");
+        assert_eq!(value, "[0, 0]");
+        let [_, value, _] = error_of("[ipc]\nbusy_poll = 1e3 # no");
+        assert_eq!(value, "1e3");
+    }
+
+    #[test]
+    fn the_rtde_rate_is_the_models_highest_unless_given() {
+        let rate = |text: &str| Config::from_toml(text).unwrap().robot.rtde_frequency_hz;
+        assert_eq!(rate(""), 125.0);
+        assert_eq!(rate("[robot]\nmodel = \"ur3e\""), 500.0);
+        assert_eq!(
+            rate("[robot]\nmodel = \"UR3e\"\nrtde_frequency_hz = 125"),
+            125.0
+        );
+    }
+
+    #[test]
+    fn a_removed_key_is_refused_by_name() {
+        let err = Config::from_toml("[reach]\ncoarse_distance_mm = 150").unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("unknown field `coarse_distance_mm`"),
+            "{err}"
+        );
     }
 }
