@@ -10,6 +10,8 @@
 //! the wrong kind (a model name, a strategy, a camera address) is refused while parsing;
 //! numbers are checked by `validate`, in SI units, and shown in the key's unit. Every error
 //! is a [`DaemonError::Config`] naming the key as the file writes it.
+//!
+//! `systemd/hpd.toml` lists every key with its default; a test keeps it in step.
 
 use std::fmt::Display;
 use std::ops::RangeInclusive;
@@ -1059,5 +1061,62 @@ mod tests {
                 .contains("unknown field `coarse_distance_mm`"),
             "{err}"
         );
+    }
+
+    /// Whether two values of the model are equal, numbers compared as numbers.
+    fn same(a: &serde_json::Value, b: &serde_json::Value) -> bool {
+        use serde_json::Value;
+        match (a, b) {
+            (Value::Number(x), Value::Number(y)) => x.as_f64() == y.as_f64(),
+            (Value::Array(x), Value::Array(y)) => {
+                x.len() == y.len() && x.iter().zip(y).all(|(x, y)| same(x, y))
+            }
+            _ => a == b,
+        }
+    }
+
+    #[test]
+    fn the_shipped_file_lists_every_key_of_the_model_with_its_default() {
+        let text = include_str!("../../systemd/hpd.toml");
+        Config::from_toml(text).unwrap();
+        let defaults = serde_json::to_value(Config::default()).unwrap();
+        let mut model = std::collections::BTreeMap::new();
+        for (section, keys) in defaults.as_object().unwrap() {
+            for (key, value) in keys.as_object().unwrap() {
+                model.insert(format!("{section}.{key}"), value.clone());
+            }
+        }
+        let mut section = String::new();
+        let mut listed = std::collections::BTreeSet::new();
+        for line in text.lines() {
+            let commented_out = line.starts_with('#');
+            let line = line.trim_start_matches('#').trim();
+            if let Some(name) = line.strip_prefix('[').and_then(|l| l.strip_suffix(']')) {
+                section = name.to_string();
+                continue;
+            }
+            // A key line, set or commented out, is TOML on its own; prose is not.
+            let Ok(entry) = line.parse::<toml::Table>() else {
+                continue;
+            };
+            let Some((key, value)) = entry.into_iter().next() else {
+                continue;
+            };
+            let key = format!("{section}.{key}");
+            let Some(default) = model.get(&key) else {
+                panic!("hpd.toml lists {key}, which is not a key of the model");
+            };
+            assert!(listed.insert(key.clone()), "hpd.toml lists {key} twice");
+            assert!(line.contains('#'), "{key}: no comment with its unit");
+            if commented_out && !default.is_null() {
+                let value = serde_json::to_value(value).unwrap();
+                assert!(
+                    same(&value, default),
+                    "{key}: hpd.toml shows {value}, the default is {default}"
+                );
+            }
+        }
+        let missing: Vec<_> = model.keys().filter(|k| !listed.contains(*k)).collect();
+        assert!(missing.is_empty(), "hpd.toml does not list {missing:?}");
     }
 }
