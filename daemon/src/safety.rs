@@ -92,17 +92,34 @@ pub struct LiveState {
     pub received: Instant,
 }
 
-/// A motion the gate approved: joint target, speed and acceleration. Only
-/// [`SafetyGate::check`] makes one.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The largest blend radius a path may ask for (m): a UR controller refuses radii that
+/// overlap, and hpd's legs are centimetres long.
+pub const MAX_BLEND_RADIUS_M: f64 = 0.02;
+
+/// A motion the gate approved: joint target (and waypoints before it), speed and
+/// acceleration. Only [`SafetyGate::check`] and [`SafetyGate::check_path`] make one.
+#[derive(Debug, Clone, PartialEq)]
 pub struct ApprovedMove {
     from: Joints,
     target: Joints,
+    via: Vec<Joints>,
+    blend_radii_m: Vec<f64>,
     speed_rad_s: f64,
     acceleration_rad_s2: f64,
 }
 
 impl ApprovedMove {
+    /// The waypoints before the target, each passed with the blend radius of
+    /// [`ApprovedMove::blend_radii_m`] at the same index (empty for a single move).
+    pub fn via(&self) -> &[Joints] {
+        &self.via
+    }
+
+    /// Blend radius at each waypoint of [`ApprovedMove::via`] (m, tool space; 0 stops).
+    pub fn blend_radii_m(&self) -> &[f64] {
+        &self.blend_radii_m
+    }
+
     /// Where the arm was when the move was approved (rad).
     pub fn from(&self) -> &Joints {
         &self.from
@@ -185,7 +202,71 @@ impl SafetyGate {
         acceleration_rad_s2: f64,
         now: Instant,
     ) -> Result<ApprovedMove, SafetyError> {
+        self.check_path(live, &[*target], &[], speed_rad_s, acceleration_rad_s2, now)
+    }
+
+    /// Checks one motion through `waypoints` from the live state, blended at each inner
+    /// waypoint with the radius `blend_radii_m[k]` (m, tool space, as a movej's `r`; missing
+    /// radii are 0, a stop). Every waypoint passes every rule, the step limit measured from
+    /// the waypoint before it, so a blended path is no longer a move than its legs.
+    pub fn check_path(
+        &self,
+        live: Option<&LiveState>,
+        waypoints: &[Joints],
+        blend_radii_m: &[f64],
+        speed_rad_s: f64,
+        acceleration_rad_s2: f64,
+        now: Instant,
+    ) -> Result<ApprovedMove, SafetyError> {
         let live = live.ok_or_else(|| refuse(Rule::FreshState, "no robot state received yet"))?;
+        self.check_state(live, now)?;
+        let Some(last) = waypoints.last() else {
+            return Err(refuse(Rule::FiniteTarget, "a motion without a target"));
+        };
+        let n = waypoints.len();
+        let at = |k: usize| {
+            if n == 1 {
+                String::new()
+            } else {
+                format!("waypoint {} of {n}: ", k + 1)
+            }
+        };
+        let mut from = live.q;
+        for (k, target) in waypoints.iter().enumerate() {
+            self.check_target(&from, target)
+                .map_err(|e| refuse(e.rule, format!("{}{}", at(k), e.detail)))?;
+            from = *target;
+        }
+        self.check_speeds(speed_rad_s, acceleration_rad_s2)?;
+        for (k, target) in waypoints.iter().enumerate() {
+            self.check_grid(target)
+                .map_err(|e| refuse(e.rule, format!("{}{}", at(k), e.detail)))?;
+        }
+        let inner = n - 1;
+        if let Some(r) = blend_radii_m
+            .iter()
+            .find(|r| !(r.is_finite() && (0.0..=MAX_BLEND_RADIUS_M).contains(*r)))
+        {
+            return Err(refuse(
+                Rule::FiniteTarget,
+                format!("blend radius {r} m is outside [0, {MAX_BLEND_RADIUS_M}] m"),
+            ));
+        }
+        let blend_radii_m = (0..inner)
+            .map(|k| blend_radii_m.get(k).copied().unwrap_or(0.0))
+            .collect();
+        Ok(ApprovedMove {
+            from: live.q,
+            target: *last,
+            via: waypoints[..inner].to_vec(),
+            blend_radii_m,
+            speed_rad_s,
+            acceleration_rad_s2,
+        })
+    }
+
+    /// The robot's own state: fresh, running, NORMAL, a known program state.
+    fn check_state(&self, live: &LiveState, now: Instant) -> Result<(), SafetyError> {
         let age = now.saturating_duration_since(live.received);
         if age > self.max_state_age {
             return Err(refuse(
@@ -223,6 +304,11 @@ impl SafetyGate {
                 format!("runtime state {v} is not a known program state"),
             ));
         }
+        Ok(())
+    }
+
+    /// One target from `from`: finite, inside the limits, within one step.
+    fn check_target(&self, from: &Joints, target: &Joints) -> Result<(), SafetyError> {
         for j in Joint::ALL {
             let v = target[j.index()];
             if !v.is_finite() {
@@ -237,7 +323,7 @@ impl SafetyGate {
             .map_err(|e| refuse(Rule::WorkingRange, e.to_string()))?;
         for j in Joint::ALL {
             let i = j.index();
-            let step = (target[i] - live.q[i]).abs();
+            let step = (target[i] - from[i]).abs();
             if step > self.max_step_rad + Self::STEP_TOLERANCE_RAD {
                 return Err(refuse(
                     Rule::StepLimit,
@@ -249,6 +335,10 @@ impl SafetyGate {
                 ));
             }
         }
+        Ok(())
+    }
+
+    fn check_speeds(&self, speed_rad_s: f64, acceleration_rad_s2: f64) -> Result<(), SafetyError> {
         if !speed_rad_s.is_finite() || speed_rad_s <= 0.0 || speed_rad_s > self.max_speed_rad_s {
             return Err(refuse(
                 Rule::SpeedLimit,
@@ -272,6 +362,10 @@ impl SafetyGate {
                 ),
             ));
         }
+        Ok(())
+    }
+
+    fn check_grid(&self, target: &Joints) -> Result<(), SafetyError> {
         for j in Joint::ALL {
             let v = target[j.index()];
             if (v - self.resolution.quantize_angle(v)).abs() > Self::GRID_TOLERANCE_RAD {
@@ -285,12 +379,7 @@ impl SafetyGate {
                 ));
             }
         }
-        Ok(ApprovedMove {
-            from: live.q,
-            target: *target,
-            speed_rad_s,
-            acceleration_rad_s2,
-        })
+        Ok(())
     }
 
     /// Waypoints from `from` to `to`, each joint moving at most the step limit per segment,
@@ -486,6 +575,47 @@ mod tests {
             at = *s;
         }
         assert!(segs.len() >= 4, "{} segments", segs.len());
+    }
+
+    #[test]
+    fn a_path_passes_leg_by_leg_and_names_the_waypoint_that_breaks_a_rule() {
+        let g = gate();
+        let l = live(HOME);
+        let legs: Vec<Joints> = [8.0, 16.0, 24.0]
+            .iter()
+            .map(|d| {
+                let mut t = HOME;
+                t[0] += d;
+                joints_from_deg(&t)
+            })
+            .collect();
+        let mv = g
+            .check_path(Some(&l), &legs, &[0.01, 0.01], 0.5, 1.0, Instant::now())
+            .expect("every leg is within the step limit");
+        assert_eq!(mv.via(), &legs[..2]);
+        assert_eq!(mv.target(), &legs[2]);
+        assert_eq!(mv.blend_radii_m(), &[0.01, 0.01]);
+        // The same end as one move is 24°: refused.
+        assert_eq!(
+            rule(g.check(Some(&l), &legs[2], 0.5, 1.0, Instant::now())),
+            Rule::StepLimit
+        );
+        // A leg of 16° in the middle is named.
+        let long = [legs[0], legs[2]];
+        let e = g
+            .check_path(Some(&l), &long, &[], 0.5, 1.0, Instant::now())
+            .unwrap_err();
+        assert_eq!(e.rule, Rule::StepLimit);
+        assert!(e.detail.starts_with("waypoint 2 of 2"), "{e}");
+        for bad in [f64::NAN, -0.001, 0.5] {
+            let e = g
+                .check_path(Some(&l), &legs, &[bad, 0.0], 0.5, 1.0, Instant::now())
+                .unwrap_err();
+            assert!(e.detail.contains("blend radius"), "{e}");
+        }
+        assert!(g
+            .check_path(Some(&l), &[], &[], 0.5, 1.0, Instant::now())
+            .is_err());
     }
 
     /// The arm arrives near each waypoint, not on it: every next segment still passes from

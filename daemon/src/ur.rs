@@ -363,13 +363,19 @@ impl Robot for SharedUr {
             let robot = &self.0;
             let start = Instant::now();
             let deadline = start + timeout;
-            let movej = MoveJ::new(*mv.target())
-                .and_then(|m| m.a(mv.acceleration_rad_s2()))
-                .and_then(|m| m.v(mv.speed_rad_s()))
-                .map_err(|e| RobotError::protocol("write movej", e))?;
+            let movej = |q: &Joints, r: f64| {
+                MoveJ::new(*q)
+                    .and_then(|m| m.a(mv.acceleration_rad_s2()))
+                    .and_then(|m| m.v(mv.speed_rad_s()))
+                    .and_then(|m| if r > 0.0 { m.r(r) } else { Ok(m) })
+                    .map_err(|e| RobotError::protocol("write movej", e))
+            };
             let mut p =
                 Program::def("hp_move").map_err(|e| RobotError::protocol("write movej", e))?;
-            p.movej(movej);
+            for (q, r) in mv.via().iter().zip(mv.blend_radii_m()) {
+                p.movej(movej(q, *r)?);
+            }
+            p.movej(movej(mv.target(), 0.0)?);
             let mut guard = StopOnDrop {
                 robot: Some(Arc::clone(robot)),
             };

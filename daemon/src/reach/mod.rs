@@ -79,7 +79,14 @@ impl std::fmt::Debug for ReachContext<'_> {
 impl ReachContext<'_> {
     /// Gated motion of this context's robot through `gate`; a cancel says `stopped`.
     pub fn motion<'g>(&'g self, gate: &'g SafetyGate, stopped: Stopped) -> GatedMotion<'g> {
-        GatedMotion::new(self.robot, gate, self.motion, &self.cancel, stopped)
+        GatedMotion::new(
+            self.robot,
+            self.arm,
+            gate,
+            self.motion,
+            &self.cancel,
+            stopped,
+        )
     }
 }
 

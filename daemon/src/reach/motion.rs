@@ -4,7 +4,7 @@
 
 use std::time::{Duration, Instant};
 
-use hp_arm::{movej_min_s, Joints};
+use hp_arm::{movej_min_s, Arm, Joints};
 use tokio_util::sync::CancellationToken;
 
 use crate::config::MotionConfig;
@@ -28,6 +28,7 @@ pub struct Travel {
 /// Gated, cancellable, timed motion of one robot.
 pub struct GatedMotion<'a> {
     robot: &'a dyn Robot,
+    arm: Arm,
     gate: &'a SafetyGate,
     speed_rad_s: f64,
     acceleration_rad_s2: f64,
@@ -46,10 +47,11 @@ impl std::fmt::Debug for GatedMotion<'_> {
 }
 
 impl<'a> GatedMotion<'a> {
-    /// Motion of `robot` through `gate` at the configured speed, acceleration and timeout;
-    /// `stopped` names what a cancel stops.
+    /// Motion of `robot` (modelled by `arm`) through `gate` at the configured speed,
+    /// acceleration and timeout; `stopped` names what a cancel stops.
     pub fn new(
         robot: &'a dyn Robot,
+        arm: Arm,
         gate: &'a SafetyGate,
         motion: &MotionConfig,
         cancel: &'a CancellationToken,
@@ -57,6 +59,7 @@ impl<'a> GatedMotion<'a> {
     ) -> Self {
         GatedMotion {
             robot,
+            arm,
             gate,
             speed_rad_s: motion.speed_rad_s,
             acceleration_rad_s2: motion.acceleration_rad_s2,
@@ -111,6 +114,16 @@ impl<'a> GatedMotion<'a> {
         let checked = Instant::now();
         let mv = self.check(target)?;
         let gate_s = checked.elapsed().as_secs_f64();
+        self.execute(mv, gate_s, self.timeout).await
+    }
+
+    /// Sends an approved move, raced against a stop; `gate_s` is what its check took.
+    async fn execute(
+        &self,
+        mv: ApprovedMove,
+        gate_s: f64,
+        timeout: Duration,
+    ) -> Result<Travel, DaemonError> {
         let optimal_s = movej_min_s(
             mv.from(),
             mv.target(),
@@ -118,7 +131,7 @@ impl<'a> GatedMotion<'a> {
             self.acceleration_rad_s2,
         );
         let arrival = tokio::select! {
-            r = self.robot.move_joints(mv, self.timeout) => r?,
+            r = self.robot.move_joints(mv, timeout) => r?,
             _ = self.cancel.cancelled() => {
                 self.robot.stop().await?;
                 return Err(DaemonError::Stopped(self.stopped.clone()));
@@ -135,23 +148,62 @@ impl<'a> GatedMotion<'a> {
         })
     }
 
-    /// To `target` through grid segments of at most the step limit, each gated on its own;
-    /// a refusal of the first segment comes before any motion.
+    /// To `target` through grid segments of at most the step limit, every one gated, sent
+    /// as one path that blends through its waypoints (a UR controller does not stop at a
+    /// waypoint with a blend radius); a refusal comes before any motion.
     pub async fn travel(&self, target: &Joints) -> Result<Travel, DaemonError> {
-        let start = self.robot.live().map(|l| l.q).ok_or_else(no_state)?;
-        let mut done = Travel {
-            q: start,
-            times: PhaseTimes::default(),
-            optimal_s: movej_min_s(&start, target, self.speed_rad_s, self.acceleration_rad_s2),
-        };
-        for waypoint in self.gate.segments(&start, target) {
-            let leg = self.step(&waypoint).await?;
-            done.q = leg.q;
-            done.times += leg.times;
+        if self.cancel.is_cancelled() {
+            return Err(DaemonError::Stopped(self.stopped.clone()));
         }
-        Ok(done)
+        let checked = Instant::now();
+        let start = self.robot.live().map(|l| l.q).ok_or_else(no_state)?;
+        let legs = self.gate.segments(&start, target);
+        let radii = self.blend_radii_m(&start, &legs);
+        let mv = self.gate.check_path(
+            self.robot.live().as_ref(),
+            &legs,
+            &radii,
+            self.speed_rad_s,
+            self.acceleration_rad_s2,
+            Instant::now(),
+        )?;
+        let gate_s = checked.elapsed().as_secs_f64();
+        let timeout = self.timeout * legs.len() as u32;
+        self.execute(mv, gate_s, timeout).await
+    }
+
+    /// The blend radius at each inner waypoint of `legs` from `start`: 0.4 of the shorter
+    /// neighbouring leg as the flange and the tip move (so that blends never overlap, which
+    /// a UR controller refuses), at most 1 cm; 0 (a stop) where a leg barely moves the tool.
+    fn blend_radii_m(&self, start: &Joints, legs: &[Joints]) -> Vec<f64> {
+        let mut points = vec![*start];
+        points.extend_from_slice(legs);
+        let travel_m = |a: &Joints, b: &Joints| {
+            let flange = (self.arm.flange_pose(a).translation.vector
+                - self.arm.flange_pose(b).translation.vector)
+                .norm();
+            let tip = (self.arm.tip_position(a) - self.arm.tip_position(b)).norm();
+            flange.min(tip)
+        };
+        let lengths: Vec<f64> = points.windows(2).map(|w| travel_m(&w[0], &w[1])).collect();
+        lengths
+            .windows(2)
+            .map(|w| {
+                let r = (0.4 * w[0].min(w[1])).min(BLEND_RADIUS_MAX_M);
+                if r < BLEND_RADIUS_MIN_M {
+                    0.0
+                } else {
+                    r
+                }
+            })
+            .collect()
     }
 }
+
+/// The largest blend radius hpd asks for (m).
+const BLEND_RADIUS_MAX_M: f64 = 0.01;
+/// Below this a blend is not worth it (m): the waypoint is a stop.
+const BLEND_RADIUS_MIN_M: f64 = 0.001;
 
 fn no_state() -> SafetyError {
     SafetyError {

@@ -121,6 +121,8 @@ pub enum StepOutcome {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Wait {
     Motion,
+    /// A move with a blend radius: until the next move may blend in.
+    Blend,
     Until(f64),
     AfterTick(u64),
 }
@@ -330,6 +332,7 @@ impl Interp {
         if let Some(w) = self.wait {
             let waiting = match w {
                 Wait::Motion => host.is_moving(),
+                Wait::Blend => !host.blend_ready(),
                 Wait::Until(t) => host.now() < t - 1e-9,
                 Wait::AfterTick(n) => host.tick() <= n,
             };
@@ -639,7 +642,8 @@ impl Interp {
                 let q = joints(&values[0].0, values[0].1)?;
                 let (a, v, t, r) = (num(1)?, num(2)?, num(3)?, num(4)?);
                 host.movej(q, a, v, t, r).map_err(host_err)?;
-                Ok((Value::None, Some(Wait::Motion)))
+                let wait = if r > 0.0 { Wait::Blend } else { Wait::Motion };
+                Ok((Value::None, Some(wait)))
             }
             "stopj" => {
                 host.stopj(num(0)?).map_err(host_err)?;

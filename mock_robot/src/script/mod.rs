@@ -123,6 +123,11 @@ pub trait ScriptHost {
     fn stopj(&mut self, a: f64) -> Result<(), String>;
     /// Whether a move is under way.
     fn is_moving(&self) -> bool;
+    /// Whether a move with a blend radius may hand over to the next one: a controller blends
+    /// once the move it is in starts to decelerate. A host without blends waits for rest.
+    fn blend_ready(&self) -> bool {
+        !self.is_moving()
+    }
     /// Controller time (s).
     fn now(&self) -> f64;
     /// Controller tick count.

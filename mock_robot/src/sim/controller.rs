@@ -297,6 +297,11 @@ struct Robot {
     target_qdd: Joints,
     deflection: Joints,
     motion: Option<Motion>,
+    /// The next move, begun while `motion` decelerates (a movej with a blend radius): the
+    /// arm follows the sum of the two, so it passes the waypoint without stopping.
+    blend: Option<Motion>,
+    /// Whether the last movej asked to blend into the next one.
+    blend_next: bool,
     last_move: Option<PausedMove>,
     prev_tcp: [f64; 6],
     tcp_speed: [f64; 6],
@@ -368,6 +373,8 @@ impl Controller {
                 target_qdd: [0.0; 6],
                 deflection: [0.0; 6],
                 motion: None,
+                blend: None,
+                blend_next: false,
                 last_move: None,
                 prev_tcp: tcp,
                 tcp_speed: [0.0; 6],
@@ -688,6 +695,9 @@ impl Controller {
         self.paused = true;
         if let Some(m) = self.robot.motion.as_mut() {
             m.stop(4.0);
+            if let Some(b) = self.robot.blend.as_mut() {
+                b.stop(4.0);
+            }
             self.paused_move = self.robot.last_move;
         }
         Ok(())
@@ -770,7 +780,15 @@ impl Robot {
             self.target_qdd = [0.0; 6];
             return;
         };
-        let (q, qd, qdd) = motion.advance(self.period);
+        let (mut q, mut qd, mut qdd) = motion.advance(self.period);
+        if let Some(next) = self.blend.as_mut() {
+            let (bq, bqd, bqdd) = next.advance(self.period);
+            for i in 0..6 {
+                q[i] += bq[i] - next.start[i];
+                qd[i] += bqd[i];
+                qdd[i] += bqdd[i];
+            }
+        }
         let done = motion.is_done();
         if let Err(e) = self.limits.check(&q) {
             let q = self.limits.clamp(&q);
@@ -785,7 +803,10 @@ impl Robot {
         self.qd = qd;
         self.target_qd = qd;
         self.target_qdd = qdd;
-        if done {
+        if done && self.blend.is_some() {
+            // The blend's move carries on alone from the waypoint it started at.
+            self.motion = self.blend.take();
+        } else if done {
             self.motion = None;
             self.qd = [0.0; 6];
             self.target_qd = [0.0; 6];
@@ -814,6 +835,7 @@ impl Robot {
 
     fn motion_abort(&mut self) {
         self.motion = None;
+        self.blend = None;
         self.target_q = self.q;
         self.qd = [0.0; 6];
         self.target_qd = [0.0; 6];
@@ -870,7 +892,7 @@ impl Robot {
 }
 
 impl ScriptHost for Robot {
-    fn movej(&mut self, q: Joints, a: f64, v: f64, t: f64, _r: f64) -> Result<(), String> {
+    fn movej(&mut self, q: Joints, a: f64, v: f64, t: f64, r: f64) -> Result<(), String> {
         if self.in_secondary {
             return Err("a secondary program cannot move the arm".into());
         }
@@ -883,13 +905,27 @@ impl ScriptHost for Robot {
         if q.iter().any(|v| !v.is_finite()) {
             return Err("joint value is not finite".into());
         }
+        if !r.is_finite() || r < 0.0 {
+            return Err(format!("bad blend radius r={r}"));
+        }
         let goal = self.resolution.quantize(&q);
         let speed_scale = self.io.speed_slider_fraction.clamp(0.0, 1.0).max(1e-3);
-        let motion = Motion::movej(self.q, goal, a, v * speed_scale, t).map_err(
+        // Blending into a move still under way: the new one starts from its goal.
+        let blending = self.blend_next && self.blend.is_none() && self.motion.is_some();
+        let start = match (&self.motion, blending) {
+            (Some(m), true) => m.goal,
+            _ => self.q,
+        };
+        let motion = Motion::movej(start, goal, a, v * speed_scale, t).map_err(
             |PlanError::BadArgument(name, value)| format!("bad argument {name}={value}"),
         )?;
         self.last_move = Some(PausedMove { goal, a, v });
-        self.motion = Some(motion);
+        if blending {
+            self.blend = Some(motion);
+        } else {
+            self.motion = Some(motion);
+        }
+        self.blend_next = r > 0.0;
         Ok(())
     }
 
@@ -897,14 +933,22 @@ impl ScriptHost for Robot {
         if !a.is_finite() || a <= 0.0 {
             return Err(format!("bad deceleration {a}"));
         }
-        if let Some(m) = self.motion.as_mut() {
+        for m in [self.motion.as_mut(), self.blend.as_mut()]
+            .into_iter()
+            .flatten()
+        {
             m.stop(a);
         }
+        self.blend_next = false;
         Ok(())
     }
 
     fn is_moving(&self) -> bool {
         self.motion.is_some()
+    }
+
+    fn blend_ready(&self) -> bool {
+        self.blend.is_none() && self.motion.as_ref().is_none_or(Motion::is_decelerating)
     }
 
     fn now(&self) -> f64 {

@@ -225,6 +225,12 @@ impl Motion {
         }
     }
 
+    /// Whether the move has begun its final deceleration (or a stop): where a following move
+    /// blends in.
+    pub fn is_decelerating(&self) -> bool {
+        self.stop.is_some() || self.elapsed >= self.profile.duration - self.profile.t_accel
+    }
+
     /// Whether the move (or its stop) has come to rest.
     pub fn is_done(&self) -> bool {
         match self.stop {
@@ -296,6 +302,16 @@ mod tests {
         assert!((m.profile.duration - 2.0).abs() < 1e-12);
         assert!((m.profile.at(2.0).0 - 0.5).abs() < 1e-12);
         assert!((m.profile.at(1.0).0 - 0.25).abs() < 1e-12);
+    }
+
+    #[test]
+    fn deceleration_begins_one_acceleration_time_before_the_end() {
+        let mut m = Motion::movej([0.0; 6], [1.0; 6], 1.0, 0.5, 0.0).unwrap();
+        // 0.5 s accelerating, 1.5 s cruising, 0.5 s decelerating.
+        m.advance(1.9);
+        assert!(!m.is_decelerating());
+        m.advance(0.11);
+        assert!(m.is_decelerating() && !m.is_done());
     }
 
     #[test]

@@ -296,3 +296,70 @@ fn tcp_pose_follows_set_tcp() {
     assert!((d - 0.1).abs() < 1e-9, "{d}");
     assert_eq!(c.snapshot().tcp_offset[2], 0.1);
 }
+
+/// Ticks until the program ends; returns the ticks taken and the lowest base speed seen
+/// between the first and the last tick it cruised at 0.4 rad/s or more.
+fn run_program(c: &mut Controller, script: &str) -> (usize, f64) {
+    c.submit_script(script);
+    let mut ticks = 0;
+    let mut speeds = Vec::new();
+    let mut events = Vec::new();
+    for _ in 0..20_000 {
+        c.step();
+        c.drain_events(&mut events);
+        ticks += 1;
+        speeds.push(c.snapshot().actual_qd[0].abs());
+        if events.contains(&Event::ProgramStopped("p".into())) {
+            break;
+        }
+    }
+    let first = speeds.iter().position(|v| *v > 0.4).unwrap_or(0);
+    let last = speeds.iter().rposition(|v| *v > 0.4).unwrap_or(0);
+    let slowest = speeds[first..=last]
+        .iter()
+        .cloned()
+        .fold(f64::INFINITY, f64::min);
+    (ticks, slowest)
+}
+
+#[test]
+fn movej_with_a_blend_radius_passes_its_waypoint_without_stopping() {
+    // The same straight joint path in three legs: stopping at each waypoint, then blended.
+    let legs = |r: f64| {
+        format!(
+            "def p():\n  movej([-0.7, -2.3, -0.8, -1.5, 1.6, 2.3], a=1, v=0.5, r={r})\n  \
+             movej([-0.4, -2.3, -0.8, -1.5, 1.6, 2.3], a=1, v=0.5, r={r})\n  \
+             movej([-0.1, -2.3, -0.8, -1.5, 1.6, 2.3], a=1, v=0.5)\nend\n"
+        )
+    };
+    let mut stopping = controller(RobotModel::Ur3e);
+    stopping.submit_script("def p():\n  movej([-1.0, -2.3, -0.8, -1.5, 1.6, 2.3])\nend\n");
+    run_until(&mut stopping, 20_000, |c| {
+        c.program_state() == ProgramState::Stopped
+    });
+    let mut blended = controller(RobotModel::Ur3e);
+    blended.submit_script("def p():\n  movej([-1.0, -2.3, -0.8, -1.5, 1.6, 2.3])\nend\n");
+    run_until(&mut blended, 20_000, |c| {
+        c.program_state() == ProgramState::Stopped
+    });
+    let (t_stop, slowest_stop) = run_program(&mut stopping, &legs(0.0));
+    let (t_blend, slowest_blend) = run_program(&mut blended, &legs(0.01));
+    assert!(
+        slowest_stop < 1e-3,
+        "the legs without a blend stop: {slowest_stop}"
+    );
+    // Collinear legs at one speed: the blend keeps the cruise speed through the waypoints.
+    assert!(
+        slowest_blend > 0.4,
+        "slowest {slowest_blend} rad/s between the legs"
+    );
+    // 0.9 rad at 0.5 rad/s and 1 rad/s²: 2.3 s as one move; three legs that stop, 3.3 s.
+    let period = blended.snapshot().period_s;
+    let (blend_s, stop_s) = (t_blend as f64 * period, t_stop as f64 * period);
+    assert!((blend_s - 2.3).abs() < 0.05, "{blend_s} s");
+    assert!((stop_s - 3.3).abs() < 0.05, "{stop_s} s");
+    let goal = blended
+        .resolution()
+        .quantize(&[-0.1, -2.3, -0.8, -1.5, 1.6, 2.3]);
+    assert_eq!(blended.snapshot().actual_q, goal);
+}
