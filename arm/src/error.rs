@@ -53,6 +53,14 @@ pub enum ArmError {
         /// Rotation residual (rad).
         rotation_error_rad: f64,
     },
+    /// A tip target no configuration inside the joint limits reaches within the tolerance.
+    #[error("tip target not reached: the best configuration is {:.3} mm off (tolerance {:.3} mm)", residual_m * 1e3, tolerance_m * 1e3)]
+    TipUnreachable {
+        /// The best task residual found (m).
+        residual_m: f64,
+        /// The largest residual that counts as reached (m).
+        tolerance_m: f64,
+    },
     /// A limit interval whose lower bound exceeds the upper one, or holds no grid point.
     #[error("{joint}: empty interval [{lower_deg}°, {upper_deg}°]")]
     EmptyInterval {

@@ -21,7 +21,7 @@ fn pose_error(at: &Isometry3<f64>, target: &Isometry3<f64>) -> Vector6<f64> {
 }
 
 /// A radian of rotation error weighs like this many metres (the scale of a UR3's reach).
-const ROTATION_WEIGHT_M: f64 = 0.3;
+pub(crate) const ROTATION_WEIGHT_M: f64 = 0.3;
 
 fn weighted(e: &Vector6<f64>) -> f64 {
     e.norm_squared()

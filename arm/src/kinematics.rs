@@ -94,6 +94,18 @@ impl Arm {
         self.flange_pose(q) * self.tool.flange_to_tip
     }
 
+    /// The direction the tool points (the tip frame's z axis, along an axial needle), base
+    /// frame: what a reach that holds the needle pointing down constrains.
+    pub fn tip_axis(&self, q: &Joints) -> Vector3<f64> {
+        let t = self.flange_frame(q);
+        let z = self.tool.flange_to_tip.rotation * Vector3::z();
+        Vector3::new(
+            t[0][0] * z.x + t[0][1] * z.y + t[0][2] * z.z,
+            t[1][0] * z.x + t[1][1] * z.y + t[1][2] * z.z,
+            t[2][0] * z.x + t[2][1] * z.y + t[2][2] * z.z,
+        )
+    }
+
     /// Flange centre in the base frame (m).
     pub fn flange_position(&self, q: &Joints) -> Vector3<f64> {
         let t = self.flange_frame(q);
@@ -105,6 +117,20 @@ impl Arm {
     pub fn tip_position(&self, q: &Joints) -> Vector3<f64> {
         let t = self.flange_frame(q);
         apply(&t, &self.tip)
+    }
+
+    /// The joint axes in the base frame, as columns: the angular velocity of the flange (and
+    /// of the tool) per unit rate of each joint.
+    pub(crate) fn joint_axes(&self, q: &Joints) -> Matrix3x6<f64> {
+        let mut frames = [IDENTITY; 6];
+        self.chain(q, &mut frames);
+        let mut axes = Matrix3x6::zeros();
+        axes.set_column(0, &Vector3::z());
+        for i in 1..6 {
+            let f = &frames[i - 1];
+            axes.set_column(i, &Vector3::new(f[0][2], f[1][2], f[2][2]));
+        }
+        axes
     }
 
     /// The 3×6 position Jacobian of the tool tip, d(tip)/dq, in the base frame.

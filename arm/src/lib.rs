@@ -5,6 +5,9 @@
 //!   (KINEMATICS_INFO) and seeded calibration errors (the mock's "true" arm).
 //! - [`Arm`], [`Tool`]: forward kinematics of flange and tip, the position Jacobian, and
 //!   the inverse kinematics of a flange pose near a seed.
+//! - [`TipTarget`], [`Arm::inverse_tip`], [`Arm::descend_tip`], [`Arm::centre_tip`]: the
+//!   inverse kinematics of the tip's position (and optionally the needle's axis), the one
+//!   the reach, the lattice search and the test doubles share.
 //! - [`JointLimits`]: the working ranges of the paper's Table I and the hardware limits.
 //! - [`Resolution`]: the joint grid the controller executes on, and the minimum displacement.
 //! - [`ForwardModel`], [`KinematicForwardModel`]: FM(q, Δq) → Δp with quantization inside.
@@ -31,6 +34,7 @@ mod inverse;
 mod joint;
 mod kinematics;
 mod limits;
+mod position_ik;
 mod resolution;
 mod sampling;
 mod tool;
@@ -44,6 +48,7 @@ pub use joint::{
 };
 pub use kinematics::Arm;
 pub use limits::{JointLimits, MIN_INTERVAL_DEG};
+pub use position_ik::{DescentSettings, TipSolution, TipTarget, REACHABLE_TOLERANCE_M};
 pub use resolution::{Resolution, DEFAULT_LEVER_M};
 pub use sampling::{
     max_relative_distance, sample_configuration, sample_delta, sample_relative, RelativeSample,
@@ -51,4 +56,4 @@ pub use sampling::{
 pub use tool::{Tool, DEFAULT_NEEDLE_LENGTH_M};
 
 /// The nalgebra types of the public API, so callers never mix nalgebra versions.
-pub use nalgebra::{Isometry3, Matrix3x6, UnitQuaternion, Vector3};
+pub use nalgebra::{Isometry3, Matrix3x6, Matrix6, Unit, UnitQuaternion, Vector3};

@@ -122,10 +122,10 @@ impl JacobianLearner {
     fn solve(&self, r: &StepRequest) -> StepResponse {
         let res = Resolution::from_rad(r.resolution_rad).unwrap();
         let dp = Vector3::new(r.dp[0], r.dp[1], r.dp[2]);
-        let j = self.nominal.position_jacobian(&r.q);
-        let jjt = j * j.transpose() + nalgebra::Matrix3::identity() * 1e-6;
-        let dq = j.transpose() * (jjt.try_inverse().unwrap() * dp);
-        let cont: Joints = std::array::from_fn(|i| dq[i]);
+        let cont = self
+            .nominal
+            .position_step(&r.q, &dp, 1e-6)
+            .expect("J Jᵀ + λI is invertible");
         let base = res.quantize(&joints_add(&r.q, &cont));
         // Best of the grid neighbours of the rounded solution, joint by joint.
         let predict = |q: &Joints| {

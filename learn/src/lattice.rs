@@ -7,10 +7,20 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use hp_arm::{Arm, JointLimits, Joints, Matrix3x6, Resolution, Vector3};
-use nalgebra::{Matrix3, Matrix6, Vector6};
+use hp_arm::{Arm, DescentSettings, JointLimits, Joints, Resolution, TipTarget, Vector3};
+use nalgebra::Vector6;
 use rand::Rng;
 use rand_distr::StandardNormal;
+
+/// The projection onto the target: full steps, barely damped (λ = 1e-10) and not capped, to
+/// 1e-12 m. It starts from points a few grid steps from a solution, where the linearisation
+/// holds.
+const PROJECTION: DescentSettings = DescentSettings {
+    iterations: 6,
+    damping: 1e-10,
+    max_step_rad: f64::INFINITY,
+    tolerance_m: 1e-12,
+};
 
 /// Knobs of the lattice search.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -73,21 +83,20 @@ impl Lattice<'_> {
         (self.target - self.arm.tip_position(q)).norm()
     }
 
-    /// Damped least-squares steps towards the target (continuous joints).
+    /// Damped least-squares steps towards the target, on continuous joints bounded only by the
+    /// hardware: between grid snaps a walk point may leave the working ranges, and the local
+    /// search checks the limits.
     fn project(&self, q: &mut Joints, steps: usize) {
-        for _ in 0..steps {
-            let e = self.target - self.arm.tip_position(q);
-            if e.norm() < 1e-12 {
-                break;
-            }
-            let j = self.arm.position_jacobian(q);
-            let jjt: Matrix3<f64> = j * j.transpose() + Matrix3::identity() * 1e-10;
-            let Some(inv) = jjt.try_inverse() else { break };
-            let dq: Vector6<f64> = j.transpose() * (inv * e);
-            for i in 0..6 {
-                q[i] += dq[i];
-            }
-        }
+        let settings = DescentSettings {
+            iterations: steps,
+            ..PROJECTION
+        };
+        *q = self.arm.descend_tip(
+            &TipTarget::at(self.target),
+            q,
+            &JointLimits::hardware(),
+            &settings,
+        );
     }
 
     /// The joints that move the tip at `q`. A joint on the tool's own axis (wrist 3 under an
@@ -145,6 +154,8 @@ impl Lattice<'_> {
         self.project(&mut centre, 6);
         let moving = self.moving_joints(&centre);
         let step = self.resolution.step_rad();
+        // The self-motion directions at the solution, where every walk starts.
+        let null = self.arm.position_null_space(&centre, PROJECTION.damping);
         for seed in 0..settings.seeds.max(1) {
             if best.residual_m <= goal_m
                 || cancel.load(Ordering::Relaxed)
@@ -154,10 +165,7 @@ impl Lattice<'_> {
             }
             let mut q = centre;
             if seed > 0 {
-                let j: Matrix3x6<f64> = self.arm.position_jacobian(&centre);
-                let jjt: Matrix3<f64> = j * j.transpose() + Matrix3::identity() * 1e-10;
-                let Some(inv) = jjt.try_inverse() else { break };
-                let null: Matrix6<f64> = Matrix6::identity() - j.transpose() * inv * j;
+                let Some(null) = null else { break };
                 let z = Vector6::from_fn(|_, _| rng.sample::<f64, _>(StandardNormal));
                 let mut d = null * z;
                 for i in 0..6 {
