@@ -54,6 +54,7 @@ pub use error::IpcError;
 pub use liveness::{PeerState, PeerWatch};
 pub use messages::{
     now_ns, RequestFault, RobotState, StepRequest, StepResponse, StepStatus, Strategy, Telemetry,
+    UnknownStrategy,
 };
 pub use signals::{install_termination_handler, termination_flag};
 pub use state::{StatePublisher, StateSubscriber};

@@ -6,27 +6,34 @@
 
 use iceoryx2::prelude::*;
 
-/// How the learner should search for a step (the strategies of SPEC.md and the learning
-/// issue; codes and names are hp-learn's).
+/// How the learner computes a step (the strategies of SPEC.md and the learning issue).
+///
+/// On the wire it is a `u32` code ([`Strategy::code`]); in configs, logs, reports and on
+/// hp-learner's command line its name ([`Strategy::name`]), which is also how serde writes
+/// and reads it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[repr(u32)]
 pub enum Strategy {
-    /// Iterate with the pretrained model, no weight updates (the paper's Table V baseline).
+    /// Iterate relative reaching with the pretrained model, no weight updates (the paper's
+    /// Table V baseline), as mental rollouts through the forward model.
     BaselineNoUpdate = 0,
     /// Online iterative learning only (Algorithm 2 at the start state).
     Basic = 1,
-    /// Strategy 1: online iterative learning, forward simulation when the threshold is not met.
+    /// Strategy 1: loop (online iterative learning → forward simulation when the threshold
+    /// is not met).
     Strategy1 = 2,
-    /// Strategy 2: forward simulation first, then the strategy-1 loop.
+    /// Strategy 2: forward simulation first, then Strategy 1's loop.
     Strategy2 = 3,
-    /// Both strategies on their own threads; the first to meet the threshold wins.
+    /// Strategies 1 and 2 on two threads; the first to meet the threshold cancels the other
+    /// and polishes its answer; the better candidate of both is returned.
     Parallel = 4,
-    /// Parallel, then the lattice refinement on the joint grid (hpreach's default).
+    /// Parallel, then the lattice refinement on the joint grid around its solution
+    /// (hpreach's default).
     ParallelLattice = 5,
 }
 
 impl Strategy {
-    /// All strategies, in code order.
+    /// All strategies, in code order (the order of the benchmark table).
     pub const ALL: [Strategy; 6] = [
         Strategy::BaselineNoUpdate,
         Strategy::Basic,
@@ -46,7 +53,7 @@ impl Strategy {
         Strategy::ALL.into_iter().find(|s| s.code() == code)
     }
 
-    /// The name configs, logs and hp-learner use.
+    /// The name configs, logs, reports and hp-learner use.
     pub fn name(self) -> &'static str {
         match self {
             Strategy::BaselineNoUpdate => "baseline-no-update",
@@ -61,6 +68,50 @@ impl Strategy {
     /// The strategy of a name, `None` when unknown.
     pub fn from_name(name: &str) -> Option<Self> {
         Strategy::ALL.into_iter().find(|s| s.name() == name)
+    }
+}
+
+impl std::fmt::Display for Strategy {
+    /// The name, padded to the formatter's width (for tables).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.name())
+    }
+}
+
+/// A strategy name that is none of [`Strategy::ALL`]'s.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct UnknownStrategy(pub String);
+
+impl std::fmt::Display for UnknownStrategy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "unknown strategy {:?} (one of", self.0)?;
+        for (i, s) in Strategy::ALL.iter().enumerate() {
+            write!(f, "{}{s}", if i == 0 { " " } else { ", " })?;
+        }
+        f.write_str(")")
+    }
+}
+
+impl std::error::Error for UnknownStrategy {}
+
+impl std::str::FromStr for Strategy {
+    type Err = UnknownStrategy;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Strategy::from_name(s).ok_or_else(|| UnknownStrategy(s.to_string()))
+    }
+}
+
+impl serde::Serialize for Strategy {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_str(self.name())
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for Strategy {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let name = String::deserialize(deserializer)?;
+        name.parse().map_err(serde::de::Error::custom)
     }
 }
 
@@ -377,8 +428,35 @@ mod tests {
             assert_eq!(Strategy::from_name(s.name()), Some(s));
         }
         assert_eq!(Strategy::from_code(7), None);
+        // The wire codes are the protocol: they never change.
+        let codes: Vec<u32> = Strategy::ALL.iter().map(|s| s.code()).collect();
+        assert_eq!(codes, [0, 1, 2, 3, 4, 5]);
         assert_eq!(StepStatus::from_code(3), Some(StepStatus::Failed));
         assert_eq!(StepStatus::from_code(4), None);
         assert!(!StepStatus::Rejected.has_motion());
+    }
+
+    #[test]
+    fn a_strategy_is_written_and_read_by_its_name() {
+        for s in Strategy::ALL {
+            let json = serde_json::to_string(&s).unwrap();
+            assert_eq!(json, format!("\"{}\"", s.name()));
+            assert_eq!(serde_json::from_str::<Strategy>(&json).unwrap(), s);
+            assert_eq!(s.to_string(), s.name());
+            assert_eq!(s.name().parse::<Strategy>(), Ok(s));
+        }
+        assert_eq!(
+            serde_json::to_string(&Strategy::ParallelLattice).unwrap(),
+            "\"parallel+lattice\""
+        );
+        // The variant name is not the name.
+        let e = serde_json::from_str::<Strategy>("\"ParallelLattice\"").unwrap_err();
+        assert!(e.to_string().contains("parallel+lattice"), "{e}");
+        assert_eq!(format!("[{:<7}]", Strategy::Basic), "[basic  ]");
+        let e = "fast".parse::<Strategy>().unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "unknown strategy \"fast\" (one of baseline-no-update, basic, strategy1, strategy2, parallel, parallel+lattice)"
+        );
     }
 }

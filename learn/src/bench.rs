@@ -46,8 +46,8 @@ pub fn targets(fm: &KinematicForwardModel, count: usize, seed: u64) -> Vec<Targe
 /// One row of the table.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct StrategyRow {
-    /// Strategy name.
-    pub strategy: String,
+    /// The strategy (written by its name).
+    pub strategy: Strategy,
     /// Mean final error (mm).
     pub mean_mm: f64,
     /// Median final error (mm).
@@ -108,7 +108,7 @@ pub fn run(
         }
     };
     Ok(StrategyRow {
-        strategy: strategy.name().to_string(),
+        strategy,
         mean_mm: e.mean_mm,
         median_mm: e.median_mm,
         worst_mm: e.worst_mm,

@@ -6,7 +6,6 @@
 //! Δp; every call starts from a fresh replica of the pretrained weights (model replication),
 //! so the pretrained model never changes.
 
-use std::str::FromStr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -21,86 +20,8 @@ use crate::mlp::{Adam, AdamSettings, Mlp, OneWorkspace};
 use crate::model::InverseModel;
 use crate::LearnError;
 
-/// How a step is computed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
-pub enum Strategy {
-    /// Iterate relative reaching with the pretrained model, no weight updates (Table V's
-    /// baseline), as mental rollouts through the forward model.
-    BaselineNoUpdate,
-    /// Online iterative learning only (Algorithm 2 at the start state).
-    Basic,
-    /// Loop (online iterative learning → forward simulation when the threshold is not met).
-    Strategy1,
-    /// Forward simulation first, then Strategy 1's loop.
-    Strategy2,
-    /// Strategies 1 and 2 on two threads; the first to meet the threshold cancels the other
-    /// and polishes its answer; the better candidate of both is returned.
-    Parallel,
-    /// Parallel, then lattice refinement around its solution.
-    ParallelLattice,
-}
-
-impl Strategy {
-    /// Every strategy, in the order of the benchmark table.
-    pub const ALL: [Strategy; 6] = [
-        Strategy::BaselineNoUpdate,
-        Strategy::Basic,
-        Strategy::Strategy1,
-        Strategy::Strategy2,
-        Strategy::Parallel,
-        Strategy::ParallelLattice,
-    ];
-
-    /// The name used on the command line, in JSON and on the wire.
-    pub fn name(self) -> &'static str {
-        match self {
-            Strategy::BaselineNoUpdate => "baseline-no-update",
-            Strategy::Basic => "basic",
-            Strategy::Strategy1 => "strategy1",
-            Strategy::Strategy2 => "strategy2",
-            Strategy::Parallel => "parallel",
-            Strategy::ParallelLattice => "parallel+lattice",
-        }
-    }
-
-    /// A small stable number for fixed-size wire formats.
-    pub fn code(self) -> u8 {
-        match self {
-            Strategy::BaselineNoUpdate => 0,
-            Strategy::Basic => 1,
-            Strategy::Strategy1 => 2,
-            Strategy::Strategy2 => 3,
-            Strategy::Parallel => 4,
-            Strategy::ParallelLattice => 5,
-        }
-    }
-
-    /// The strategy of [`Strategy::code`].
-    pub fn from_code(code: u8) -> Option<Strategy> {
-        Strategy::ALL.into_iter().find(|s| s.code() == code)
-    }
-}
-
-impl std::fmt::Display for Strategy {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for Strategy {
-    type Err = LearnError;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Strategy::ALL
-            .into_iter()
-            .find(|k| k.name() == s)
-            .ok_or_else(|| LearnError::Invalid {
-                what: "strategy",
-                value: s.to_string(),
-                rule: "one of baseline-no-update, basic, strategy1, strategy2, parallel, parallel+lattice",
-            })
-    }
-}
+/// How a step is computed: the one type hpd and hp-learner share, with its wire code.
+pub use hp_ipc::Strategy;
 
 /// The knobs of online learning (Algorithm 2) and forward simulation. A knob missing from a
 /// stored copy takes its default.

@@ -56,7 +56,7 @@ impl StepCompute for SolverCompute {
             );
             StepResponse::no_motion(r, StepStatus::Failed)
         };
-        let Some(strategy) = u8::try_from(r.strategy).ok().and_then(Strategy::from_code) else {
+        let Some(strategy) = Strategy::from_code(r.strategy) else {
             return failed(format!("unknown strategy code {}", r.strategy));
         };
         let resolution = match Resolution::from_rad(r.resolution_rad) {
@@ -92,7 +92,7 @@ impl StepCompute for SolverCompute {
                 },
                 dq: o.dq,
                 predicted_residual_m: o.predicted_residual_m,
-                strategy_used: u32::from(o.strategy_used.code()),
+                strategy_used: o.strategy_used.code(),
                 solver_iterations: u32::try_from(o.iterations).unwrap_or(u32::MAX),
                 compute_s: o.compute_time.as_secs_f64(),
             },
