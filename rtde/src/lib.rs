@@ -20,7 +20,9 @@
 //!   [`dashboard::DashboardReply`] (parsed from, and printed as, the controller's exact text).
 //! - [`script`]: URScript programs ([`script::Program`], [`script::MoveJ`], registers 24–47
 //!   by default via [`script::Register`]); only finite numbers and validated names are written;
-//!   [`script::ScriptText`] checks a hand-written program's framing.
+//!   [`script::ScriptText`] is what the primary client sends: a typed program converts to it
+//!   directly (`ScriptText::from(&program)`), a hand-written one is checked by
+//!   `ScriptText::parse`.
 //! - [`modes`]: robot mode, safety mode and program state shared by the three protocols.
 //! - [`connection`]: [`connection::PackageReader`] splits a socket's byte stream by the
 //!   protocol's length field (used by the clients and by the mock's servers); TCP_NODELAY.

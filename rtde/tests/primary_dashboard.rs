@@ -133,7 +133,8 @@ async fn primary_reports_version_kinematics_and_program_outcomes() {
     p.movej(MoveJ::new([0.0; 6]).unwrap())
         .textmsg("hi")
         .unwrap();
-    let script = ScriptText::parse(&p.to_script()).unwrap();
+    // A typed program is sent as it is built, without a parse of its text.
+    let script = ScriptText::from(&p);
     let r = c.run_program(&script, WaitFor::Ended, T).await.unwrap();
     assert!(r.started && r.ended);
     assert_eq!(r.texts, ["hello"]);

@@ -182,7 +182,8 @@ impl PrimaryClient {
     /// level VIOLATION / FAULT / CRITICAL_FAULT (C210: not in remote control) →
     /// [`Error::ControllerError`], nothing within `timeout` → [`Error::Timeout`].
     ///
-    /// `sec` programs report no start or stop, so they return right after sending.
+    /// `sec` programs report no start or stop, so they return right after sending. A typed
+    /// [`crate::script::Program`] is sent as `&ScriptText::from(&program)`, no parse needed.
     pub async fn run_program(
         &mut self,
         script: &ScriptText,

@@ -314,6 +314,18 @@ pub struct ScriptText {
     pub text: String,
 }
 
+impl From<&Program> for ScriptText {
+    /// A typed program's text, ready to send: it is framed right by construction, so there
+    /// is nothing for [`ScriptText::parse`] to check.
+    fn from(program: &Program) -> Self {
+        ScriptText {
+            kind: program.kind,
+            name: program.name().to_string(),
+            text: program.to_script(),
+        }
+    }
+}
+
 impl ScriptText {
     /// Checks a hand-written program (e.g. from a file): first non-blank line `def name():` or
     /// `sec name():` in column 0, every other line but the last indented, the last non-blank
@@ -449,6 +461,25 @@ mod tests {
             .is_err());
         assert!(p.body().is_empty());
         assert!(Program::def("x():\n  halt()\nend\ndef y").is_err());
+    }
+
+    #[test]
+    fn a_program_converts_to_the_script_text_its_parse_gives() {
+        let mut def = Program::def("hp_step").unwrap();
+        def.movej(MoveJ::new([0.0, -1.25, 1.0, -0.5, 0.25, 3.0]).unwrap());
+        def.textmsg("moved").unwrap();
+        let mut sec = Program::sec("watch").unwrap();
+        sec.sync();
+        for p in [def, sec, Program::def("empty").unwrap()] {
+            let direct = ScriptText::from(&p);
+            assert_eq!(direct, ScriptText::parse(&p.to_script()).unwrap());
+            assert_eq!(direct.name, p.name());
+            assert!(direct.text.ends_with("end\n"));
+        }
+        assert_eq!(
+            ScriptText::from(&Program::sec("watch").unwrap()).kind,
+            ProgramKind::Sec
+        );
     }
 
     #[test]
