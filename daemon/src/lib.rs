@@ -18,7 +18,6 @@
 
 pub mod camera;
 mod config;
-pub mod controller;
 mod daemon;
 pub mod error;
 pub mod journal;

@@ -298,9 +298,10 @@ pub struct IterationReport {
     /// The learner's predicted residual after the move (mm), if a move was made.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub predicted_residual_mm: Option<f64>,
-    /// Strategy that produced the move.
+    /// The learner's strategy that produced the move (none for another step source, or a
+    /// code this hpd does not know).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub strategy: Option<String>,
+    pub strategy: Option<hp_ipc::Strategy>,
     /// Joint move (°).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub dq_deg: Option<[f64; 6]>,
@@ -592,7 +593,7 @@ mod tests {
             measured_residual_mm: 1.5,
             measured_sigma_mm: Some(0.02),
             predicted_residual_mm: Some(0.2),
-            strategy: Some("lattice".into()),
+            strategy: Some(hp_ipc::Strategy::ParallelLattice),
             dq_deg: None,
             compute_s: Some(0.1),
             source: Some("camera+model".into()),

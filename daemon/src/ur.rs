@@ -227,8 +227,7 @@ impl UrRobot {
         until: Option<WaitFor>,
         timeout: Duration,
     ) -> Result<(), RobotError> {
-        let text = ScriptText::parse(&program.to_script())
-            .map_err(|e| RobotError::protocol("render a script", e))?;
+        let text = ScriptText::from(program);
         let mut guard = slot.lock().await;
         // A connection that went stale since the last program is reconnected once.
         for attempt in 0..2 {

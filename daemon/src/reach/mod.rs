@@ -22,14 +22,13 @@ pub mod timing;
 
 use std::time::{Duration, Instant};
 
-use hp_arm::{joints_add, joints_to_deg, Arm, Joints, Resolution, Vector3};
-use hp_ipc::{StepRequest, StepStatus, Strategy};
+use hp_arm::{joints_add, joints_to_deg, Arm, JointLimits, Joints, Resolution, TipTarget, Vector3};
+use hp_ipc::{StepRequest, StepStatus};
 use serde_json::json;
 use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 
 use crate::config::{MotionConfig, ReachConfig};
-use crate::controller::{centre_in_working_range, inverse_kinematics};
 use crate::error::{Abort, Stopped, Unreachable};
 use crate::journal::Journal;
 use crate::protocol::{Controller, IterationReport, ReachRequest, ReachResult, Reply};
@@ -182,11 +181,19 @@ impl<'a> Reach<'a> {
         }
         let live = ctx.robot.live().map(|l| l.q);
         let seeds: Vec<Joints> = live.into_iter().chain([ctx.motion.home_rad]).collect();
-        let (goal, _) =
-            inverse_kinematics(&ctx.arm, &target, &seeds).ok_or(Unreachable::NoConfiguration {
+        // The joints drawn toward the middle of their working ranges: the damped descent can
+        // stop with one at its limit, where the fine loop's moves are cut and the camera sees
+        // the target's face at a grazing angle.
+        let limits = JointLimits::working_range();
+        let tip = TipTarget::at(target);
+        let goal = ctx
+            .arm
+            .inverse_tip(&tip, &seeds, &limits)
+            .map_err(|_| Unreachable::NoConfiguration {
                 target_m: req.target_m,
-            })?;
-        let goal = centre_in_working_range(&ctx.arm, &target, &goal).unwrap_or(goal);
+            })?
+            .q;
+        let goal = ctx.arm.centre_tip(&tip, &goal, &limits).unwrap_or(goal);
         let goal = resolution.quantize_within(&goal, &gate.working);
         let mut clock = PhaseClock::default();
         clock.charge(Phase::Computing, planning);
@@ -307,12 +314,15 @@ impl<'a> Reach<'a> {
             return Err(error);
         }
         self.backed_off = true;
-        let axis = self.ctx.arm.tip_pose(&self.q).rotation * Vector3::z();
-        let away = self.ctx.arm.tip_position(&self.q) - axis * LIFT_M;
-        let Some((q_away, _)) = inverse_kinematics(&self.ctx.arm, &away, &[self.q]) else {
+        let arm = &self.ctx.arm;
+        let away = arm.tip_position(&self.q) - arm.tip_axis(&self.q) * LIFT_M;
+        let Ok(q_away) = arm.inverse_tip(&TipTarget::at(away), &[self.q], &self.gate.working)
+        else {
             return Err(error);
         };
-        let q_away = self.resolution.quantize_within(&q_away, &self.gate.working);
+        let q_away = self
+            .resolution
+            .quantize_within(&q_away.q, &self.gate.working);
         tracing::warn!(reach_id = self.id, %error, "the camera does not see the mark; backing off along the needle");
         self.journal(
             json!({"type": "back_off", "reach_id": self.id, "iteration": iteration,
@@ -400,13 +410,7 @@ impl<'a> Reach<'a> {
             .into());
         }
         report.predicted_residual_mm = Some(response.predicted_residual_m * 1e3);
-        report.strategy = Some(
-            response
-                .strategy_used()
-                .map(Strategy::name)
-                .unwrap_or("unknown")
-                .to_string(),
-        );
+        report.strategy = response.strategy_used();
         report.dq_deg = Some(joints_to_deg(&response.dq));
         report.compute_s = Some(response.compute_s);
         // A proposal beyond the step limit is cut to it, joint by joint (the limit is a
