@@ -112,53 +112,16 @@ impl Renderer {
                 &self.rig.rotation_matrix(),
             )),
         );
-        let mut out = Vec::with_capacity(2);
-        for (i, k) in [&self.rig.left, &self.rig.right].into_iter().enumerate() {
-            let from_camera = if i == 0 {
-                Isometry3::identity()
-            } else {
-                right_from_left
-            };
-            let eye = Eye {
-                k,
-                rays: &self.rays[i],
-                width: w,
-                height: h,
-                from_base: from_camera * cam_from_base,
-                from_camera,
-            };
-            let mut img = vec![scene.optics.background_gray as f32; w * h];
-            // Painter's order: far objects first.
-            let mut items: Vec<(f64, Item)> = Vec::new();
-            if let Some(b) = &scene.board {
-                let c =
-                    eye.from_base * b.base_from_board * nalgebra::Point3::from(b.centre_board_m());
-                items.push((c.z, Item::Board(b)));
-            }
-            for blk in &scene.blocks {
-                let c = eye.from_base * blk.base_from_face * nalgebra::Point3::origin();
-                items.push((c.z, Item::Block(blk)));
-            }
-            if let Some(n) = &scene.needle {
-                // Keyed by its nearest end, the root at the flange: a needle touching a face
-                // is in front of it, though its apex has the face's depth.
-                let tip = eye.from_camera * nalgebra::Point3::from(n.tip_camera_m);
-                let root = eye.from_camera
-                    * nalgebra::Point3::from(n.tip_camera_m + n.axis_camera * n.length_m);
-                items.push((tip.z.min(root.z), Item::Needle(n)));
-            }
-            items.sort_by(|a, b| b.0.total_cmp(&a.0));
-            for (_, item) in items {
-                match item {
-                    Item::Board(b) => draw_board(&eye, b, &scene.optics, &mut img),
-                    Item::Block(b) => draw_block(&eye, b, &scene.optics, &mut img),
-                    Item::Needle(n) => draw_needle(&eye, n, &scene.optics, &mut img),
-                }
-            }
-            out.push(self.finish(&img, &scene.optics, scene.noise_seed, i as u64));
-        }
-        let right = out.pop().unwrap_or_default();
-        let left = out.pop().unwrap_or_default();
+        // The two eyes are independent: one thread each, the same pixels as one after the
+        // other (the noise is seeded per eye).
+        let (left, right) = std::thread::scope(|t| {
+            let right = t.spawn(|| self.render_eye(scene, 1, &right_from_left, &cam_from_base));
+            let left = self.render_eye(scene, 0, &right_from_left, &cam_from_base);
+            let right = right
+                .join()
+                .unwrap_or_else(|_| self.render_eye(scene, 1, &right_from_left, &cam_from_base));
+            (left, right)
+        });
         StereoFrame {
             width: w as u32,
             height: h as u32,
@@ -167,6 +130,63 @@ impl Renderer {
             sequence: 0,
             timestamp_ns: 0,
         }
+    }
+
+    /// One eye (0 left, 1 right) of `scene`.
+    fn render_eye(
+        &self,
+        scene: &Scene,
+        i: usize,
+        right_from_left: &Isometry3<f64>,
+        cam_from_base: &Isometry3<f64>,
+    ) -> Vec<u8> {
+        let (w, h) = (self.rig.size.width as usize, self.rig.size.height as usize);
+        let k = if i == 0 {
+            &self.rig.left
+        } else {
+            &self.rig.right
+        };
+        let from_camera = if i == 0 {
+            Isometry3::identity()
+        } else {
+            *right_from_left
+        };
+        let eye = Eye {
+            k,
+            rays: &self.rays[i],
+            width: w,
+            height: h,
+            from_base: from_camera * cam_from_base,
+            from_camera,
+        };
+        let mut img = vec![scene.optics.background_gray as f32; w * h];
+        // Painter's order: far objects first.
+        let mut items: Vec<(f64, Item)> = Vec::new();
+        if let Some(b) = &scene.board {
+            let c = eye.from_base * b.base_from_board * nalgebra::Point3::from(b.centre_board_m());
+            items.push((c.z, Item::Board(b)));
+        }
+        for blk in &scene.blocks {
+            let c = eye.from_base * blk.base_from_face * nalgebra::Point3::origin();
+            items.push((c.z, Item::Block(blk)));
+        }
+        if let Some(n) = &scene.needle {
+            // Keyed by its nearest end, the root at the flange: a needle touching a face
+            // is in front of it, though its apex has the face's depth.
+            let tip = eye.from_camera * nalgebra::Point3::from(n.tip_camera_m);
+            let root = eye.from_camera
+                * nalgebra::Point3::from(n.tip_camera_m + n.axis_camera * n.length_m);
+            items.push((tip.z.min(root.z), Item::Needle(n)));
+        }
+        items.sort_by(|a, b| b.0.total_cmp(&a.0));
+        for (_, item) in items {
+            match item {
+                Item::Board(b) => draw_board(&eye, b, &scene.optics, &mut img),
+                Item::Block(b) => draw_block(&eye, b, &scene.optics, &mut img),
+                Item::Needle(n) => draw_needle(&eye, n, &scene.optics, &mut img),
+            }
+        }
+        self.finish(&img, &scene.optics, scene.noise_seed, i as u64)
     }
 
     /// Noise and quantisation. The noise is a seeded walk through a fixed table of
