@@ -4,7 +4,7 @@
 //! The same equations as OpenCV's `projectPoints`, in plain Rust, so the mock camera can
 //! render with them and tests can check OpenCV against them.
 
-use nalgebra::{Matrix3, Point2, Rotation3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point2, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::{Result, StereoError};
@@ -207,6 +207,31 @@ impl StereoRig {
         }
         Ok(())
     }
+}
+
+/// The nominal ZED Mini mount of the cell: the left camera's pose in the flange frame
+/// (OpenCV's cam2gripper), as the bracket holds it. The ZED Mini sits beside the flange,
+/// diagonally above the needle, looking along it at 20°: with the default 84.8 mm needle
+/// the tip is at (31.5, 25, 90) mm in the left camera frame — on the mid-plane between the
+/// lenses, 90 mm deep, in the lower half of both images — and a target 100 mm beyond the
+/// tip is near the image centres. Good enough to plan calibration views before the
+/// hand-eye calibration measures the true mount; the mock renders through it as its truth.
+pub fn default_hand_eye() -> Isometry3<f64> {
+    hand_eye_for_needle(0.0848)
+}
+
+fn hand_eye_for_needle(needle_m: f64) -> Isometry3<f64> {
+    let tilt = 20f64.to_radians();
+    let (s, c) = tilt.sin_cos();
+    // Flange axes expressed in the camera frame (columns).
+    let r_cam_flange = Matrix3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c);
+    let tip_cam = Vector3::new(0.0315, 0.025, 0.090);
+    let flange_origin_cam = tip_cam - r_cam_flange * Vector3::new(0.0, 0.0, needle_m);
+    let camera_from_flange = Isometry3::from_parts(
+        Translation3::from(flange_origin_cam),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r_cam_flange)),
+    );
+    camera_from_flange.inverse()
 }
 
 /// Rotation matrix from a Rodrigues vector (rad).

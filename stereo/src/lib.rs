@@ -5,9 +5,9 @@
 //! - [`FrameSource`] and its implementations: [`UvcZedSource`] (a ZED on V4L2, raw YUYV
 //!   side-by-side, luma only), [`ImagePairSource`] and [`VideoFileSource`] (replay),
 //!   [`MockCameraSource`] (the mock ZED Mini over TCP, protocol in [`wire`]).
-//! - [`StereoRig`], [`Intrinsics`]: the camera model; [`ZedConf`] reads a factory
-//!   `SN<serial>.conf`; [`CalibrationFile`] is hpreach's own calibration (written by
-//!   `hp-calib`, atomic writes).
+//! - [`StereoRig`], [`Intrinsics`]: the camera model, [`default_hand_eye`] its nominal
+//!   mount on the flange; [`ZedConf`] reads a factory `SN<serial>.conf`; [`CalibrationFile`]
+//!   is hpreach's own calibration (written by `hp-calib`, atomic writes).
 //! - [`Rectifier`]: sparse rectification with OpenCV and triangulation by the paper's
 //!   equations 2–3, cross-checked with `triangulatePoints`.
 //! - [`detect`]: sub-pixel detection on raw luma.
@@ -47,7 +47,7 @@ pub use calib_file::{
     write_atomically, CalibrationFile, HandEyeMethodResult, HandEyeSection, RigidTransform,
     StereoSection, TipSection, CALIBRATION_FORMAT, CALIBRATION_VERSION,
 };
-pub use camera::{ImageSize, Intrinsics, StereoRig};
+pub use camera::{default_hand_eye, ImageSize, Intrinsics, StereoRig};
 pub use error::{Eye, Feature, Result, StereoError};
 pub use frame::{PixelFormat, StereoFrame};
 pub use measure::{

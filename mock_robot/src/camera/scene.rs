@@ -1,6 +1,6 @@
 //! What the simulated camera sees, in the frames the mock world uses.
 
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use hp_stereo::StereoRig;
 
@@ -9,29 +9,9 @@ pub const DEFAULT_NEEDLE_RADIUS_M: f64 = 0.0004;
 /// Length of the default needle's conical point (m).
 pub const DEFAULT_NEEDLE_TIP_LENGTH_M: f64 = 0.004;
 
-/// The true hand-eye transform of the default cell: the left camera's pose in the flange
-/// frame (OpenCV's cam2gripper). The ZED Mini sits beside the flange, diagonally above the
-/// needle, looking along it at 20°: with the default 84.8 mm needle the tip is at
-/// (31.5, 25, 90) mm in the left camera frame — on the mid-plane between the lenses,
-/// 90 mm deep, in the lower half of both images — and a target 100 mm beyond the tip is
-/// near the image centres.
-pub fn default_hand_eye() -> Isometry3<f64> {
-    hand_eye_for_needle(0.0848)
-}
-
-fn hand_eye_for_needle(needle_m: f64) -> Isometry3<f64> {
-    let tilt = 20f64.to_radians();
-    let (s, c) = tilt.sin_cos();
-    // Flange axes expressed in the camera frame (columns).
-    let r_cam_flange = Matrix3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c);
-    let tip_cam = Vector3::new(0.0315, 0.025, 0.090);
-    let flange_origin_cam = tip_cam - r_cam_flange * Vector3::new(0.0, 0.0, needle_m);
-    let camera_from_flange = Isometry3::from_parts(
-        Translation3::from(flange_origin_cam),
-        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r_cam_flange)),
-    );
-    camera_from_flange.inverse()
-}
+/// The true hand-eye transform of the default cell: the nominal ZED Mini mount, which the
+/// simulated camera has exactly.
+pub use hp_stereo::default_hand_eye;
 
 /// The needle as the camera sees it. It is rigid on the flange, so in the camera frame it
 /// does not move when the arm does.
