@@ -1,5 +1,6 @@
 # hpreach: the two commands a user needs.
-#   make demo   mock UR3 + learner + daemon + one reach, on the embedded default world
+#   make demo   mock UR3 + learner + daemon + reaches (hpreach-sim bench reach), on the
+#               embedded default world
 #   make test   every test
 # Both install what they need first (Debian packages, the Python test clients).
 

@@ -11,10 +11,11 @@ for r in 1 0.1 0.01; do "$bin/hpctl" kin min-displacement --resolution "$r"; don
 echo
 echo "== Three reaches on the mock UR3 with the stereo camera closing the loop"
 echo "   (1° joint resolution, calibration error and repeatability on). The camera is"
-echo "   calibrated first on mock renders (hpctl calib record-mock, calib stereo, handeye, tip);"
-echo "   mock-ur3, hp-learner serve and hpd start isolated; each target is placed through the"
-echo "   mock's control port; the true final error is read back from the mock."
-"$bin/hpctl" bench reach --spawn --targets 3 --resolution 1 --seed 1 --model "$model"
+echo "   calibrated first on mock renders (hpreach-sim calib record-mock, then hpctl calib"
+echo "   stereo, handeye, tip); mock-ur3, hp-learner serve and hpd start isolated; each target"
+echo "   is placed through the mock's control port; the true final error is read back from the"
+echo "   mock."
+"$bin/hpreach-sim" bench reach --spawn --targets 3 --resolution 1 --seed 1 --model "$model"
 echo
 echo "== The same three targets blind: the model kinematics alone close the loop"
-"$bin/hpctl" bench reach --spawn --targets 3 --resolution 1 --seed 1 --blind --model "$model"
+"$bin/hpreach-sim" bench reach --spawn --targets 3 --resolution 1 --seed 1 --blind --model "$model"

@@ -76,6 +76,25 @@ impl Capture {
         }
     }
 
+    /// Writes `entries` as a new capture in `dir` (created if missing): each frame as a
+    /// PNG as it comes, then the index, so a folder with an index is complete.
+    pub fn write(
+        dir: &Path,
+        board: Option<BoardSpec>,
+        entries: impl IntoIterator<Item = Entry>,
+    ) -> Result<Capture> {
+        std::fs::create_dir_all(dir).map_err(|source| CalibError::Io {
+            path: dir.to_path_buf(),
+            source,
+        })?;
+        let mut capture = Capture::new(dir, board);
+        for (frame, pose) in entries {
+            capture.push_frame(frame.as_ref(), pose.as_ref())?;
+        }
+        capture.save()?;
+        Ok(capture)
+    }
+
     /// Reads `<dir>/capture.json`.
     pub fn load(dir: &Path) -> Result<Capture> {
         let path = dir.join(INDEX_FILE);
@@ -173,5 +192,37 @@ impl Capture {
                 ))
             })
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_written_capture_loads_back_with_its_frames_and_poses() {
+        let dir = tempfile::tempdir().unwrap();
+        let sub = dir.path().join("new").join("folder");
+        // A 3 × 1 pair, each eye its own grey levels.
+        let frame = StereoFrame {
+            width: 3,
+            height: 1,
+            left: vec![10, 20, 30],
+            right: vec![200, 210, 220],
+            sequence: 7,
+            timestamp_ns: 0,
+        };
+        let pose = Isometry3::translation(0.3, -0.1, 0.2);
+        let entries = vec![(Some(frame.clone()), None), (None, Some(pose))];
+        let written = Capture::write(&sub, Some(BoardSpec::default()), entries).unwrap();
+        assert_eq!(written.frames.len(), 2);
+        let loaded = Capture::load(&sub).unwrap();
+        assert_eq!(loaded.board, Some(BoardSpec::default()));
+        let back = loaded.entries().unwrap();
+        let f = back[0].0.as_ref().unwrap();
+        assert_eq!((&f.left, &f.right), (&frame.left, &frame.right));
+        assert!(back[0].1.is_none() && back[1].0.is_none());
+        let p = back[1].1.unwrap();
+        assert!((p.translation.vector - pose.translation.vector).norm() < 1e-12);
     }
 }

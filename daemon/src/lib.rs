@@ -9,7 +9,9 @@
 //!   blind); [`camera::StereoMeasure`] is the stereo one. [`reach::motion::GatedMotion`]
 //!   is the one way anything moves the arm.
 //! - [`Daemon`]: one motion at a time, stop at any time, status always.
-//! - [`protocol`] + [`server`]: the control socket (JSON lines over a Unix socket).
+//! - [`protocol`] + [`server`]: the control socket (JSON lines over a Unix socket);
+//!   [`client`] is its other end, for hpctl and the simulator's benches.
+//! - [`cli`]: the exit codes and error lines every command line shares.
 //! - [`journal`]: the append-only, fsynced reach journal.
 //! - [`shutdown`], [`notify`]: one shutdown path (stop the arm first), systemd notify.
 //! - [`startup`]: the dashboard start-up sequence (power on, brake release).
@@ -17,6 +19,8 @@
 #![deny(missing_docs)]
 
 pub mod camera;
+pub mod cli;
+pub mod client;
 mod config;
 pub mod controller;
 mod daemon;

@@ -8,6 +8,8 @@
 //!   protective stop, the power / brake / safety / program state machines, registers.
 //! - [`script`]: the URScript subset: tokenizer, parser, stepped interpreter.
 //! - [`world`]: blocks with target marks and a calibration board (TOML), the default world.
+//! - [`recording`]: calibration recordings (board views, needle frames, pivot poses) with
+//!   known truth, for `hpreach-sim calib record-mock`.
 //! - [`MockUr3`]: binds the ports and runs the controller clock and the servers: RTDE
 //!   (30004), primary (30001) and secondary (30002), dashboard (29999), all on the rtde
 //!   crate's codec, the mock-only control port, and the camera's frame server, which renders
@@ -58,6 +60,7 @@ mod control;
 mod dashboard;
 mod error;
 mod primary;
+pub mod recording;
 mod rtde_server;
 pub mod script;
 mod server;

@@ -406,7 +406,7 @@ fn replay_pose(
     )
 }
 
-/// [`replay_pose`] in the world of `hpctl bench reach` (block a alone, no board), with
+/// [`replay_pose`] in the world of `hpreach-sim bench reach` (block a alone, no board), with
 /// the render's noise seed.
 fn replay_bench_pose(
     q_deg: &[f64; 6],

@@ -1,6 +1,6 @@
 //! `hpctl calib stereo|handeye|tip`: calibrations from a folder of recorded data, recorded
 //! first through hpd with `--live` (the arm moves round the board; see `calib_live.rs`) or
-//! earlier (offline), and `hpctl calib record-mock` to record such a folder straight from the
+//! earlier (offline); `hpreach-sim calib record-mock` records such a folder straight from the
 //! simulated ZED Mini's renderer.
 //!
 //! Folder layout (see `hp_calib::Capture`): `capture.json` (board, frames, flange poses)
@@ -34,8 +34,6 @@ pub enum CalibCommand {
     /// The needle tip: in the camera frame (stereo over the frames) and, from flange poses
     /// about a fixed point, in the flange frame (pivot calibration).
     Tip(TipArgs),
-    /// Record a capture folder from the simulated ZED Mini (for trying the calibrations).
-    RecordMock(RecordArgs),
 }
 
 /// Where the data and the result live.
@@ -442,130 +440,19 @@ fn tip(args: TipArgs) -> Result<ExitCode> {
     })
 }
 
-/// What to record.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum RecordKind {
-    /// Checkerboard pairs for `calib stereo`.
-    Stereo,
-    /// Board views with flange poses for `calib handeye`.
-    Handeye,
-    /// Still frames of the needle for `calib tip`.
-    Tip,
-    /// Flange poses about a fixed tip for the pivot calibration of `calib tip`.
-    Pivot,
-}
-
-/// Arguments of `hpctl calib record-mock`.
-#[derive(Debug, Args)]
-pub struct RecordArgs {
-    /// What to record.
-    #[arg(value_enum)]
-    kind: RecordKind,
-    /// Folder to create or fill.
-    #[arg(long)]
-    dir: PathBuf,
-    /// Number of views, frames or poses.
-    #[arg(long, default_value_t = 10)]
-    views: usize,
-    /// Seed of the poses and the noise.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Print one JSON object instead of text.
-    #[arg(long)]
-    json: bool,
-}
-
-fn record(args: RecordArgs) -> Result<ExitCode> {
-    use hp_mock_robot::camera::{
-        default_hand_eye, hand_eye_scenes, stereo_calibration_scenes, Renderer, Scene,
-    };
-    use hp_stereo::StereoRig;
-    if args.views == 0 || args.views > 500 {
-        bail!("--views {} must be between 1 and 500", args.views);
-    }
-    std::fs::create_dir_all(&args.dir)
-        .with_context(|| format!("creating {}", args.dir.display()))?;
-    let rig = StereoRig::zed_mini_hd720();
-    let he = default_hand_eye();
-    let mut capture = Capture::new(&args.dir, Some(BoardSpec::default()));
-    match args.kind {
-        RecordKind::Pivot => {
-            use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-            use rand::Rng;
-            use rand::SeedableRng;
-            // The tip in a divot at a fixed point while the flange turns about it; the
-            // reported poses carry ±0.02 mm of repeatability noise (e-Series datasheet).
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
-            let pivot = Vector3::new(0.3, 0.1, 0.02);
-            let tip = Vector3::new(0.0, 0.0, hp_arm::DEFAULT_NEEDLE_LENGTH_M);
-            for k in 0..args.views {
-                let a = k as f64 * 0.63 + args.seed as f64;
-                let rot = UnitQuaternion::from_euler_angles(0.5 * a.sin(), 0.4 * a.cos(), a)
-                    * UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0);
-                let noise = Vector3::from_fn(|_, _| rng.gen_range(-2e-5..2e-5));
-                let pose =
-                    Isometry3::from_parts(Translation3::from(pivot - rot * tip + noise), rot);
-                capture.push_frame(None, Some(&pose))?;
-            }
-        }
-        kind => {
-            let renderer = Renderer::new(&rig);
-            let scenes: Vec<(Option<nalgebra::Isometry3<f64>>, Scene)> = match kind {
-                RecordKind::Stereo => stereo_calibration_scenes(&rig, args.views, args.seed)
-                    .into_iter()
-                    .map(|s| (None, s))
-                    .collect(),
-                RecordKind::Handeye => hand_eye_scenes(&rig, &he, args.views, args.seed)
-                    .into_iter()
-                    .map(|(f, s)| (Some(f), s))
-                    .collect(),
-                _ => (0..args.views)
-                    .map(|k| {
-                        let mut s = Scene::from_flange(
-                            rig,
-                            &he.inverse(),
-                            &he,
-                            hp_arm::DEFAULT_NEEDLE_LENGTH_M,
-                        );
-                        s.noise_seed = args.seed * 1000 + k as u64;
-                        (None, s)
-                    })
-                    .collect(),
-            };
-            for (pose, scene) in &scenes {
-                capture.push_frame(Some(&renderer.render(scene)), pose.as_ref())?;
-            }
-        }
-    }
-    capture.save()?;
-    if args.json {
-        println!(
-            "{}",
-            json!({"recorded": capture.frames.len(), "dir": args.dir.display().to_string()})
-        );
-    } else {
-        println!(
-            "recorded {} entries in {}",
-            capture.frames.len(),
-            args.dir.display()
-        );
-    }
-    Ok(ExitCode::SUCCESS)
-}
-
 /// Runs `hpctl calib …`.
 pub fn run(cmd: CalibCommand) -> Result<ExitCode> {
     match cmd {
         CalibCommand::Stereo(a) => stereo(a),
         CalibCommand::Handeye(a) => handeye(a),
         CalibCommand::Tip(a) => tip(a),
-        CalibCommand::RecordMock(a) => record(a),
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use hp_mock_robot::recording::RecordKind;
 
     fn offline() -> LiveArgs {
         LiveArgs {
@@ -605,14 +492,12 @@ mod tests {
             calib: calib.clone(),
             json: true,
         };
-        let rec = |kind, sub: &str, views| RecordArgs {
-            kind,
-            dir: dir.path().join(sub),
-            views,
-            seed: 3,
-            json: false,
+        // The folders `hpreach-sim calib record-mock` writes.
+        let record = |kind, sub: &str, views| {
+            let entries = hp_mock_robot::recording::record(kind, views, 3);
+            Capture::write(&dir.path().join(sub), Some(BoardSpec::default()), entries).unwrap();
         };
-        record(rec(RecordKind::Stereo, "st", 6)).unwrap();
+        record(RecordKind::Stereo, "st", 6);
         let code = stereo(StereoArgs {
             common: common("st"),
             views: offline_views(),
@@ -623,7 +508,7 @@ mod tests {
         let file = CalibrationFile::load(&calib).unwrap();
         let s = file.stereo.unwrap();
         assert!(s.rms_px < 0.1 && (s.rig.baseline_m() - 0.063).abs() < 1e-4);
-        record(rec(RecordKind::Pivot, "pv", 8)).unwrap();
+        record(RecordKind::Pivot, "pv", 8);
         tip(TipArgs {
             common: common("pv"),
             live: offline(),

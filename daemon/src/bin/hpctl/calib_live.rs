@@ -23,7 +23,7 @@ use hp_stereo::{CalibrationFile, StereoFrame, StereoRig};
 use nalgebra::{Point2, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 
-use crate::control::Connection;
+use hp_daemon::client::Connection;
 
 /// Options of a live capture (`--live`), shared by `calib stereo|handeye|tip`.
 #[derive(Debug, Clone, Args)]
@@ -156,7 +156,7 @@ impl Mount {
             ),
             None => (
                 Mount {
-                    flange_from_camera: hp_mock_robot::camera::default_hand_eye(),
+                    flange_from_camera: hp_stereo::default_hand_eye(),
                     tip_in_flange_m: tip,
                 },
                 false,

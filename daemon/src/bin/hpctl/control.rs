@@ -4,13 +4,13 @@
 //! runs the safety gate. Closing hpctl during a motion (Ctrl-C) closes the connection,
 //! and hpd stops the arm.
 
-use std::io::{BufRead, BufReader, IsTerminal, Write};
-use std::os::unix::net::UnixStream;
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use hp_daemon::client::Connection;
 use hp_daemon::protocol::{Controller, Reply, Request};
 
 /// Where hpctl finds hpd.
@@ -81,72 +81,6 @@ fn finite(what: &str, values: &[f64]) -> Result<()> {
     Ok(())
 }
 
-/// One connection to hpd's control socket.
-pub struct Connection {
-    reader: BufReader<UnixStream>,
-}
-
-impl Connection {
-    /// Connects, saying where it looked when hpd is not there.
-    pub fn open(path: &PathBuf) -> Result<Self> {
-        let stream = UnixStream::connect(path)
-            .with_context(|| format!("cannot reach hpd at {} (is hpd running?)", path.display()))?;
-        Ok(Connection {
-            reader: BufReader::new(stream),
-        })
-    }
-
-    /// Sends one request line.
-    pub fn send(&mut self, req: &Request) -> Result<()> {
-        let mut line = serde_json::to_string(req).context("encode request")?;
-        line.push('\n');
-        self.reader
-            .get_mut()
-            .write_all(line.as_bytes())
-            .context("send to hpd")
-    }
-
-    /// The next reply; a `frame` reply comes with its pixels read.
-    pub fn next(&mut self) -> Result<Reply> {
-        let mut line = String::new();
-        let n = self.reader.read_line(&mut line).context("read from hpd")?;
-        if n == 0 {
-            bail!("hpd closed the connection");
-        }
-        let mut reply: Reply = serde_json::from_str(&line)
-            .with_context(|| format!("hpd sent an unreadable reply {line:?}"))?;
-        if let Reply::Frame(h) = &mut reply {
-            let want = 2 * u64::from(h.width) * u64::from(h.height);
-            if h.payload_bytes != want || want > hp_daemon::protocol::MAX_FRAME_PAYLOAD {
-                bail!(
-                    "hpd announced a frame of {} bytes for two {}x{} eyes",
-                    h.payload_bytes,
-                    h.width,
-                    h.height
-                );
-            }
-            let mut payload = vec![0u8; want as usize];
-            std::io::Read::read_exact(&mut self.reader, &mut payload)
-                .context("read a frame's pixels from hpd")?;
-            h.payload = payload;
-        }
-        Ok(reply)
-    }
-
-    /// Sends `req` and returns the final reply (progress lines skipped); an error reply
-    /// becomes an error with hpd's message.
-    pub fn call(&mut self, req: &Request) -> Result<Reply> {
-        self.send(req)?;
-        loop {
-            match self.next()? {
-                Reply::Progress(_) => continue,
-                Reply::Error { code, message, .. } => bail!("hpd refused ({code}): {message}"),
-                other => return Ok(other),
-            }
-        }
-    }
-}
-
 /// An error reply: one line on stderr (and the object on stdout with --json); exit 2 when
 /// nothing moved because of it, 1 otherwise.
 fn report_error(code: &str, message: &str, refused: bool, json: bool) -> ExitCode {
@@ -157,7 +91,11 @@ fn report_error(code: &str, message: &str, refused: bool, json: bool) -> ExitCod
         );
     }
     eprintln!("hpctl: {message}");
-    ExitCode::from(if refused { crate::EXIT_REFUSED } else { 1 })
+    ExitCode::from(if refused {
+        hp_daemon::cli::EXIT_REFUSED
+    } else {
+        1
+    })
 }
 
 /// `hpctl reach`.
@@ -181,7 +119,7 @@ pub fn reach(args: ReachArgs) -> Result<ExitCode> {
     let json = args.socket.json;
     let live = !json && std::io::stderr().is_terminal();
     loop {
-        match c.next()? {
+        match c.next_reply()? {
             Reply::Progress(p) => {
                 if !json {
                     let sigma = p
@@ -237,7 +175,7 @@ fn one_shot(socket: &SocketArgs, req: Request) -> Result<ExitCode> {
     let mut c = Connection::open(&socket.socket)?;
     c.send(&req)?;
     loop {
-        match c.next()? {
+        match c.next_reply()? {
             Reply::Progress(_) => continue,
             Reply::Error {
                 code,

@@ -1,4 +1,4 @@
-//! `hpctl bench stereo`: the stereo pipeline on frames of the simulated ZED Mini with
+//! `hpreach-sim bench stereo`: the stereo pipeline on frames of the simulated ZED Mini with
 //! known truth. Each scene puts one target block `--range-mm` from the needle tip (in a
 //! random direction that keeps it in both views); each measurement averages `--frames`
 //! still frames. Reported: RMS and max error of the target − tip vector, and the
@@ -16,14 +16,14 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
 
-/// `hpctl bench …`
+/// `hpreach-sim bench …`
 #[derive(Debug, Subcommand)]
 pub enum BenchCommand {
     /// Accuracy and speed of the stereo measurement on mock renders.
     Stereo(BenchStereoArgs),
 }
 
-/// Arguments of `hpctl bench stereo`.
+/// Arguments of `hpreach-sim bench stereo`.
 #[derive(Debug, Args)]
 pub struct BenchStereoArgs {
     /// Distance from the needle tip to the target (mm).
@@ -39,7 +39,7 @@ pub struct BenchStereoArgs {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Measure with this calibration file's stereo section instead of the mock's true
-    /// rig (e.g. one made by `hpctl calib stereo` from `hpctl calib record-mock stereo`).
+    /// rig (e.g. one made by `hpctl calib stereo` from `hpreach-sim calib record-mock stereo`).
     #[arg(long)]
     calib: Option<std::path::PathBuf>,
     /// Print one JSON object instead of text.
@@ -55,7 +55,7 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[i.min(sorted.len() - 1)]
 }
 
-/// Runs `hpctl bench …`.
+/// Runs `hpreach-sim bench …`.
 pub fn run(cmd: BenchCommand) -> Result<ExitCode> {
     match cmd {
         BenchCommand::Stereo(a) => stereo(a),

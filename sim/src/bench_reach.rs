@@ -1,4 +1,4 @@
-//! `hpctl bench reach`: reaches against the mock with known truth. Each target is placed
+//! `hpreach-sim bench reach`: reaches against the mock with known truth. Each target is placed
 //! through the mock-only control port, reached from a coarse estimate (the true position
 //! plus a few millimetres of error, like the paper's RGB-D camera), and the true final
 //! error is read back from the mock. With `--spawn` it starts its own mock-ur3,
@@ -13,12 +13,13 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use hp_arm::{sample_configuration, Arm, JointLimits};
+use hp_daemon::client::Connection;
 use hp_daemon::protocol::{Reply, Request};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
 
-/// `hpctl bench …`: the stereo bench and the reach bench.
+/// `hpreach-sim bench …`: the stereo bench and the reach bench.
 #[derive(Debug, Subcommand)]
 pub enum BenchCommand {
     /// Accuracy and speed of the stereo measurement on mock renders.
@@ -27,7 +28,7 @@ pub enum BenchCommand {
     Reach(BenchReachArgs),
 }
 
-/// Runs `hpctl bench …`.
+/// Runs `hpreach-sim bench …`.
 pub fn run(cmd: BenchCommand) -> Result<ExitCode> {
     match cmd {
         BenchCommand::Stereo(a) => {
@@ -37,7 +38,7 @@ pub fn run(cmd: BenchCommand) -> Result<ExitCode> {
     }
 }
 
-/// Arguments of `hpctl bench reach`.
+/// Arguments of `hpreach-sim bench reach`.
 #[derive(Debug, Args)]
 pub struct BenchReachArgs {
     /// Number of targets.
@@ -67,7 +68,8 @@ pub struct BenchReachArgs {
     #[arg(long)]
     model: Option<PathBuf>,
     /// Stereo mode with --spawn: hpd's calibration file. Default: one made in the temp dir
-    /// by `hpctl calib record-mock` + `calib stereo` + `calib handeye` + `calib tip` on mock renders.
+    /// by `hpreach-sim calib record-mock` + `hpctl calib stereo` + `calib handeye` +
+    /// `calib tip` on mock renders.
     #[arg(long)]
     calibration: Option<PathBuf>,
     /// hpd's reach journal with --spawn (default: in the temp dir, gone afterwards); keep
@@ -107,10 +109,13 @@ impl Drop for Spawned {
 }
 
 fn sibling(name: &str) -> Result<PathBuf> {
-    let exe = std::env::current_exe().context("hpctl's path")?;
-    let p = exe.parent().context("hpctl's directory")?.join(name);
+    let exe = std::env::current_exe().context("hpreach-sim's path")?;
+    let p = exe.parent().context("hpreach-sim's directory")?.join(name);
     if !p.exists() {
-        bail!("{} not found next to hpctl (build it first)", p.display());
+        bail!(
+            "{} not found next to hpreach-sim (build it first)",
+            p.display()
+        );
     }
     Ok(p)
 }
@@ -261,75 +266,53 @@ fn spawn_cell(args: &BenchReachArgs) -> Result<(Spawned, u16, PathBuf)> {
 }
 
 /// A calibration file from the real pipeline on recorded mock renders (8 views each):
-/// stereo, hand-eye and the needle tip.
+/// stereo, hand-eye and the needle tip, recorded by `hpreach-sim calib record-mock` and
+/// calibrated by `hpctl calib`.
 fn calibrate_on_mock(root: &Path) -> Result<PathBuf> {
-    let hpctl = std::env::current_exe().context("hpctl's path")?;
+    let sim = std::env::current_exe().context("hpreach-sim's path")?;
+    let hpctl = sibling("hpctl")?;
     let calib = root.join("calibration.json");
     let (st, he, tip) = (root.join("stereo"), root.join("handeye"), root.join("tip"));
-    let steps: [Vec<std::ffi::OsString>; 6] = [
-        vec![
-            "calib".into(),
-            "record-mock".into(),
-            "stereo".into(),
-            "--dir".into(),
-            st.clone().into(),
-            "--views".into(),
-            "8".into(),
-        ],
-        vec![
-            "calib".into(),
-            "record-mock".into(),
-            "handeye".into(),
-            "--dir".into(),
-            he.clone().into(),
-            "--views".into(),
-            "8".into(),
-        ],
-        vec![
-            "calib".into(),
-            "record-mock".into(),
-            "tip".into(),
-            "--dir".into(),
-            tip.clone().into(),
-            "--views".into(),
-            "8".into(),
-        ],
-        vec![
-            "calib".into(),
-            "stereo".into(),
-            "--dir".into(),
-            st.into(),
-            "--calib".into(),
-            calib.clone().into(),
-            "--json".into(),
-        ],
-        vec![
-            "calib".into(),
-            "handeye".into(),
-            "--dir".into(),
-            he.into(),
-            "--calib".into(),
-            calib.clone().into(),
-            "--json".into(),
-        ],
-        vec![
-            "calib".into(),
-            "tip".into(),
-            "--dir".into(),
-            tip.into(),
-            "--calib".into(),
-            calib.clone().into(),
-            "--json".into(),
-        ],
-    ];
-    for step in steps {
-        let out = Command::new(&hpctl)
+    // Record all three folders first, then calibrate in order: stereo, hand-eye, tip.
+    let folders = [("stereo", &st), ("handeye", &he), ("tip", &tip)];
+    let mut steps: Vec<(&Path, Vec<std::ffi::OsString>)> = Vec::new();
+    for (kind, dir) in folders {
+        steps.push((
+            &sim,
+            vec![
+                "calib".into(),
+                "record-mock".into(),
+                kind.into(),
+                "--dir".into(),
+                dir.into(),
+                "--views".into(),
+                "8".into(),
+            ],
+        ));
+    }
+    for (kind, dir) in folders {
+        steps.push((
+            &hpctl,
+            vec![
+                "calib".into(),
+                kind.into(),
+                "--dir".into(),
+                dir.into(),
+                "--calib".into(),
+                calib.clone().into(),
+                "--json".into(),
+            ],
+        ));
+    }
+    for (program, step) in steps {
+        let name = program.file_name().unwrap_or_default().to_string_lossy();
+        let out = Command::new(program)
             .args(&step)
             .output()
-            .context("run hpctl calib")?;
+            .with_context(|| format!("run {name} calib"))?;
         if !out.status.success() {
             bail!(
-                "hpctl {step:?} failed: {}",
+                "{name} {step:?} failed: {}",
                 String::from_utf8_lossy(&out.stderr).trim()
             );
         }
@@ -354,20 +337,17 @@ fn mock(port: u16, req: Value) -> Result<Value> {
 
 /// Every reply of one request, the last being the final one.
 fn request(socket: &Path, req: &Request) -> Result<Vec<Reply>> {
-    let stream = std::os::unix::net::UnixStream::connect(socket)
-        .with_context(|| format!("cannot reach hpd at {}", socket.display()))?;
-    let mut w = stream.try_clone().context("socket")?;
-    writeln!(w, "{}", serde_json::to_string(req).context("encode")?).context("send")?;
+    let mut c = Connection::open(socket)?;
+    c.send(req)?;
     let mut replies = Vec::new();
-    for line in BufReader::new(stream).lines() {
-        let r: Reply = serde_json::from_str(&line.context("read")?).context("decode")?;
+    loop {
+        let r = c.next_reply()?;
         let last = !matches!(r, Reply::Progress(_));
         replies.push(r);
         if last {
             return Ok(replies);
         }
     }
-    bail!("hpd closed the connection")
 }
 
 fn vec3(v: &Value) -> Result<[f64; 3]> {
