@@ -14,7 +14,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use hp_arm::{sample_configuration, Arm, JointLimits};
 use hp_daemon::client::Connection;
-use hp_daemon::protocol::{Reply, Request};
+use hp_daemon::protocol::{Controller, ReachResult, Reply, Request};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Value};
@@ -53,6 +53,12 @@ pub struct BenchReachArgs {
     /// Blind mode (model kinematics close the loop).
     #[arg(long)]
     blind: bool,
+    /// `pbvs`: reach every target twice from the same start pose, with hp-learner's steps
+    /// and with position-based visual servoing (the model Jacobian's damped pseudo-inverse
+    /// rounded to the grid: the classical peer), and print the two side by side.
+    /// `learned` (the default): the learner only.
+    #[arg(long, default_value = "learned", value_parser = ["learned", "pbvs"])]
+    controller: String,
     /// Largest error of the coarse target estimate (mm).
     #[arg(long, default_value_t = 3.0)]
     estimate_error_mm: f64,
@@ -418,9 +424,11 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
             args.tilt_deg
         )
     };
-    let (mut errors, mut times, mut iterations, mut ok) =
-        (Vec::new(), Vec::new(), Vec::new(), 0usize);
-    let mut failed = 0usize;
+    let controllers: Vec<Controller> = match args.controller.as_str() {
+        "pbvs" => vec![Controller::Learned, Controller::Pbvs],
+        _ => vec![Controller::Learned],
+    };
+    let mut tallies: Vec<Tally> = controllers.iter().map(|_| Tally::default()).collect();
     for k in 0..args.targets {
         let q = sample(&mut rng)?;
         let p = arm.tip_position(&q) * 1e3;
@@ -438,95 +446,47 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
         };
         let e = args.estimate_error_mm * rng.gen_range(0.0..=1.0f64);
         let estimate: Vec<f64> = (0..3).map(|i| truth_mm[i] + dir[i] * e).collect();
-        let t0 = Instant::now();
-        let replies = request(
-            &socket,
-            &Request::Reach {
-                target_mm: estimate,
-                resolution_deg: Some(args.resolution),
-                threshold_mm: None,
-                blind: args.blind.then_some(true),
-                max_iterations: None,
-                controller: None,
-            },
-        )?;
-        let took = t0.elapsed().as_secs_f64();
-        let mut measured_mm = None;
-        match replies.last() {
-            Some(Reply::Reach(r)) => {
-                iterations.push(f64::from(r.iterations));
-                measured_mm = Some(r.measured_residual_mm);
+        // Every controller starts this target from the same pose, on the grid.
+        let start_deg = start_pose(&socket, args.resolution)?;
+        for (c, tally) in controllers.iter().zip(tallies.iter_mut()) {
+            if c != &controllers[0] {
+                move_to(&socket, &start_deg)?;
             }
-            Some(Reply::Error {
-                message, refused, ..
-            }) => {
-                if *refused {
-                    bail!("target {k}: {message}");
-                }
-                // A reach that moved and then failed counts, with its true error.
-                failed += 1;
-                iterations.push(0.0);
-                if !args.json {
-                    eprintln!("target {:>3}: {message}", k + 1);
-                }
-            }
-            other => bail!("target {k}: unexpected reply {other:?}"),
-        }
-        let truth = mock(control, json!({"cmd": "truth"}))?;
-        if !args.json && matches!(replies.last(), Some(Reply::Error { .. })) {
-            // Where it stopped, to replay the failed measurement on a mock render.
-            eprintln!(
-                "target {:>3}: stopped at q_deg {} flange_mm {} with the target at {:?} mm",
-                k + 1,
-                truth["q_deg"],
-                truth["flange_mm"],
-                truth_mm
-            );
-        }
-        let tip = vec3(&truth["tip_mm"])?;
-        let err = (0..3)
-            .map(|i| (tip[i] - truth_mm[i]).powi(2))
-            .sum::<f64>()
-            .sqrt();
-        if err < min_disp_mm {
-            ok += 1;
-        }
-        errors.push(err);
-        times.push(took);
-        if !args.json {
-            // The measured residual beside the true error: a gap between them is the
-            // camera's (or, blind, the model's) error; equal ones are where the loop stopped.
-            let measured = measured_mm.map_or("—".to_string(), |m| format!("{m:.3} mm"));
-            eprintln!(
-                "target {:>3}: true error {:.3} mm, measured {measured}, in {:.2} s",
-                k + 1,
-                err,
-                took
-            );
+            let label = if controllers.len() > 1 {
+                format!("target {:>3} {c:>7}", k + 1)
+            } else {
+                format!("target {:>3}", k + 1)
+            };
+            reach_one(
+                &args,
+                &socket,
+                control,
+                *c,
+                &estimate,
+                &truth_mm,
+                min_disp_mm,
+                &label,
+                tally,
+            )?;
         }
     }
-    let n = errors.len().max(1) as f64;
-    let median = |v: &[f64]| {
-        let mut v = v.to_vec();
-        v.sort_by(f64::total_cmp);
-        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
-    };
-    times.sort_by(f64::total_cmp);
-    let result = json!({
-        "targets": errors.len(),
-        "resolution_deg": args.resolution,
-        "mode": if args.blind { "blind" } else { "stereo" },
-        "min_displacement_mm": min_disp_mm,
-        "mean_true_mm": errors.iter().sum::<f64>() / n,
-        "median_true_mm": median(&errors),
-        "worst_true_mm": errors.iter().cloned().fold(0.0, f64::max),
-        "success_rate": ok as f64 / n,
-        "mean_iterations": iterations.iter().sum::<f64>() / n,
-        "failed_reaches": failed,
-        "median_reach_s": times.get(times.len() / 2).copied().unwrap_or(f64::NAN),
-    });
+    let reports: Vec<(Controller, Value)> = controllers
+        .iter()
+        .zip(&tallies)
+        .map(|(c, t)| (*c, t.report(&args, min_disp_mm)))
+        .collect();
+    let mut result = reports[0].1.clone();
+    if reports.len() > 1 {
+        result["controllers"] = reports
+            .iter()
+            .map(|(c, r)| (c.name().to_string(), r.clone()))
+            .collect::<serde_json::Map<_, _>>()
+            .into();
+    }
     if args.json {
         println!("{result}");
+    } else if reports.len() > 1 {
+        print_side_by_side(&reports);
     } else {
         println!(
             "{}",
@@ -534,4 +494,199 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// One controller's reaches: what the bench reports of them.
+#[derive(Debug, Default)]
+struct Tally {
+    errors_mm: Vec<f64>,
+    reach_s: Vec<f64>,
+    iterations: Vec<f64>,
+    ok: usize,
+    failed: usize,
+    /// Per reach that ended with a result: seconds moving, measuring, computing, waiting.
+    phases: Vec<[f64; 4]>,
+    /// Per reach: the motion time over the time-optimal profile of its moves.
+    motion_over_optimal: Vec<f64>,
+    /// Per reach: the share of its time the arm was not moving.
+    non_motion_share: Vec<f64>,
+}
+
+impl Tally {
+    fn add_result(&mut self, r: &ReachResult) {
+        let t = &r.times;
+        self.phases
+            .push([t.moving_s, t.measuring_s, t.computing_s, t.waiting_s]);
+        if r.optimal_motion_s > 0.0 {
+            self.motion_over_optimal
+                .push(t.moving_s / r.optimal_motion_s);
+        }
+        if r.elapsed_s > 0.0 {
+            self.non_motion_share.push(1.0 - t.moving_s / r.elapsed_s);
+        }
+    }
+
+    fn report(&self, args: &BenchReachArgs, min_disp_mm: f64) -> Value {
+        let n = self.errors_mm.len().max(1) as f64;
+        let phase = |i: usize| median(&self.phases.iter().map(|p| p[i]).collect::<Vec<_>>());
+        json!({
+            "targets": self.errors_mm.len(),
+            "resolution_deg": args.resolution,
+            "mode": if args.blind { "blind" } else { "stereo" },
+            "min_displacement_mm": min_disp_mm,
+            "mean_true_mm": self.errors_mm.iter().sum::<f64>() / n,
+            "median_true_mm": median(&self.errors_mm),
+            "worst_true_mm": self.errors_mm.iter().cloned().fold(0.0, f64::max),
+            "success_rate": self.ok as f64 / n,
+            "mean_iterations": self.iterations.iter().sum::<f64>() / n,
+            "failed_reaches": self.failed,
+            "median_reach_s": median(&self.reach_s),
+            "median_moving_s": phase(0),
+            "median_measuring_s": phase(1),
+            "median_computing_s": phase(2),
+            "median_waiting_s": phase(3),
+            "median_motion_over_optimal": median(&self.motion_over_optimal),
+            "median_non_motion_share": median(&self.non_motion_share),
+        })
+    }
+}
+
+/// The median, NaN of nothing.
+fn median(v: &[f64]) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+}
+
+/// The arm's joints now, on the bench's grid (°), through hpd.
+fn start_pose(socket: &Path, resolution_deg: f64) -> Result<Vec<f64>> {
+    let replies = request(socket, &Request::Status)?;
+    let Some(Reply::Status(s)) = replies.last() else {
+        bail!("hpd answered status with {:?}", replies.last());
+    };
+    let q = s.q_deg.context("hpd has no robot state")?;
+    Ok(q.iter()
+        .map(|v| (v / resolution_deg).round() * resolution_deg)
+        .collect())
+}
+
+/// Back to `q_deg` through hpd (a gated move-joints).
+fn move_to(socket: &Path, q_deg: &[f64]) -> Result<()> {
+    let replies = request(
+        socket,
+        &Request::MoveJoints {
+            q_deg: q_deg.to_vec(),
+        },
+    )?;
+    match replies.last() {
+        Some(Reply::Done { .. }) => Ok(()),
+        other => bail!("moving back to the start pose {q_deg:?}: {other:?}"),
+    }
+}
+
+/// One reach of the target at `truth_mm` from the estimate, with its true error.
+#[allow(clippy::too_many_arguments)]
+fn reach_one(
+    args: &BenchReachArgs,
+    socket: &Path,
+    control: u16,
+    controller: Controller,
+    estimate: &[f64],
+    truth_mm: &[f64; 3],
+    min_disp_mm: f64,
+    label: &str,
+    tally: &mut Tally,
+) -> Result<()> {
+    let t0 = Instant::now();
+    let replies = request(
+        socket,
+        &Request::Reach {
+            target_mm: estimate.to_vec(),
+            resolution_deg: Some(args.resolution),
+            threshold_mm: None,
+            blind: args.blind.then_some(true),
+            max_iterations: None,
+            controller: Some(controller),
+        },
+    )?;
+    let took = t0.elapsed().as_secs_f64();
+    let mut measured_mm = None;
+    match replies.last() {
+        Some(Reply::Reach(r)) => {
+            tally.iterations.push(f64::from(r.iterations));
+            measured_mm = Some(r.measured_residual_mm);
+            tally.add_result(r);
+        }
+        Some(Reply::Error {
+            message, refused, ..
+        }) => {
+            if *refused {
+                bail!("{label}: {message}");
+            }
+            // A reach that moved and then failed counts, with its true error.
+            tally.failed += 1;
+            tally.iterations.push(0.0);
+            if !args.json {
+                eprintln!("{label}: {message}");
+            }
+        }
+        other => bail!("{label}: unexpected reply {other:?}"),
+    }
+    let truth = mock(control, json!({"cmd": "truth"}))?;
+    if !args.json && matches!(replies.last(), Some(Reply::Error { .. })) {
+        // Where it stopped, to replay the failed measurement on a mock render.
+        eprintln!(
+            "{label}: stopped at q_deg {} flange_mm {} with the target at {:?} mm",
+            truth["q_deg"], truth["flange_mm"], truth_mm
+        );
+    }
+    let tip = vec3(&truth["tip_mm"])?;
+    let err = (0..3)
+        .map(|i| (tip[i] - truth_mm[i]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    if err < min_disp_mm {
+        tally.ok += 1;
+    }
+    tally.errors_mm.push(err);
+    tally.reach_s.push(took);
+    if !args.json {
+        // The measured residual beside the true error: a gap between them is the
+        // camera's (or, blind, the model's) error; equal ones are where the loop stopped.
+        let measured = measured_mm.map_or("—".to_string(), |m| format!("{m:.3} mm"));
+        eprintln!("{label}: true error {err:.3} mm, measured {measured}, in {took:.2} s");
+    }
+    Ok(())
+}
+
+/// The controllers' figures in columns, one row a figure.
+fn print_side_by_side(reports: &[(Controller, Value)]) {
+    let rows = [
+        ("mean true error (mm)", "mean_true_mm", 3),
+        ("median true error (mm)", "median_true_mm", 3),
+        ("worst true error (mm)", "worst_true_mm", 3),
+        ("success rate", "success_rate", 3),
+        ("failed reaches", "failed_reaches", 0),
+        ("mean iterations", "mean_iterations", 2),
+        ("median reach (s)", "median_reach_s", 2),
+        ("median moving (s)", "median_moving_s", 2),
+        ("median measuring (s)", "median_measuring_s", 2),
+        ("median computing (s)", "median_computing_s", 3),
+        ("median waiting (s)", "median_waiting_s", 3),
+        ("motion / time-optimal", "median_motion_over_optimal", 2),
+        ("share not moving", "median_non_motion_share", 2),
+    ];
+    print!("{:<24}", "");
+    for (c, _) in reports {
+        print!("{:>12}", c.name());
+    }
+    println!();
+    for (name, key, digits) in rows {
+        print!("{name:<24}");
+        for (_, r) in reports {
+            let v = r[key].as_f64().unwrap_or(f64::NAN);
+            print!("{v:>12.digits$}");
+        }
+        println!();
+    }
 }
