@@ -12,7 +12,7 @@ use serde_json::{json, Value as Json};
 use tokio::io::{AsyncWriteExt, BufReader};
 use tokio::net::TcpStream;
 
-use crate::server::{read_line, Shared, Shutdown};
+use crate::server::{next_line, NextLine, Shared, Shutdown};
 
 /// The longest request line accepted.
 const MAX_LINE: u64 = 64 * 1024;
@@ -214,22 +214,16 @@ pub(crate) async fn serve(stream: TcpStream, shared: Arc<Shared>, mut shutdown: 
     let mut rd = BufReader::new(rd);
     let mut line = Vec::new();
     loop {
-        line.clear();
-        let n = tokio::select! {
-            _ = shutdown.requested() => break,
-            n = read_line(&mut rd, &mut line, MAX_LINE) => n,
+        let text = match next_line(&mut rd, &mut line, MAX_LINE, &mut shutdown).await {
+            NextLine::Line(text) => text,
+            NextLine::Closed => break,
+            NextLine::TooLong => {
+                let _ = wr
+                    .write_all(b"{\"ok\":false,\"error\":\"line too long or unterminated\"}\n")
+                    .await;
+                break;
+            }
         };
-        match n {
-            Ok(0) | Err(_) => break,
-            Ok(_) => {}
-        }
-        if line.last() != Some(&b'\n') {
-            let _ = wr
-                .write_all(b"{\"ok\":false,\"error\":\"line too long or unterminated\"}\n")
-                .await;
-            break;
-        }
-        let text = String::from_utf8_lossy(&line);
         if text.trim().is_empty() {
             continue;
         }

@@ -10,7 +10,7 @@ use hp_rtde::dashboard::{DashboardCommand, DashboardReply, PolyscopeVersion, DAS
 use tokio::io::{AsyncWriteExt, BufReader};
 use tokio::net::TcpStream;
 
-use crate::server::{read_line, Shared, Shutdown};
+use crate::server::{next_line, NextLine, Shared, Shutdown};
 use crate::sim::Controller;
 
 /// The longest command line accepted; a longer one closes the connection.
@@ -110,21 +110,14 @@ pub(crate) async fn serve(stream: TcpStream, shared: Arc<Shared>, mut shutdown: 
     }
     let mut line = Vec::new();
     loop {
-        line.clear();
-        let n = tokio::select! {
-            _ = shutdown.requested() => break,
-            n = read_line(&mut rd, &mut line, MAX_LINE) => n,
+        let text = match next_line(&mut rd, &mut line, MAX_LINE, &mut shutdown).await {
+            NextLine::Line(text) => text,
+            NextLine::Closed => break,
+            NextLine::TooLong => {
+                tracing::warn!("dashboard line too long or unterminated; closing");
+                break;
+            }
         };
-        match n {
-            Ok(0) | Err(_) => break,
-            Ok(_) => {}
-        }
-        if line.last() != Some(&b'\n') {
-            // A line longer than MAX_LINE, or a half line at the close.
-            tracing::warn!("dashboard line too long or unterminated; closing");
-            break;
-        }
-        let text = String::from_utf8_lossy(&line);
         let (reply, close) = shared.command(|c| answer(c, shared.model, &text));
         let reply = format!("{reply}\n");
         let write = wr.write_all(reply.as_bytes());

@@ -599,6 +599,36 @@ fn sleep_until(deadline: &libc::timespec) {
     }
 }
 
+/// What the next line of a text protocol is.
+pub(crate) enum NextLine {
+    /// A whole line, newline included.
+    Line(String),
+    /// The client closed, the read failed, or the mock is shutting down.
+    Closed,
+    /// Longer than the limit, or a half line at the close.
+    TooLong,
+}
+
+/// The next line of at most `max` bytes of a text protocol (dashboard, control port), or
+/// why there is none.
+pub(crate) async fn next_line<R: tokio::io::AsyncBufRead + Unpin>(
+    rd: &mut R,
+    line: &mut Vec<u8>,
+    max: u64,
+    shutdown: &mut Shutdown,
+) -> NextLine {
+    line.clear();
+    let n = tokio::select! {
+        _ = shutdown.requested() => return NextLine::Closed,
+        n = read_line(rd, line, max) => n,
+    };
+    match n {
+        Ok(0) | Err(_) => NextLine::Closed,
+        Ok(_) if line.last() != Some(&b'\n') => NextLine::TooLong,
+        Ok(_) => NextLine::Line(String::from_utf8_lossy(line).into_owned()),
+    }
+}
+
 /// Reads one `\n`-terminated line of at most `max` bytes into `line`: the text protocols
 /// (dashboard, control port) never buffer more than that from a client.
 pub(crate) async fn read_line<R: tokio::io::AsyncBufRead + Unpin>(
