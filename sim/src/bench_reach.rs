@@ -429,6 +429,12 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
         _ => vec![Controller::Learned],
     };
     let mut tallies: Vec<Tally> = controllers.iter().map(|_| Tally::default()).collect();
+    let bench = Bench {
+        args: &args,
+        socket: &socket,
+        control,
+        min_disp_mm,
+    };
     for k in 0..args.targets {
         let q = sample(&mut rng)?;
         let p = arm.tip_position(&q) * 1e3;
@@ -457,17 +463,11 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
             } else {
                 format!("target {:>3}", k + 1)
             };
-            reach_one(
-                &args,
-                &socket,
-                control,
-                *c,
-                &estimate,
-                &truth_mm,
-                min_disp_mm,
-                &label,
-                tally,
-            )?;
+            let target = BenchTarget {
+                estimate: &estimate,
+                truth_mm,
+            };
+            reach_one(&bench, *c, &target, &label, tally)?;
         }
     }
     let reports: Vec<(Controller, Value)> = controllers
@@ -584,19 +584,36 @@ fn move_to(socket: &Path, q_deg: &[f64]) -> Result<()> {
     }
 }
 
-/// One reach of the target at `truth_mm` from the estimate, with its true error.
-#[allow(clippy::too_many_arguments)]
-fn reach_one(
-    args: &BenchReachArgs,
-    socket: &Path,
+/// What every reach of a bench shares.
+struct Bench<'a> {
+    args: &'a BenchReachArgs,
+    socket: &'a Path,
+    /// The mock's control port.
     control: u16,
-    controller: Controller,
-    estimate: &[f64],
-    truth_mm: &[f64; 3],
     min_disp_mm: f64,
+}
+
+/// A target: where hpd is told it is, and where the mock put it.
+struct BenchTarget<'a> {
+    estimate: &'a [f64],
+    truth_mm: [f64; 3],
+}
+
+/// One reach of `target` from its estimate, with its true error.
+fn reach_one(
+    bench: &Bench<'_>,
+    controller: Controller,
+    target: &BenchTarget<'_>,
     label: &str,
     tally: &mut Tally,
 ) -> Result<()> {
+    let Bench {
+        args,
+        socket,
+        control,
+        min_disp_mm,
+    } = *bench;
+    let (estimate, truth_mm) = (target.estimate, &target.truth_mm);
     let t0 = Instant::now();
     let replies = request(
         socket,
