@@ -28,8 +28,8 @@ pub enum ArmError {
         /// Upper limit, in degrees.
         upper_deg: f64,
     },
-    /// A joint resolution that is not a positive step of at most 10°.
-    #[error("resolution {step_deg}° is invalid: it must be a positive step of at most 10°")]
+    /// A joint resolution outside [0.001°, 10°].
+    #[error("resolution {step_deg}° is invalid: it must be a step from 0.001° to 10°")]
     InvalidResolution {
         /// The rejected step, in degrees.
         step_deg: f64,

@@ -16,10 +16,14 @@ pub struct Resolution {
 impl Resolution {
     /// The coarsest step accepted, in degrees (one model output step is at most 10°).
     pub const MAX_STEP_DEG: f64 = 10.0;
+    /// The finest step accepted, in degrees: ten times finer than the paper's finest. A step
+    /// of a subnormal number of degrees would make every joint angle an infinite number of
+    /// steps.
+    pub const MIN_STEP_DEG: f64 = 0.001;
 
-    /// A step given in degrees; it must be finite, positive and at most 10°.
+    /// A step given in degrees; it must be finite and within [0.001°, 10°].
     pub fn from_deg(step_deg: f64) -> Result<Self, ArmError> {
-        if !step_deg.is_finite() || step_deg <= 0.0 || step_deg > Self::MAX_STEP_DEG {
+        if !step_deg.is_finite() || !(Self::MIN_STEP_DEG..=Self::MAX_STEP_DEG).contains(&step_deg) {
             return Err(ArmError::InvalidResolution { step_deg });
         }
         Ok(Resolution {

@@ -184,9 +184,10 @@ fn limits_name_the_joint() {
 
 #[test]
 fn bad_resolutions_are_refused() {
-    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY, 10.5] {
+    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY, 10.5, 1e-320, 0.0009] {
         assert!(Resolution::from_deg(bad).is_err(), "{bad}");
     }
+    assert!(Resolution::from_deg(0.001).is_ok());
     assert!("ur5".parse::<RobotModel>().is_err());
     assert_eq!("UR3e".parse::<RobotModel>().unwrap(), RobotModel::Ur3e);
 }

@@ -567,6 +567,11 @@ mod tests {
             err(r#"{"cmd":"reach","target_mm":[100,0,0],"resolution_deg":0}"#).code(),
             "bad_request"
         );
+        // A subnormal step would make every angle an infinite number of steps.
+        assert_eq!(
+            err(r#"{"cmd":"reach","target_mm":[100,0,0],"resolution_deg":1e-320}"#).code(),
+            "bad_request"
+        );
         assert_eq!(
             err(r#"{"cmd":"reach","target_mm":[100,0,0],"threshold_mm":-1}"#).code(),
             "bad_request"
@@ -612,5 +617,52 @@ mod tests {
             crate::error::Activity::Reach(3),
         )));
         assert!(e.to_line().contains("\"code\":\"busy\""));
+    }
+}
+
+/// Whatever numbers a client sends, validation answers without a panic, and what it lets
+/// through is finite and in range.
+#[cfg(test)]
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn any_number() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            -1000.0f64..1000.0,
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(1e-320),
+            Just(-0.0),
+            any::<f64>(),
+        ]
+    }
+
+    proptest! {
+        #[test]
+        fn a_reach_request_is_validated_without_a_panic(
+            target_mm in proptest::collection::vec(any_number(), 0..5),
+            resolution_deg in proptest::option::of(any_number()),
+            threshold_mm in proptest::option::of(any_number()),
+            max_iterations in proptest::option::of(any::<u32>()),
+        ) {
+            let request = Request::Reach {
+                target_mm,
+                resolution_deg,
+                threshold_mm,
+                blind: None,
+                max_iterations,
+                controller: None,
+            };
+            // Through the wire too: JSON has no NaN, so serde writes null and the parse refuses.
+            let line = serde_json::to_string(&request).unwrap_or_default();
+            let _ = Request::parse(&line).and_then(Request::validate);
+            if let Ok(Command::Reach(r)) = request.validate() {
+                prop_assert!(r.target_m.iter().all(|v| v.is_finite()));
+                prop_assert!(r.threshold_m.is_none_or(|t| t > 0.0 && t <= 0.1));
+                prop_assert!(r.resolution.is_none_or(|s| s.step_rad() > 0.0 && s.step_rad().is_finite()));
+                prop_assert!(r.max_iterations.is_none_or(|n| (1..=1000).contains(&n)));
+            }
+        }
     }
 }

@@ -387,6 +387,11 @@ impl SafetyGate {
     /// each segment still passes [`SafetyGate::check`] on its own.
     pub fn segments(&self, from: &Joints, to: &Joints) -> Vec<Joints> {
         let largest = (0..6).map(|i| (to[i] - from[i]).abs()).fold(0.0, f64::max);
+        if !largest.is_finite() || largest > 4.0 * std::f64::consts::PI {
+            // Beyond anything inside the ±360° hardware limits: one "segment" to the target,
+            // which the gate then refuses by name.
+            return vec![*to];
+        }
         // Segment length a grid multiple that stays below the limit. Rounding each waypoint
         // to the grid can add up to one grid step per segment, and the arm arrives within
         // the arrival tolerance of a waypoint, not on it (less than the finest step): at
@@ -578,6 +583,22 @@ mod tests {
     }
 
     #[test]
+    fn segments_of_a_non_finite_move_are_one_the_gate_refuses() {
+        let g = gate();
+        let from = joints_from_deg(&HOME);
+        for bad in [f64::NAN, f64::INFINITY] {
+            let mut to = from;
+            to[1] = bad;
+            let segs = g.segments(&from, &to);
+            assert_eq!(segs.len(), 1);
+            let e = g
+                .check_path(Some(&live(HOME)), &segs, &[], 0.5, 1.0, Instant::now())
+                .unwrap_err();
+            assert_eq!(e.rule, Rule::FiniteTarget);
+        }
+    }
+
+    #[test]
     fn a_path_passes_leg_by_leg_and_names_the_waypoint_that_breaks_a_rule() {
         let g = gate();
         let l = live(HOME);
@@ -647,6 +668,66 @@ mod tests {
                     });
                 }
             }
+        }
+    }
+}
+
+/// Whatever numbers reach the gate (a user's, a file's, a bug's), it answers; it never
+/// panics, and what it approves is finite, on the grid and within one step of the arm.
+#[cfg(test)]
+mod properties {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn any_angle() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            -7.0f64..7.0,
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(f64::NEG_INFINITY),
+            Just(1e308),
+            Just(-1e-320),
+            any::<f64>(),
+        ]
+    }
+
+    fn any_joints() -> impl Strategy<Value = Joints> {
+        proptest::array::uniform6(any_angle())
+    }
+
+    proptest! {
+        #[test]
+        fn the_gate_never_panics_and_approves_only_what_it_may(
+            from in any_joints(),
+            to in any_joints(),
+            step_deg in prop_oneof![0.001f64..10.0, any::<f64>()],
+            speed in any::<f64>(),
+            acceleration in any::<f64>(),
+        ) {
+            let mut g = SafetyGate::from_config(&crate::Config::default().motion);
+            if let Ok(r) = Resolution::from_deg(step_deg) {
+                g = g.with_resolution(r);
+            }
+            let live = LiveState {
+                q: from,
+                robot_mode: RobotMode::Running,
+                safety_mode: SafetyMode::Normal,
+                runtime_state: RuntimeState::Stopped,
+                received: Instant::now(),
+            };
+            let legs = g.segments(&from, &to);
+            prop_assert!(!legs.is_empty() && legs.len() <= 1000, "{} legs", legs.len());
+            if let Ok(mv) = g.check_path(Some(&live), &legs, &[], speed, acceleration, Instant::now()) {
+                let mut at = from;
+                for q in mv.via().iter().chain([mv.target()]) {
+                    for i in 0..6 {
+                        prop_assert!(q[i].is_finite());
+                        prop_assert!((q[i] - at[i]).abs() <= g.max_step_rad + 1e-9);
+                    }
+                    at = *q;
+                }
+            }
+            let _ = g.check(Some(&live), &to, speed, acceleration, Instant::now());
         }
     }
 }
