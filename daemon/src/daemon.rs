@@ -291,6 +291,7 @@ impl Daemon {
     /// The status report.
     pub fn status(&self) -> StatusReport {
         let live = self.robot.live();
+        let state_age = live.map(|l| l.received.elapsed());
         let learner = match self.learner.alive() {
             Ok(true) => "alive",
             Ok(false) => "missing",
@@ -308,7 +309,8 @@ impl Daemon {
             Some(Activity::Capture) => "capturing".to_string(),
         };
         StatusReport {
-            robot_connected: live.is_some(),
+            robot_connected: state_age.is_some_and(|a| a <= self.gate.max_state_age),
+            state_age_s: state_age.map(|a| a.as_secs_f64()),
             q_deg: live.map(|l| joints_to_deg(&l.q)),
             robot_mode: live.map(|l| l.robot_mode.value()),
             safety_mode: live.map(|l| l.safety_mode.value()),

@@ -468,8 +468,12 @@ impl Reply {
 /// What `hpctl status` shows.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StatusReport {
-    /// Whether the RTDE stream delivers state.
+    /// Whether the RTDE stream delivers state: a state no older than the gate accepts
+    /// (a stalled stream keeps its last joints, which are then stale, not connected).
     pub robot_connected: bool,
+    /// Age of the newest robot state (s), when there is one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub state_age_s: Option<f64>,
     /// Joint positions (°).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub q_deg: Option<[f64; 6]>,

@@ -382,6 +382,29 @@ async fn a_second_client_during_a_reach_gets_busy_and_stop_cancels_it() {
     assert!(matches!(r, Reply::Done { .. }), "{r:?}");
 }
 
+#[tokio::test]
+async fn a_stalled_robot_state_is_reported_stale_with_its_age_and_moves_nothing() {
+    let rig = rig(Duration::ZERO);
+    let s = rig.daemon.status();
+    assert!(s.robot_connected, "{s:?}");
+    assert!(s.state_age_s.is_some_and(|a| a < 0.1), "{s:?}");
+    *rig.robot.state_age.lock().unwrap() = Duration::from_secs(3);
+    let s = rig.daemon.status();
+    assert!(
+        !s.robot_connected,
+        "a 3 s old state is not connected: {s:?}"
+    );
+    assert!(s.state_age_s.is_some_and(|a| a >= 3.0), "{s:?}");
+    assert!(s.q_deg.is_some(), "the last joints are still shown");
+    let mut c = BufReader::new(UnixStream::connect(&rig.socket).await.unwrap());
+    let Reply::Error { code, refused, .. } = send(&mut c, r#"{"cmd":"home"}"#).await else {
+        panic!("a move on a stale state must be refused")
+    };
+    assert_eq!(code, "refused");
+    assert!(refused);
+    assert_eq!(rig.robot.moves.load(Ordering::SeqCst), 0);
+}
+
 /// What a scripted camera does to the true measurements, by their index from 0: fails
 /// those in `fail`, and adds `bias_m` to those from `worse_from` on.
 #[derive(Debug, Clone)]

@@ -24,6 +24,8 @@ pub const ENCODER_OFFSET_RAD: f64 = 2e-5;
 pub struct SimRobot {
     pub truth: Arm,
     pub q: Mutex<Joints>,
+    /// How old the state the double reports is (a stalled RTDE stream keeps its last one).
+    pub state_age: Mutex<Duration>,
     pub safety_mode: Mutex<SafetyMode>,
     pub moves: AtomicUsize,
     pub stops: AtomicUsize,
@@ -39,6 +41,7 @@ impl SimRobot {
                 Tool::default(),
             ),
             q: Mutex::new(joints_from_deg(&START_DEG)),
+            state_age: Mutex::new(Duration::ZERO),
             safety_mode: Mutex::new(SafetyMode::Normal),
             moves: AtomicUsize::new(0),
             stops: AtomicUsize::new(0),
@@ -58,7 +61,7 @@ impl Robot for SimRobot {
             robot_mode: RobotMode::Running,
             safety_mode: *self.safety_mode.lock().unwrap(),
             runtime_state: RuntimeState::Stopped,
-            received: Instant::now(),
+            received: Instant::now() - *self.state_age.lock().unwrap(),
         })
     }
 

@@ -187,15 +187,30 @@ fn one_shot(socket: &SocketArgs, req: Request) -> Result<ExitCode> {
                     println!("{}", serde_json::to_string(&s).context("encode status")?);
                 } else {
                     println!("hpd {}: {}", s.version, s.activity);
+                    let age = s.state_age_s.unwrap_or(f64::NAN);
+                    let link = if s.robot_connected {
+                        format!("connected (state {:.0} ms old)", age * 1e3)
+                    } else {
+                        format!(
+                            "STALE: the newest state is {age:.1} s old, hpd moves nothing until \
+                             the RTDE stream delivers again (check the network and the controller)"
+                        )
+                    };
                     match s.q_deg {
                         Some(q) => println!(
-                            "robot: connected, q = [{}] deg, robot mode {}, safety mode {}",
+                            "robot: {link}, q = [{}] deg, robot mode {}, safety mode {}",
                             q.iter()
                                 .map(|v| format!("{v:.3}"))
                                 .collect::<Vec<_>>()
                                 .join(", "),
-                            s.robot_mode.unwrap_or(-1),
-                            s.safety_mode.unwrap_or(-1)
+                            s.robot_mode.map_or("unknown".into(), |v| format!(
+                                "{} ({v})",
+                                hp_rtde::RobotMode::from_value(v)
+                            )),
+                            s.safety_mode.map_or("unknown".into(), |v| format!(
+                                "{} ({v})",
+                                hp_rtde::SafetyMode::from_value(v)
+                            ))
                         ),
                         None => println!("robot: not connected"),
                     }
