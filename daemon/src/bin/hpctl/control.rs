@@ -10,7 +10,7 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use hp_daemon::client::Connection;
+use hp_daemon::client::{ClientError, Connection};
 use hp_daemon::protocol::{Controller, Reply, Request};
 
 /// Where hpctl finds hpd.
@@ -98,6 +98,20 @@ fn report_error(code: &str, message: &str, refused: bool, json: bool) -> ExitCod
     })
 }
 
+/// The connection to hpd broke while it ran a motion: the arm may have moved (hpd stops it
+/// when a client goes away, but a hpd that died cannot), so this is exit 1, not a refusal.
+fn lost_during_motion(err: ClientError, json: bool) -> ExitCode {
+    report_error(
+        "connection_lost",
+        &format!(
+            "{err} during a motion: the arm may have moved; look before the next command \
+             (`hpctl status`, and `systemctl status hpd` if hpd is gone)"
+        ),
+        false,
+        json,
+    )
+}
+
 /// `hpctl reach`.
 pub fn reach(args: ReachArgs) -> Result<ExitCode> {
     finite("the target", &[args.x_mm, args.y_mm, args.z_mm])?;
@@ -119,7 +133,11 @@ pub fn reach(args: ReachArgs) -> Result<ExitCode> {
     let json = args.socket.json;
     let live = !json && std::io::stderr().is_terminal();
     loop {
-        match c.next_reply()? {
+        let reply = match c.next_reply() {
+            Ok(r) => r,
+            Err(e) => return Ok(lost_during_motion(e, json)),
+        };
+        match reply {
             Reply::Progress(p) => {
                 if !json {
                     let sigma = p
@@ -172,10 +190,16 @@ pub fn reach(args: ReachArgs) -> Result<ExitCode> {
 }
 
 fn one_shot(socket: &SocketArgs, req: Request) -> Result<ExitCode> {
+    let moves = matches!(req, Request::Home | Request::MoveJoints { .. });
     let mut c = Connection::open(&socket.socket)?;
     c.send(&req)?;
     loop {
-        match c.next_reply()? {
+        let reply = match c.next_reply() {
+            Ok(r) => r,
+            Err(e) if moves => return Ok(lost_during_motion(e, socket.json)),
+            Err(e) => return Err(e.into()),
+        };
+        match reply {
             Reply::Progress(_) => continue,
             Reply::Error {
                 code,
@@ -269,4 +293,71 @@ pub fn home(socket: SocketArgs) -> Result<ExitCode> {
 pub fn move_joints(args: MoveJointsArgs) -> Result<ExitCode> {
     finite("joint targets", &args.q_deg)?;
     one_shot(&args.socket, Request::MoveJoints { q_deg: args.q_deg })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::{BufRead, BufReader, Write};
+
+    /// A hpd that takes the request, reports one iteration and dies.
+    fn dying_hpd(dir: &std::path::Path) -> PathBuf {
+        let path = dir.join("hpd.sock");
+        let listener = std::os::unix::net::UnixListener::bind(&path).unwrap();
+        std::thread::spawn(move || {
+            let (s, _) = listener.accept().unwrap();
+            let mut line = String::new();
+            BufReader::new(&s).read_line(&mut line).unwrap();
+            let mut w = &s;
+            let progress = r#"{"event":"progress","iteration":0,"measured_residual_mm":4.0}"#;
+            writeln!(w, "{progress}").unwrap();
+        });
+        path
+    }
+
+    fn code(c: ExitCode) -> String {
+        format!("{c:?}")
+    }
+
+    #[test]
+    fn a_hpd_that_dies_during_a_motion_is_exit_1_not_a_refusal() {
+        let dir = tempfile::tempdir().unwrap();
+        let socket = SocketArgs {
+            socket: dying_hpd(dir.path()),
+            json: true,
+        };
+        let args = ReachArgs {
+            x_mm: 250.0,
+            y_mm: -410.0,
+            z_mm: 160.0,
+            resolution: None,
+            threshold_mm: None,
+            blind: false,
+            max_iterations: None,
+            controller: None,
+            socket,
+        };
+        assert_eq!(code(reach(args).unwrap()), code(ExitCode::from(1)));
+    }
+
+    #[test]
+    fn a_hpd_that_dies_during_home_is_exit_1_and_during_status_an_error() {
+        for (req, moves) in [(Request::Home, true), (Request::Status, false)] {
+            let dir = tempfile::tempdir().unwrap();
+            let socket = SocketArgs {
+                socket: dying_hpd(dir.path()),
+                json: true,
+            };
+            match one_shot(&socket, req) {
+                Ok(c) => {
+                    assert!(moves);
+                    assert_eq!(code(c), code(ExitCode::from(1)));
+                }
+                Err(e) => {
+                    assert!(!moves, "{e}");
+                    assert!(e.to_string().contains("closed"), "{e}");
+                }
+            }
+        }
+    }
 }
