@@ -35,7 +35,40 @@ impl Journal {
             file,
         };
         journal.terminate_torn_line()?;
+        journal.close_interrupted()?;
         Ok(journal)
+    }
+
+    /// A reach whose `reach` line has no `reach_end` was cut short by hpd's death (a kill,
+    /// a crash, the power): end it in the journal, so every reach in it has an end and says
+    /// how it ended. Returns the reach ids so ended.
+    fn close_interrupted(&mut self) -> Result<Vec<u64>, DaemonError> {
+        let mut open: Vec<u64> = Vec::new();
+        for r in read_records(&self.path)? {
+            let Some(id) = r.get("reach_id").and_then(serde_json::Value::as_u64) else {
+                continue;
+            };
+            match r.get("type").and_then(serde_json::Value::as_str) {
+                Some("reach") => open.push(id),
+                Some("reach_end") => open.retain(|o| *o != id),
+                _ => {}
+            }
+        }
+        for id in &open {
+            tracing::warn!(
+                reach_id = id,
+                "the journal had a reach without an end: marked interrupted"
+            );
+            self.append(&serde_json::json!({
+                "type": "reach_end", "reach_id": id, "ok": false, "interrupted": true,
+                "code": "interrupted",
+                "error": "hpd stopped during this reach (killed, crashed or powered off): \
+                          the arm was not stopped by hpd and may have finished its last move; \
+                          look at it before the next reach",
+                "stamp_ns": hp_ipc::now_ns(),
+            }))?;
+        }
+        Ok(open)
     }
 
     /// A crash mid-write can leave a last line without its newline; end it so that the next
@@ -89,9 +122,10 @@ impl Journal {
 
 /// Reads every whole record of a journal (torn or garbled lines are skipped).
 pub fn read_records(path: &Path) -> Result<Vec<serde_json::Value>, DaemonError> {
-    let text = std::fs::read_to_string(path)
+    let bytes = std::fs::read(path)
         .map_err(|e| DaemonError::io(format!("read journal {}", path.display()), e))?;
-    Ok(text
+    // A line garbled by a crash is skipped, not a reason to refuse the rest.
+    Ok(String::from_utf8_lossy(&bytes)
         .lines()
         .filter_map(|l| serde_json::from_str(l).ok())
         .collect())
@@ -119,10 +153,45 @@ mod tests {
     }
 
     #[test]
+    fn a_reach_left_without_an_end_is_ended_as_interrupted_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("journal.jsonl");
+        let mut j = Journal::open(&path).unwrap();
+        j.append(&json!({"type": "reach", "reach_id": 1})).unwrap();
+        j.append(&json!({"type": "reach_end", "reach_id": 1, "ok": true}))
+            .unwrap();
+        j.append(&json!({"type": "reach", "reach_id": 2})).unwrap();
+        j.append(&json!({"type": "iteration", "reach_id": 2}))
+            .unwrap();
+        drop(j); // hpd killed here
+        drop(Journal::open(&path).unwrap());
+        let recs = read_records(&path).unwrap();
+        assert_eq!(recs.len(), 5);
+        let end = &recs[4];
+        assert_eq!(end["type"], "reach_end");
+        assert_eq!(end["reach_id"], 2);
+        assert_eq!(end["interrupted"], true);
+        assert_eq!(end["ok"], false);
+        // A second start finds nothing open; a new run's reach 1 is its own.
+        let mut j = Journal::open(&path).unwrap();
+        j.append(&json!({"type": "reach", "reach_id": 1})).unwrap();
+        drop(j);
+        drop(Journal::open(&path).unwrap());
+        let recs = read_records(&path).unwrap();
+        assert_eq!(recs.len(), 7);
+        assert_eq!(recs[6]["reach_id"], 1);
+        assert_eq!(recs[6]["interrupted"], true);
+    }
+
+    #[test]
     fn a_torn_last_line_is_terminated_and_skipped() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("journal.jsonl");
-        std::fs::write(&path, "{\"type\":\"reach\",\"id\":1}\n{\"type\":\"itera").unwrap();
+        std::fs::write(
+            &path,
+            b"{\"type\":\"reach\",\"id\":1}\n\xff\xfe\n{\"type\":\"itera",
+        )
+        .unwrap();
         let mut j = Journal::open(&path).unwrap();
         j.append(&json!({"type": "reach", "id": 2})).unwrap();
         let recs = read_records(&path).unwrap();

@@ -308,9 +308,9 @@ pub struct IterationReport {
     /// Learner compute time (s).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub compute_s: Option<f64>,
-    /// Where the residual came from when not from this measurement alone: `"camera+model"`
-    /// when the camera lost the mark and the last camera measurement was carried over the
-    /// move with the model kinematics.
+    /// Where the residual came from when not from a camera measurement: `"model"` in blind
+    /// mode (the model kinematics' prediction), `"camera+model"` when the camera lost the
+    /// mark and the last camera measurement was carried over the move with the model.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub source: Option<String>,
     /// The time spent since the iteration before: the move that brought the arm here, the

@@ -106,6 +106,13 @@ async fn blind_mode_trusts_the_model() {
     let r = r.unwrap();
     assert_eq!(r.mode, crate::robot::Mode::Blind);
     assert!(r.ok, "{r:?}");
+    // Every residual of a blind reach is the model's prediction, and says so.
+    assert!(
+        r.per_iteration
+            .iter()
+            .all(|i| i.source.as_deref() == Some("model")),
+        "{r:?}"
+    );
 }
 
 #[tokio::test]

@@ -240,6 +240,10 @@ impl<'a> Reach<'a> {
                 },
             };
             let mut report = IterationReport::measured(iteration, &m);
+            if self.ctx.measure.mode() == Mode::Blind {
+                // The model's own residual: a prediction, not a measurement.
+                report.source = Some("model".into());
+            }
             if let Some(tx) = &self.ctx.progress {
                 let _ = tx.try_send(Reply::Progress(report.clone()));
             }

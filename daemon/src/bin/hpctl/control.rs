@@ -12,6 +12,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use hp_daemon::client::{ClientError, Connection};
 use hp_daemon::protocol::{Controller, Reply, Request};
+use hp_daemon::robot::Mode;
 
 /// Where hpctl finds hpd.
 #[derive(Debug, Clone, Args)]
@@ -144,8 +145,14 @@ pub fn reach(args: ReachArgs) -> Result<ExitCode> {
                         .measured_sigma_mm
                         .map(|s| format!(" ± {s:.4}"))
                         .unwrap_or_default();
+                    // Blind, the residual is the model's prediction: say so.
+                    let what = match p.source.as_deref() {
+                        Some("model") => "predicted residual (model, not measured)",
+                        Some("camera+model") => "residual carried over the move by the model",
+                        _ => "measured residual",
+                    };
                     let line = format!(
-                        "iteration {:>3}: measured residual {:.4}{sigma} mm",
+                        "iteration {:>3}: {what} {:.4}{sigma} mm",
                         p.iteration, p.measured_residual_mm
                     );
                     if live {
@@ -162,8 +169,12 @@ pub fn reach(args: ReachArgs) -> Result<ExitCode> {
                 if json {
                     println!("{}", serde_json::to_string(&r).context("encode result")?);
                 } else {
+                    let what = match r.mode {
+                        Mode::Blind => "predicted residual (blind: the model's, not measured)",
+                        Mode::Stereo => "measured residual",
+                    };
                     println!(
-                        "{} after {} iterations: measured residual {:.4} mm (threshold {:.4} mm, {} mode) in {:.2} s",
+                        "{} after {} iterations: {what} {:.4} mm (threshold {:.4} mm, {} mode) in {:.2} s",
                         if r.ok { "reached" } else { "NOT reached" },
                         r.iterations,
                         r.measured_residual_mm,
