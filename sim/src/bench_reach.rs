@@ -671,7 +671,9 @@ fn reach_one(
         // The measured residual beside the true error: a gap between them is the
         // camera's (or, blind, the model's) error; equal ones are where the loop stopped.
         let measured = measured_mm.map_or("—".to_string(), |m| format!("{m:.3} mm"));
-        eprintln!("{label}: true error {err:.3} mm, measured {measured}, in {took:.2} s");
+        // Blind, hpd's residual is the model's prediction, not a measurement.
+        let what = if args.blind { "predicted" } else { "measured" };
+        eprintln!("{label}: true error {err:.3} mm, {what} {measured}, in {took:.2} s");
     }
     Ok(())
 }
