@@ -22,7 +22,7 @@ pub mod timing;
 
 use std::time::{Duration, Instant};
 
-use hp_arm::{joints_add, joints_to_deg, Arm, JointLimits, Joints, Resolution, TipTarget, Vector3};
+use hp_arm::{joints_add, joints_to_deg, Arm, Joints, Resolution, TipTarget, Vector3};
 use hp_ipc::{StepRequest, StepStatus};
 use serde_json::json;
 use tokio::sync::mpsc;
@@ -162,8 +162,8 @@ impl std::fmt::Debug for Reach<'_> {
 
 impl<'a> Reach<'a> {
     /// Checks everything that can refuse the reach before the arm moves: a live step
-    /// source, a configuration that puts the tip on the target, and the first segment of
-    /// the coarse approach through the gate.
+    /// source, a configuration that puts the tip on the target, and every leg of the
+    /// coarse approach through the gate.
     pub fn plan(
         ctx: &'a ReachContext<'a>,
         id: u64,
@@ -184,20 +184,20 @@ impl<'a> Reach<'a> {
         // The joints drawn toward the middle of their working ranges: the damped descent can
         // stop with one at its limit, where the fine loop's moves are cut and the camera sees
         // the target's face at a grazing angle.
-        let limits = JointLimits::working_range();
+        let limits = &gate.working;
         let tip = TipTarget::at(target);
         let goal = ctx
             .arm
-            .inverse_tip(&tip, &seeds, &limits)
+            .inverse_tip(&tip, &seeds, limits)
             .map_err(|_| Unreachable::NoConfiguration {
                 target_m: req.target_m,
             })?
             .q;
-        let goal = ctx.arm.centre_tip(&tip, &goal, &limits).unwrap_or(goal);
-        let goal = resolution.quantize_within(&goal, &gate.working);
+        let goal = ctx.arm.centre_tip(&tip, &goal, limits).unwrap_or(goal);
+        let goal = resolution.quantize_within(&goal, limits);
         let mut clock = PhaseClock::default();
         clock.charge(Phase::Computing, planning);
-        let reach = Reach {
+        let mut reach = Reach {
             ctx,
             id,
             target,
@@ -220,7 +220,6 @@ impl<'a> Reach<'a> {
         };
         let checking = Instant::now();
         reach.motion().check_travel(&goal)?;
-        let mut reach = reach;
         reach.clock.charge(Phase::Waiting, checking);
         Ok(reach)
     }

@@ -69,11 +69,6 @@ impl<'a> GatedMotion<'a> {
         }
     }
 
-    /// The gate this motion passes.
-    pub fn gate(&self) -> &SafetyGate {
-        self.gate
-    }
-
     /// Whether a move from the arm's live joints to `target` would pass; nothing moves.
     pub fn check(&self, target: &Joints) -> Result<ApprovedMove, SafetyError> {
         self.check_from(self.robot.live().map(|l| l.q), target)
@@ -99,11 +94,27 @@ impl<'a> GatedMotion<'a> {
         )
     }
 
-    /// Whether [`GatedMotion::travel`] to `target` would start: its first segment passes.
+    /// Whether [`GatedMotion::travel`] to `target` would pass, every leg; nothing moves.
     pub fn check_travel(&self, target: &Joints) -> Result<(), SafetyError> {
-        let from = self.robot.live().map(|l| l.q).unwrap_or(*target);
-        let first = self.gate.segments(&from, target)[0];
-        self.check(&first).map(|_| ())
+        self.approve_travel(target).map(|_| ())
+    }
+
+    /// The path of [`GatedMotion::travel`] from the live joints to `target`, approved leg by
+    /// leg, and its number of legs. Without a robot state the gate refuses it (fresh-state).
+    fn approve_travel(&self, target: &Joints) -> Result<(ApprovedMove, usize), SafetyError> {
+        let live = self.robot.live();
+        let start = live.map(|l| l.q).unwrap_or(*target);
+        let legs = self.gate.segments(&start, target);
+        let radii = self.blend_radii_m(&start, &legs);
+        let mv = self.gate.check_path(
+            live.as_ref(),
+            &legs,
+            &radii,
+            self.speed_rad_s,
+            self.acceleration_rad_s2,
+            Instant::now(),
+        )?;
+        Ok((mv, legs.len()))
     }
 
     /// One gated move to `target` (within one step limit of the arm).
@@ -156,20 +167,9 @@ impl<'a> GatedMotion<'a> {
             return Err(DaemonError::Stopped(self.stopped.clone()));
         }
         let checked = Instant::now();
-        let start = self.robot.live().map(|l| l.q).ok_or_else(no_state)?;
-        let legs = self.gate.segments(&start, target);
-        let radii = self.blend_radii_m(&start, &legs);
-        let mv = self.gate.check_path(
-            self.robot.live().as_ref(),
-            &legs,
-            &radii,
-            self.speed_rad_s,
-            self.acceleration_rad_s2,
-            Instant::now(),
-        )?;
+        let (mv, legs) = self.approve_travel(target)?;
         let gate_s = checked.elapsed().as_secs_f64();
-        let timeout = self.timeout * legs.len() as u32;
-        self.execute(mv, gate_s, timeout).await
+        self.execute(mv, gate_s, self.timeout * legs as u32).await
     }
 
     /// The blend radius at each inner waypoint of `legs` from `start`: 0.4 of the shorter
@@ -204,10 +204,3 @@ impl<'a> GatedMotion<'a> {
 const BLEND_RADIUS_MAX_M: f64 = 0.01;
 /// Below this a blend is not worth it (m): the waypoint is a stop.
 const BLEND_RADIUS_MIN_M: f64 = 0.001;
-
-fn no_state() -> SafetyError {
-    SafetyError {
-        rule: crate::safety::Rule::FreshState,
-        detail: "no robot state received yet".into(),
-    }
-}
