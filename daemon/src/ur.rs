@@ -230,7 +230,8 @@ impl UrRobot {
         let text = ScriptText::from(program);
         let mut guard = slot.lock().await;
         // A connection that went stale since the last program is reconnected once.
-        for attempt in 0..2 {
+        let mut retried = false;
+        loop {
             let client = match guard.as_mut() {
                 Some(c) => c,
                 None => guard.insert(
@@ -251,14 +252,14 @@ impl UrRobot {
                 Ok(()) => return Ok(()),
                 Err(e) => {
                     *guard = None;
-                    if attempt == 0 && e.is_connection_lost() {
+                    if !retried && e.is_connection_lost() {
+                        retried = true;
                         continue;
                     }
                     return Err(RobotError::protocol("send a script", e));
                 }
             }
         }
-        unreachable!("the second attempt returns")
     }
 
     async fn stop_now(&self) -> Result<(), DaemonError> {
