@@ -90,6 +90,18 @@ impl Controller {
     }
 }
 
+impl std::str::FromStr for Controller {
+    type Err = String;
+
+    /// The word of [`Controller::name`]: what `--controller` takes.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        [Controller::Learned, Controller::Pbvs]
+            .into_iter()
+            .find(|c| c.name() == s)
+            .ok_or_else(|| format!("{s:?} is no controller: learned or pbvs"))
+    }
+}
+
 impl std::fmt::Display for Controller {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.name())

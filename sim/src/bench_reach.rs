@@ -57,8 +57,8 @@ pub struct BenchReachArgs {
     /// and with position-based visual servoing (the model Jacobian's damped pseudo-inverse
     /// rounded to the grid: the classical peer), and print the two side by side.
     /// `learned` (the default): the learner only.
-    #[arg(long, default_value = "learned", value_parser = ["learned", "pbvs"])]
-    controller: String,
+    #[arg(long, default_value = "learned")]
+    controller: Controller,
     /// Largest error of the coarse target estimate (mm).
     #[arg(long, default_value_t = 3.0)]
     estimate_error_mm: f64,
@@ -424,9 +424,9 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
             args.tilt_deg
         )
     };
-    let controllers: Vec<Controller> = match args.controller.as_str() {
-        "pbvs" => vec![Controller::Learned, Controller::Pbvs],
-        _ => vec![Controller::Learned],
+    let controllers: Vec<Controller> = match args.controller {
+        Controller::Pbvs => vec![Controller::Learned, Controller::Pbvs],
+        Controller::Learned => vec![Controller::Learned],
     };
     let mut tallies: Vec<Tally> = controllers.iter().map(|_| Tally::default()).collect();
     let bench = Bench {

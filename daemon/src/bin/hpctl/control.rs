@@ -51,18 +51,10 @@ pub struct ReachArgs {
     pub max_iterations: Option<u32>,
     /// Where the fine loop's steps come from: `learned` (hp-learner) or `pbvs`
     /// (position-based visual servoing with the model Jacobian, the classical peer).
-    #[arg(long, value_parser = parse_controller)]
+    #[arg(long)]
     pub controller: Option<Controller>,
     #[command(flatten)]
     pub socket: SocketArgs,
-}
-
-fn parse_controller(s: &str) -> Result<Controller, String> {
-    match s {
-        "learned" => Ok(Controller::Learned),
-        "pbvs" => Ok(Controller::Pbvs),
-        other => Err(format!("{other:?} is no controller: learned or pbvs")),
-    }
 }
 
 /// `hpctl move-joints Q1..Q6`.
