@@ -693,11 +693,8 @@ impl Controller {
             return Err(Refused::WrongState);
         }
         self.paused = true;
-        if let Some(m) = self.robot.motion.as_mut() {
-            m.stop(4.0);
-            if let Some(b) = self.robot.blend.as_mut() {
-                b.stop(4.0);
-            }
+        if self.robot.motion.is_some() {
+            self.robot.decelerate(4.0);
             self.paused_move = self.robot.last_move;
         }
         Ok(())
@@ -833,6 +830,16 @@ impl Robot {
         self.deflection = dir.map(|d| d * size / effect);
     }
 
+    /// Decelerates the move under way and the one blending into it (rad/s²).
+    fn decelerate(&mut self, a: f64) {
+        for m in [self.motion.as_mut(), self.blend.as_mut()]
+            .into_iter()
+            .flatten()
+        {
+            m.stop(a);
+        }
+    }
+
     fn motion_abort(&mut self) {
         self.motion = None;
         self.blend = None;
@@ -933,12 +940,7 @@ impl ScriptHost for Robot {
         if !a.is_finite() || a <= 0.0 {
             return Err(format!("bad deceleration {a}"));
         }
-        for m in [self.motion.as_mut(), self.blend.as_mut()]
-            .into_iter()
-            .flatten()
-        {
-            m.stop(a);
-        }
+        self.decelerate(a);
         self.blend_next = false;
         Ok(())
     }
