@@ -61,21 +61,12 @@ pub struct PhaseClock {
 impl PhaseClock {
     /// Charges the time since `since` to `phase`.
     pub fn charge(&mut self, phase: Phase, since: Instant) {
-        let s = since.elapsed().as_secs_f64();
-        let t = match phase {
-            Phase::Measuring => PhaseTimes {
-                measuring_s: s,
-                ..PhaseTimes::default()
-            },
-            Phase::Computing => PhaseTimes {
-                computing_s: s,
-                ..PhaseTimes::default()
-            },
-            Phase::Waiting => PhaseTimes {
-                waiting_s: s,
-                ..PhaseTimes::default()
-            },
-        };
+        let mut t = PhaseTimes::default();
+        *match phase {
+            Phase::Measuring => &mut t.measuring_s,
+            Phase::Computing => &mut t.computing_s,
+            Phase::Waiting => &mut t.waiting_s,
+        } = since.elapsed().as_secs_f64();
         self.add(t);
     }
 
