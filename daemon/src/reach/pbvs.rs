@@ -8,7 +8,6 @@ use std::time::{Duration, Instant};
 
 use hp_arm::{joints_add, Arm, JointLimits, Joints, Resolution, Vector3};
 use hp_ipc::{IpcError, StepRequest, StepResponse, StepStatus};
-use nalgebra::Matrix3;
 
 use crate::robot::{BoxFut, StepSource};
 use crate::DaemonError;
@@ -38,13 +37,11 @@ impl PbvsSteps {
         };
         let q = request.q;
         let dp = Vector3::from(request.dp);
-        let j = self.arm.position_jacobian(&q);
-        let Some(inv) = (j * j.transpose() + Matrix3::identity() * DAMPING_M2).try_inverse() else {
+        let Some(dq) = self.arm.position_step(&q, &dp, DAMPING_M2) else {
             return StepResponse::no_motion(request, StepStatus::Failed);
         };
-        let dq = j.transpose() * (inv * dp);
         // Scaled, not clipped joint by joint: the step keeps its direction.
-        let largest = dq.amax();
+        let largest = dq.iter().fold(0.0f64, |m, d| m.max(d.abs()));
         let scale = if largest > request.max_step_rad {
             request.max_step_rad / largest
         } else {
