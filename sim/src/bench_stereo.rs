@@ -90,6 +90,7 @@ fn stereo(args: BenchStereoArgs) -> Result<ExitCode> {
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let mut errors = Vec::new();
     let mut times = Vec::new();
+    let mut render_times = Vec::new();
     let mut failures = Vec::new();
     for k in 0..args.scenes {
         let (mut scene, truth) = reach_scene(&rig, args.range_mm * 1e-3, &mut rng);
@@ -97,7 +98,9 @@ fn stereo(args: BenchStereoArgs) -> Result<ExitCode> {
         let mut failed = None;
         for f in 0..args.frames {
             scene.noise_seed = args.seed.wrapping_mul(1_000_003) + (k * 1000 + f) as u64;
+            let t = Instant::now();
             let frame = renderer.render(&scene);
+            render_times.push(t.elapsed().as_secs_f64() * 1e3);
             let t = Instant::now();
             let det = measurer.detect(&frame).and_then(|d| {
                 measurer.triangulate(Feature::Target, &d.target)?;
@@ -128,12 +131,14 @@ fn stereo(args: BenchStereoArgs) -> Result<ExitCode> {
     let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len().max(1) as f64).sqrt();
     let max = errors.iter().copied().fold(0.0, f64::max);
     let (p50, p99) = (percentile(&times, 0.5), percentile(&times, 0.99));
+    render_times.sort_by(f64::total_cmp);
+    let render_p50 = percentile(&render_times, 0.5);
     if args.json {
         println!(
             "{}",
             json!({
                 "rms_error_mm": rms, "max_error_mm": max,
-                "p50_frame_ms": p50, "p99_frame_ms": p99,
+                "p50_frame_ms": p50, "p99_frame_ms": p99, "p50_render_ms": render_p50,
                 "range_mm": args.range_mm, "frames": args.frames, "scenes": args.scenes,
                 "measured": errors.len(), "failures": failures,
                 "resolution": "HD720", "calibration": calibration,
@@ -149,6 +154,7 @@ fn stereo(args: BenchStereoArgs) -> Result<ExitCode> {
             errors.len()
         );
         println!("  processing per frame pair: p50 {p50:.2} ms, p99 {p99:.2} ms");
+        println!("  mock rendering per frame pair: p50 {render_p50:.2} ms");
         for f in &failures {
             println!("  failed: {f}");
         }

@@ -18,10 +18,21 @@ use super::scene::{Checkerboard, Needle, Optics, Scene, TargetBlock};
 
 const NOISE_BITS: u32 = 22;
 
+/// Where [`phi`] is 0 or 1 to within 1e-17.
+const PHI_SATURATES: f64 = 8.5;
+
 /// Standard normal CDF, with |error| < 1.5e-7 (Abramowitz & Stegun 7.1.26), exactly
 /// antisymmetric about 0 so edges are not biased.
 #[inline]
 pub fn phi(x: f64) -> f64 {
+    // Past 8.5 σ the tail is below 1e-17: the polynomial would return 1.0 (or a value
+    // that vanishes in any pixel) after an exp. Most pixels lie that far from every edge.
+    if x > PHI_SATURATES {
+        return 1.0;
+    }
+    if x < -PHI_SATURATES {
+        return 0.0;
+    }
     let z = x.abs() * std::f64::consts::FRAC_1_SQRT_2;
     let t = 1.0 / (1.0 + 0.327_591_1 * z);
     let poly = t
@@ -477,8 +488,13 @@ mod tests {
         assert!((phi(0.0) - 0.5).abs() < 1e-9);
         assert!((phi(1.0) - 0.841_344_746).abs() < 2e-7);
         assert!((phi(-1.96) - 0.024_997_895).abs() < 2e-7);
-        for x in [0.1, 0.7, 2.5] {
+        for x in [0.1, 0.7, 2.5, 8.4, 8.6, 30.0] {
             assert!((phi(x) + phi(-x) - 1.0).abs() < 1e-15);
+        }
+        // The saturated tails join the polynomial without a step.
+        for x in [PHI_SATURATES - 1e-9, PHI_SATURATES + 1e-9] {
+            assert!((phi(x) - 1.0).abs() < 1e-16, "phi({x})");
+            assert!(phi(-x).abs() < 1e-16, "phi(-{x})");
         }
     }
 }
