@@ -2,6 +2,7 @@
 #   make demo   mock UR3 + learner + daemon + reaches (hpreach-sim bench reach), on the
 #               embedded default world
 #   make test   every test
+#   make deb    the Debian package for a cell PC (target/debian/hpreach_*.deb)
 # Both install what they need first (Debian packages, the Python test clients).
 
 SHELL := /bin/bash
@@ -10,7 +11,7 @@ TARGET_DIR := $(or $(CARGO_TARGET_DIR),$(CURDIR)/target)
 VENV := $(CURDIR)/.venv
 export HP_MOCK_UR3 := $(TARGET_DIR)/debug/mock-ur3
 
-.PHONY: demo test deps venv build-test
+.PHONY: demo test deb deps venv build-test
 
 deps:
 	@scripts/install-deps.sh
@@ -22,6 +23,10 @@ demo: deps
 	$(CARGO) build --release --bins
 	scripts/demo.sh $(TARGET_DIR)/release
 
+deb: deps
+	$(CARGO) build --release --bins
+	scripts/build-deb.sh --profile release
+
 build-test: deps
 	$(CARGO) build --workspace --bins
 	$(CARGO) test --workspace --no-run
@@ -32,3 +37,4 @@ test: build-test venv
 	  $(VENV)/bin/python -m pytest -q mock_robot/tests/python; \
 	fi
 	@if [ -x systemd/verify.sh ]; then systemd/verify.sh; fi
+	scripts/test-deb.sh --profile debug

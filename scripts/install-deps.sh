@@ -9,6 +9,7 @@ packages=(
   libopencv-dev               # Debian's OpenCV 4.6: calib3d, imgproc, videoio, imgcodecs
   python3 python3-venv python3-pip   # the ur-rtde acceptance test runs in a virtual environment
   systemd                     # systemd-analyze verify of the unit files
+  dpkg-dev binutils           # the Debian package: dpkg-shlibdeps, strip, readelf
 )
 
 missing=()

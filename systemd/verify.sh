@@ -2,7 +2,7 @@
 # Checks the systemd units, sysusers and tmpfiles entries of hpreach.
 # Usage: systemd/verify.sh   (from anywhere; needs systemd-analyze, systemd-sysusers,
 # systemd-tmpfiles). The binaries need not be installed: ExecStart paths are pointed at
-# the built ones (in $CARGO_TARGET_DIR or target/: release, else debug) or at /bin/true in a copy of the units.
+# the built ones (in $CARGO_TARGET_DIR or target/: debug, which make test builds, else release) or at /bin/true in a copy of the units.
 set -eu
 here=$(cd "$(dirname "$0")" && pwd)
 root=$(cd "$here/.." && pwd)
@@ -11,7 +11,7 @@ trap 'rm -rf "$tmp"' EXIT
 
 target="${CARGO_TARGET_DIR:-$root/target}"
 bin_of() {
-    for p in "$target/release/$1" "$target/debug/$1"; do
+    for p in "$target/debug/$1" "$target/release/$1"; do
         if [ -x "$p" ]; then echo "$p"; return; fi
     done
     echo /bin/true
@@ -19,7 +19,8 @@ bin_of() {
 hpd=$(bin_of hpd)
 learner=$(bin_of hp-learner)
 for u in hpd.service hp-learner.service hpreach.target; do
-    sed -e "s#/usr/local/bin/hpd#$hpd#" -e "s#/usr/local/bin/hp-learner#$learner#" \
+    sed -e "s#/usr/bin/hpd#$hpd#" -e "s#/usr/bin/hp-learner#$learner#" \
+        -e "s#/usr/share/hpreach/ur3_needle.safetensors#$root/learn/models/ur3_needle.safetensors#" \
         "$here/$u" > "$tmp/$u"
 done
 
@@ -44,12 +45,20 @@ echo "systemd-tmpfiles (into a scratch root)"
 systemd-tmpfiles --root="$tmp/root" --create "$here/tmpfiles.d/hpreach.conf"
 test -d "$tmp/root/run/hpreach-ipc"
 test -d "$tmp/root/var/lib/hpreach"
+# The socket's and the journal's folders belong to the operators (setgid), not to hpd's group.
+for d in run/hpreach var/log/hpreach; do
+    test "$(stat -c '%a' "$tmp/root/$d")" = 2750
+    grep -q "^hpreach-operators:x:$(stat -c '%g' "$tmp/root/$d"):" "$tmp/root/etc/group"
+done
 
 echo "hpd --check-config on the shipped hpd.toml"
 if [ "$hpd" != /bin/true ]; then
-    "$hpd" --config "$here/hpd.toml" --check-config > /dev/null
+    # Its own folders (/var/log/hpreach, /run/hpreach) exist only where the package is
+    # installed: they are pointed into the scratch folder here.
+    "$hpd" --config "$here/hpd.toml" --journal "$tmp/journal.jsonl" --socket "$tmp/hpd.sock" \
+        --check-config > /dev/null
 fi
-# The two units as configured: one unprivileged user, UMask=0007, a shared iceoryx2 root.
+# The two units as configured: one unprivileged user, UMask=0027, a shared iceoryx2 root.
 # systemd is not PID 1 on every test machine, so the units' settings are applied by hand:
 # hp-learner and hpd run as nobody with that umask, and hpd must see the learner alive.
 if [ "$(id -u)" = 0 ] && command -v setpriv > /dev/null && [ "$hpd" != /bin/true ] \
@@ -66,14 +75,45 @@ if [ "$(id -u)" = 0 ] && command -v setpriv > /dev/null && [ "$hpd" != /bin/true
     : > "$run/hpd.toml"
     chmod 0644 "$run/model.safetensors" "$run/hpd.toml"
     chmod 0755 "$run/hp-learner" "$run/hpd"
+    # The calibration as the README installs it: root-owned, 0640, the units' group. hpd
+    # --check-config opens it as the service user; in another group it must fail.
+    unit_group=$(sed -n 's/^Group=//p' "$here/hpd.service")
+    grep -q "install -m 0640 -g $unit_group calibration.json" "$root/README.md" || {
+        echo "the README installs the calibration for another group than hpd's ($unit_group)"
+        exit 1
+    }
+    printf '{"format": "hpreach-calibration", "version": 1}\n' > "$run/calibration.json"
+    printf '[camera]\naddress = "127.0.0.1:30030"\ncalibration = "%s"\n[journal]\npath = "%s"\n[control]\nsocket = "%s"\n' \
+        "$run/calibration.json" "$run/state/journal.jsonl" "$run/state/hpd.sock" > "$run/check.toml"
+    chmod 0644 "$run/check.toml"
+    chown root:nogroup "$run/calibration.json"
+    chmod 0640 "$run/calibration.json"
+    echo "hpd --check-config reads the calibration as the service user"
+    setpriv --reuid=nobody --regid=nogroup --clear-groups \
+        "$run/hpd" --config "$run/check.toml" --check-config > /dev/null
+    chown root:root "$run/calibration.json"
+    if setpriv --reuid=nobody --regid=nogroup --clear-groups \
+        "$run/hpd" --config "$run/check.toml" --check-config > "$run/check.out" 2>&1; then
+        echo "hpd --check-config passed with a calibration the service user cannot read"
+        exit 1
+    fi
+    grep -q "calibration" "$run/check.out"
     prefix="hpverify$$"
     # exec: the background job's pid is then the service's own, so kill reaches it.
     as_unit() {
         exec setpriv --reuid=nobody --regid=nogroup --clear-groups \
-            sh -c 'umask 0007; exec "$@"' sh "$@"
+            sh -c 'umask 0027; exec "$@"' sh "$@"
     }
-    as_unit "$run/hp-learner" serve --model "$run/model.safetensors" --ipc-prefix "$prefix" \
-        --ipc-root "$run/ipc" > "$run/learner.out" 2>&1 &
+    # The learner's unit has PrivateNetwork=yes: it runs in a network namespace of its own
+    # here too, and hpd must still reach it through iceoryx2.
+    net_ns=""
+    if command -v unshare > /dev/null && unshare --net true 2> /dev/null; then
+        net_ns="unshare --net"
+        echo "  (hp-learner in a network namespace of its own, as PrivateNetwork=yes)"
+    fi
+    (exec $net_ns sh -c 'exec setpriv --reuid=nobody --regid=nogroup --clear-groups sh -c "umask 0027; exec \"\$@\"" sh "$@"' sh \
+        "$run/hp-learner" serve --model "$run/model.safetensors" --ipc-prefix "$prefix" \
+        --ipc-root "$run/ipc") > "$run/learner.out" 2>&1 &
     learner_pid=$!
     as_unit "$run/hpd" --config "$run/hpd.toml" --socket "$run/state/hpd.sock" --journal "$run/state/journal.jsonl" \
         --ipc-prefix "$prefix" --ipc-root "$run/ipc" > "$run/hpd.out" 2>&1 &

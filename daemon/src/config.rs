@@ -29,7 +29,7 @@ pub const DEFAULT_CONFIG_PATH: &str = "/etc/hpreach/hpd.toml";
 /// The control socket path when nothing else is configured.
 pub const DEFAULT_SOCKET: &str = "/run/hpreach/hpd.sock";
 /// The journal path when nothing else is configured.
-pub const DEFAULT_JOURNAL: &str = "/var/lib/hpreach/reach-journal.jsonl";
+pub const DEFAULT_JOURNAL: &str = "/var/log/hpreach/reach-journal.jsonl";
 
 /// Every setting of hpd. Build with [`Config::load`] or [`Config::from_toml`], which
 /// validate; the default is valid.

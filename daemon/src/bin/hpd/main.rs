@@ -105,7 +105,11 @@ fn init_tracing() {
     }
     let _ = tracing_subscriber::registry()
         .with(filter)
-        .with(tracing_subscriber::fmt::layer().with_writer(std::io::stderr))
+        .with(
+            tracing_subscriber::fmt::layer()
+                .with_writer(std::io::stderr)
+                .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr())),
+        )
         .try_init();
 }
 
@@ -169,6 +173,7 @@ fn run(args: Args) -> Result<()> {
     let (config, path) = Config::load(args.config.as_deref()).context("configuration")?;
     let config = apply_overrides(config, &args)?;
     if args.check_config {
+        check_files(&config)?;
         println!("{config:#?}");
         return Ok(());
     }
@@ -182,6 +187,55 @@ fn run(args: Args) -> Result<()> {
         .build()
         .context("start the tokio runtime")?;
     runtime.block_on(serve(config))
+}
+
+/// `--check-config`: opens every file the configuration names, as the user hpd runs as, so
+/// that a file hpd cannot read (or a folder it cannot write) fails here and not at start.
+fn check_files(config: &Config) -> Result<()> {
+    if let Some(path) = &config.camera.calibration {
+        // Its error names the key and the file.
+        hp_daemon::camera::load_calibration(path)?;
+        println!("ok  camera.calibration {} (read)", path.display());
+    }
+    if let Some(hp_daemon::CameraSource::V4l2(n)) = &config.camera.source {
+        let dev = format!("/dev/video{n}");
+        std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(&dev)
+            .with_context(|| format!("camera.device {dev}: open read-write"))?;
+        println!("ok  camera.device {dev} (opened)");
+    }
+    let journal = &config.journal.path;
+    if journal.exists() {
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(journal)
+            .with_context(|| format!("journal.path {}: open for appending", journal.display()))?;
+        println!("ok  journal.path {} (appendable)", journal.display());
+    } else {
+        writable_dir("journal.path", journal)?;
+    }
+    writable_dir("control.socket", &config.control.socket)?;
+    Ok(())
+}
+
+/// The folder of `path` exists and this user can create a file in it.
+fn writable_dir(key: &str, path: &std::path::Path) -> Result<()> {
+    let dir = path
+        .parent()
+        .with_context(|| format!("{key} {}: no folder", path.display()))?;
+    let probe = dir.join(format!(".hpd-check-config.{}", std::process::id()));
+    std::fs::File::create(&probe).with_context(|| {
+        format!(
+            "{key} {}: create a file in {}",
+            path.display(),
+            dir.display()
+        )
+    })?;
+    let _ = std::fs::remove_file(&probe);
+    println!("ok  {key} {} (folder writable)", path.display());
+    Ok(())
 }
 
 async fn serve(config: Config) -> Result<()> {

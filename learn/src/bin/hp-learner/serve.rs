@@ -130,6 +130,15 @@ pub fn run(args: ServeArgs) -> Result<()> {
     tracing::info!(prefix = %args.ipc_prefix, model = %args.model.display(), busy_poll = args.busy_poll, "serving reach/step");
     // One line on stdout when ready, for scripts and tests.
     println!("{{\"serving\":true,\"prefix\":{:?}}}", args.ipc_prefix);
+    // And to systemd (Type=notify): hpd is ordered after a learner that serves, not one
+    // that is still loading its model. A no-op outside systemd.
+    let _ = sd_notify::notify(
+        false,
+        &[
+            sd_notify::NotifyState::Ready,
+            sd_notify::NotifyState::Status("serving reach/step"),
+        ],
+    );
     let compute = SolverCompute { solver };
     let stats = server
         .run(
