@@ -27,8 +27,8 @@ pub fn run<C: Parser>(name: &str, run: impl FnOnce(C) -> anyhow::Result<ExitCode
     }
 }
 
-/// Help and version go to stdout with exit 0; a malformed command line is one line on
-/// stderr and exit code 2, so scripts can rely on both.
+/// Help and version go to stdout with exit 0; a malformed command line is clap's message on
+/// stderr (its first line starts with `name: `) and exit code 2, so scripts can rely on both.
 fn report_parse_error(name: &str, err: clap::Error) -> ExitCode {
     use clap::error::ErrorKind;
     match err.kind() {
@@ -43,12 +43,11 @@ fn report_parse_error(name: &str, err: clap::Error) -> ExitCode {
             ExitCode::from(EXIT_REFUSED)
         }
         _ => {
+            // clap's whole message: what is wrong, the argument it names, its "did you
+            // mean" or "to pass '-inf' as a value" tip and the usage line.
             let text = err.to_string();
-            let first = text
-                .lines()
-                .find(|l| !l.trim().is_empty())
-                .unwrap_or("invalid command line");
-            eprintln!("{name}: {}", first.trim_start_matches("error: "));
+            let text = text.trim();
+            eprintln!("{name}: {}", text.strip_prefix("error: ").unwrap_or(text));
             ExitCode::from(EXIT_REFUSED)
         }
     }

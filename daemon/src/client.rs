@@ -19,6 +19,17 @@ pub enum ClientError {
         /// The OS error.
         source: std::io::Error,
     },
+    /// The socket is there but this user may not open it: hpd serves one group.
+    #[error("{}", access_advice(path, group, *member_in_database))]
+    NotPermitted {
+        /// The socket tried.
+        path: PathBuf,
+        /// The group that owns the socket (or its folder), by name where known.
+        group: String,
+        /// Whether the user database lists this user in that group: then the login is
+        /// older than the membership.
+        member_in_database: bool,
+    },
     /// A request did not encode (not expected: requests are plain data).
     #[error("encode request")]
     Encode(#[source] serde_json::Error),
@@ -62,6 +73,49 @@ pub enum ClientError {
     },
 }
 
+fn access_advice(path: &Path, group: &str, member_in_database: bool) -> String {
+    if member_in_database {
+        format!(
+            "permission denied on {}: you are in group {group}, but this login started before \
+             you were added; log out and in again (or run `newgrp {group}`)",
+            path.display()
+        )
+    } else {
+        format!(
+            "permission denied on {}: only members of group {group} may use hpd; ask an \
+             administrator for `sudo usermod -aG {group} $USER`, then log in again",
+            path.display()
+        )
+    }
+}
+
+/// Why a socket that exists refused this user, from its group (or its folder's) and the
+/// user database; `None` when that cannot be told.
+fn not_permitted(path: &Path) -> Option<ClientError> {
+    use std::os::unix::fs::MetadataExt;
+    let gid = std::fs::metadata(path)
+        .or_else(|e| path.parent().map_or(Err(e), std::fs::metadata))
+        .ok()?
+        .gid();
+    let groups = std::fs::read_to_string("/etc/group").unwrap_or_default();
+    let entry = groups
+        .lines()
+        .map(|l| l.split(':').collect::<Vec<_>>())
+        .find(|f| f.len() >= 4 && f[2].parse::<u32>().ok() == Some(gid));
+    let user = std::env::var("USER")
+        .or_else(|_| std::env::var("LOGNAME"))
+        .ok();
+    let member_in_database = match (&entry, &user) {
+        (Some(f), Some(u)) => f[3].split(',').any(|m| m == u),
+        _ => false,
+    };
+    Some(ClientError::NotPermitted {
+        path: path.to_path_buf(),
+        group: entry.map_or_else(|| format!("gid {gid}"), |f| f[0].to_string()),
+        member_in_database,
+    })
+}
+
 /// One connection to hpd's control socket. Dropping it closes the connection, which stops
 /// a motion or reach it started.
 pub struct Connection {
@@ -71,9 +125,16 @@ pub struct Connection {
 impl Connection {
     /// Connects, saying where it looked when hpd is not there.
     pub fn open(path: &Path) -> Result<Self, ClientError> {
-        let stream = UnixStream::connect(path).map_err(|source| ClientError::Connect {
-            path: path.to_path_buf(),
-            source,
+        let stream = UnixStream::connect(path).map_err(|source| {
+            if source.kind() == std::io::ErrorKind::PermissionDenied {
+                if let Some(e) = not_permitted(path) {
+                    return e;
+                }
+            }
+            ClientError::Connect {
+                path: path.to_path_buf(),
+                source,
+            }
         })?;
         Ok(Connection {
             reader: BufReader::new(stream),
@@ -139,6 +200,17 @@ impl Connection {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_refused_user_is_told_the_group_and_whether_a_new_login_is_all_it_takes() {
+        let p = Path::new("/run/hpreach/hpd.sock");
+        let fresh = access_advice(p, "hpreach-operators", true);
+        assert!(
+            fresh.contains("log out and in again") && fresh.contains("newgrp hpreach-operators")
+        );
+        let outside = access_advice(p, "hpreach-operators", false);
+        assert!(outside.contains("usermod -aG hpreach-operators") && !outside.contains("newgrp"));
+    }
     use crate::error::{Activity, Busy};
     use crate::DaemonError;
     use std::os::unix::net::UnixListener;

@@ -112,7 +112,7 @@ fn bad_input_is_refused_with_a_reason_and_nothing_moves() {
         &["move-joints", "10", "-130", "-50", "-85", "95", "130"],
         &["move-joints", "-40", "-130", "-50", "-85", "95", "130.5"],
         &["move-joints", "-40", "-130", "-50", "-85", "95", "1e308"],
-        &["move-joints", "-40", "-130", "-50", "-85", "95"],
+        &["reach", "-inf", "0", "200"],
     ];
     for args in cases {
         let out = cell.hpctl(args);
@@ -120,6 +120,28 @@ fn bad_input_is_refused_with_a_reason_and_nothing_moves() {
         assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
         assert!(
             stderr.starts_with("hpctl: ") && stderr.lines().count() == 1,
+            "{args:?}: {stderr:?}"
+        );
+    }
+    // A malformed command line: clap's whole message, naming what is missing or wrong, its
+    // tip and the usage.
+    let malformed: &[(&[&str], &str)] = &[
+        (
+            &["move-joints", "-40", "-130", "-50", "-85", "95"],
+            "6 values",
+        ),
+        (&["reach", "250", "-380"], "<Z_MM>"),
+        (
+            &["reach", "250", "-380", "100", "--resolutoin", "1"],
+            "--resolution",
+        ),
+    ];
+    for (args, names) in malformed {
+        let out = cell.hpctl(args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(
+            stderr.starts_with("hpctl: ") && stderr.contains(names) && stderr.contains("Usage:"),
             "{args:?}: {stderr:?}"
         );
     }
@@ -564,4 +586,44 @@ fn stop_during_a_live_calibration_keeps_the_views_recorded_and_the_arm_stopped()
     let a = q_of(&cell.truth());
     std::thread::sleep(Duration::from_millis(300));
     assert_eq!(q_of(&cell.truth()), a, "the arm keeps moving after stop");
+}
+
+/// A user hpd's socket refuses is told the group and the way in, not "is hpd running?".
+#[test]
+fn a_user_outside_the_operators_group_is_told_which_group_and_how_to_join() {
+    use std::os::unix::fs::PermissionsExt;
+    // Only root can run hpctl as another user here.
+    if unsafe { libc::geteuid() } != 0 || which("setpriv").is_none() {
+        eprintln!("skipped: needs root and setpriv");
+        return;
+    }
+    let dir = tempfile::tempdir().expect("temp dir");
+    std::fs::set_permissions(dir.path(), std::fs::Permissions::from_mode(0o755)).expect("chmod");
+    let socket = dir.path().join("hpd.sock");
+    let _listener = std::os::unix::net::UnixListener::bind(&socket).expect("bind");
+    std::fs::set_permissions(&socket, std::fs::Permissions::from_mode(0o660)).expect("chmod");
+    let out = std::process::Command::new("setpriv")
+        .args(["--reuid=nobody", "--regid=nogroup", "--clear-groups"])
+        .arg(util::bin("hpctl"))
+        .args(["status", "--socket"])
+        .arg(&socket)
+        .env("USER", "nobody")
+        .output()
+        .expect("run hpctl as nobody");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("only members of group root may use hpd")
+            && stderr.contains("usermod -aG root")
+            && !stderr.contains("is hpd running"),
+        "{stderr}"
+    );
+}
+
+fn which(name: &str) -> Option<std::path::PathBuf> {
+    std::env::var_os("PATH").and_then(|paths| {
+        std::env::split_paths(&paths)
+            .map(|p| p.join(name))
+            .find(|p| p.is_file())
+    })
 }

@@ -29,13 +29,15 @@ pub struct SocketArgs {
 #[derive(Debug, Clone, Args)]
 pub struct ReachArgs {
     /// Target x in the robot base frame (mm).
-    #[arg(allow_negative_numbers = true)]
+    // Hyphen values: `-inf` or `-1e3` reach the finite check with a clear error, not clap's
+    // "unexpected argument '-i'".
+    #[arg(allow_hyphen_values = true)]
     pub x_mm: f64,
     /// Target y (mm).
-    #[arg(allow_negative_numbers = true)]
+    #[arg(allow_hyphen_values = true)]
     pub y_mm: f64,
     /// Target z (mm).
-    #[arg(allow_negative_numbers = true)]
+    #[arg(allow_hyphen_values = true)]
     pub z_mm: f64,
     /// Joint resolution (degrees); default: hpd's configured one.
     #[arg(long)]
