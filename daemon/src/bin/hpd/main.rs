@@ -181,6 +181,22 @@ fn run(args: Args) -> Result<()> {
         Some(p) => tracing::info!("configuration {}", p.display()),
         None => tracing::info!("no configuration file: built-in defaults (mock UR3 on localhost)"),
     }
+    let loopback = config.robot.host == "localhost"
+        || config
+            .robot
+            .host
+            .parse::<std::net::IpAddr>()
+            .is_ok_and(|a| a.is_loopback());
+    if loopback {
+        tracing::warn!(
+            "robot.host is {}: hpd drives a controller on this PC (a mock UR3); for a robot, \
+             set [robot] host in {}",
+            config.robot.host,
+            path.as_deref()
+                .unwrap_or(std::path::Path::new(hp_daemon::DEFAULT_CONFIG_PATH))
+                .display()
+        );
+    }
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
