@@ -10,7 +10,7 @@
 //!
 //! Exit codes: 0 done, 1 done but a residual is over its limit, 2 refused.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{bail, Context, Result};
@@ -67,9 +67,28 @@ impl Common {
             .with_context(|| format!("reading {}", self.calib.display()))
     }
 
-    fn save(&self, file: &CalibrationFile) -> Result<()> {
-        file.save(&self.calib)
-            .with_context(|| format!("writing {}", self.calib.display()))
+    /// Writes `file` over `--calib` when its residuals are within their limits (`ok`);
+    /// otherwise beside it as `NAME.rejected.json`, keeping the calibration hpd uses.
+    /// Returns where it went.
+    fn save(&self, file: &CalibrationFile, ok: bool) -> Result<PathBuf> {
+        let path = if ok {
+            self.calib.clone()
+        } else {
+            rejected_path(&self.calib)
+        };
+        file.save(&path)
+            .with_context(|| format!("writing {}", path.display()))?;
+        if !ok {
+            eprintln!(
+                "hpctl: {} is kept as it was; the rejected calibration is in {} (to use it \
+                 anyway: mv {} {})",
+                self.calib.display(),
+                path.display(),
+                path.display(),
+                self.calib.display()
+            );
+        }
+        Ok(path)
     }
 }
 
@@ -161,8 +180,8 @@ fn stereo(args: StereoArgs) -> Result<ExitCode> {
         views: cal.views_used,
         source: "stereoCalibrate".into(),
     });
-    args.common.save(&file)?;
     let ok = cal.rms_px <= args.max_rms_px;
+    let written = args.common.save(&file, ok)?;
     if args.common.json {
         println!(
             "{}",
@@ -172,7 +191,7 @@ fn stereo(args: StereoArgs) -> Result<ExitCode> {
                 "skipped": cal.skipped.iter().map(|(i, eyes)| json!({"frame": i, "board_not_found_in": eyes})).collect::<Vec<_>>(),
                 "baseline_mm": cal.rig.baseline_m() * 1e3,
                 "left": cal.rig.left, "right": cal.rig.right, "ok": ok,
-                "file": args.common.calib.display().to_string(),
+                "file": written.display().to_string(),
             })
         );
     } else {
@@ -194,7 +213,7 @@ fn stereo(args: StereoArgs) -> Result<ExitCode> {
                 k.fx, k.fy, k.cx, k.cy, k.dist
             );
         }
-        println!("written to {}", args.common.calib.display());
+        println!("written to {}", written.display());
         if !ok {
             eprintln!(
                 "hpctl: RMS {:.4} px is above --max-rms-px {}",
@@ -292,7 +311,7 @@ fn handeye(args: HandEyeArgs) -> Result<ExitCode> {
     let res = calibrate_hand_eye(&obs, &cfg).context("hand-eye calibration")?;
     let x = res.flange_from_camera.to_isometry();
     file.hand_eye = Some(res.clone());
-    args.common.save(&file)?;
+    let written = args.common.save(&file, !res.disagreement)?;
     if args.common.json {
         println!("{}", serde_json::to_string(&res)?);
     } else {
@@ -324,7 +343,7 @@ fn handeye(args: HandEyeArgs) -> Result<ExitCode> {
         if res.disagreement {
             eprintln!("hpctl: the methods disagree beyond the limits; check the poses");
         }
-        println!("written to {}", args.common.calib.display());
+        println!("written to {}", written.display());
     }
     Ok(if res.disagreement {
         ExitCode::from(1)
@@ -425,19 +444,29 @@ fn tip(args: TipArgs) -> Result<ExitCode> {
         bail!("the capture has neither frames nor poses");
     }
     file.tip = Some(section);
-    args.common.save(&file)?;
     let ok = worst * 1e3 <= args.max_residual_mm;
+    let written = args.common.save(&file, ok)?;
     out.insert("ok".into(), json!(ok));
+    out.insert("file".into(), json!(written.display().to_string()));
     if args.common.json {
         println!("{}", serde_json::Value::Object(out));
     } else {
-        println!("written to {}", args.common.calib.display());
+        println!("written to {}", written.display());
     }
     Ok(if ok {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(1)
     })
+}
+
+/// Where a calibration over its limits goes: `calibration.json` → `calibration.rejected.json`.
+fn rejected_path(calib: &Path) -> PathBuf {
+    let stem = calib.file_stem().map_or_else(
+        || "calibration".into(),
+        |s| s.to_string_lossy().into_owned(),
+    );
+    calib.with_file_name(format!("{stem}.rejected.json"))
 }
 
 /// Runs `hpctl calib …`.
@@ -536,5 +565,24 @@ mod tests {
         })
         .is_err());
         assert_eq!(std::fs::read(&calib).unwrap(), before);
+        // Over its limit: exit 1, the calibration in use kept, the rejected one beside it.
+        let code = stereo(StereoArgs {
+            common: common("st"),
+            views: offline_views(),
+            max_rms_px: 1e-6,
+        })
+        .unwrap();
+        assert_eq!(code, ExitCode::from(1));
+        assert_eq!(std::fs::read(&calib).unwrap(), before);
+        let rejected = dir.path().join("calibration.rejected.json");
+        assert_eq!(rejected_path(&calib), rejected);
+        assert!(
+            CalibrationFile::load(&rejected)
+                .unwrap()
+                .stereo
+                .unwrap()
+                .rms_px
+                > 1e-6
+        );
     }
 }
