@@ -60,6 +60,7 @@ mod control;
 mod dashboard;
 mod error;
 mod primary;
+pub mod realtime;
 pub mod recording;
 mod rtde_server;
 pub mod script;

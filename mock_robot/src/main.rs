@@ -33,8 +33,9 @@ enum PortsArg {
 /// A simulated UR3 controller that real UR clients accept.
 ///
 /// When ready it prints one JSON line with its ports on stdout:
-/// {"rtde","primary","secondary","dashboard","control","camera"}. Logs go to stderr
-/// (RUST_LOG). Default ports: UR's 30004, 30001, 30002, 29999; control 30020, camera 30030.
+/// {"rtde","primary","secondary","realtime","dashboard","control","camera"}. Logs go to stderr
+/// (RUST_LOG). Default ports: UR's 30004, 30001, 30002, 30003, 29999; control 30020, camera
+/// 30030.
 #[derive(Debug, Parser)]
 #[command(name = "mock-ur3", version)]
 struct Cli {

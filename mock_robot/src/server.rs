@@ -25,7 +25,7 @@ use crate::MockError;
 /// Which ports to listen on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PortMode {
-    /// UR's ports: 30004, 30001, 30002, 29999, and 30020 for the control port.
+    /// UR's ports: 30004, 30001, 30002, 30003, 29999, and 30020 for the control port.
     Default,
     /// Free ports chosen by the OS (port 0), for parallel tests.
     Auto,
@@ -82,6 +82,8 @@ pub struct Ports {
     pub primary: u16,
     /// Secondary interface (30002).
     pub secondary: u16,
+    /// Realtime interface (30003): scripts in, the realtime state out.
+    pub realtime: u16,
     /// Dashboard server (29999).
     pub dashboard: u16,
     /// The mock-only control port.
@@ -234,6 +236,7 @@ impl MockUr3 {
         let rtde_l = bind(config.listen, pick(30004), "rtde").await?;
         let primary_l = bind(config.listen, pick(30001), "primary").await?;
         let secondary_l = bind(config.listen, pick(30002), "secondary").await?;
+        let realtime_l = bind(config.listen, pick(30003), "realtime").await?;
         let dashboard_l = bind(config.listen, pick(29999), "dashboard").await?;
         let control_l = bind(config.listen, pick(DEFAULT_CONTROL_PORT), "control").await?;
         let camera_l = bind(config.listen, pick(DEFAULT_CAMERA_PORT), "camera").await?;
@@ -242,6 +245,7 @@ impl MockUr3 {
             rtde: port(&rtde_l),
             primary: port(&primary_l),
             secondary: port(&secondary_l),
+            realtime: port(&realtime_l),
             dashboard: port(&dashboard_l),
             control: port(&control_l),
             camera: port(&camera_l),
@@ -326,6 +330,13 @@ impl MockUr3 {
                     crate::primary::Interface::Secondary,
                 ))
             },
+        );
+        spawn_listener(
+            realtime_l,
+            "realtime",
+            shared.clone(),
+            shutdown.clone(),
+            |s, sh, sd| Box::pin(crate::realtime::serve(s, sh, sd)),
         );
         spawn_listener(
             dashboard_l,

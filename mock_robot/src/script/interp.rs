@@ -6,8 +6,9 @@ use std::collections::HashMap;
 use std::fmt;
 use std::sync::Arc;
 
-use super::parser::{Arg, BinOp, Block, Expr, ExprKind, Program, Stmt, StmtKind};
-use super::{Pos, RegisterKind, ScriptError, ScriptErrorKind, ScriptHost};
+use super::builtins::{self, integer, number};
+use super::parser::{Arg, BinOp, Block, Decl, Expr, ExprKind, Function, Program, Stmt, StmtKind};
+use super::{Pos, ScriptError, ScriptErrorKind, ScriptHost};
 
 /// Statements run per tick at most; a loop that uses no time resumes on the next tick.
 const BUDGET_PER_TICK: usize = 1000;
@@ -57,7 +58,7 @@ pub enum Value {
 }
 
 impl Value {
-    fn type_name(&self) -> &'static str {
+    pub(crate) fn type_name(&self) -> &'static str {
         match self {
             Value::Int(_) => "int",
             Value::Float(_) => "float",
@@ -118,13 +119,16 @@ pub enum StepOutcome {
     Error(ScriptError),
 }
 
+/// What a suspended thread waits for.
 #[derive(Debug, Clone, Copy, PartialEq)]
-enum Wait {
+pub(crate) enum Wait {
     Motion,
     /// A move with a blend radius: until the next move may blend in.
     Blend,
     Until(f64),
     AfterTick(u64),
+    /// `join`: until the thread with this handle has ended.
+    Join(i64),
 }
 
 #[derive(Debug, Clone)]
@@ -134,156 +138,150 @@ struct Frame {
     cond: Option<Arc<Expr>>,
 }
 
+/// Where a function's result goes when it returns.
+#[derive(Debug, Clone)]
+enum ReturnTo {
+    /// A call statement: dropped.
+    Discard,
+    /// `name = f(…)`: assigned in the caller's scope.
+    Assign(Decl, String),
+    /// A call inside an expression, run to its end at once: kept for the caller.
+    Nested,
+}
+
+/// One function call's variables.
+#[derive(Debug, Clone)]
+struct Scope {
+    locals: HashMap<String, Value>,
+    /// `frames.len()` below the function's body frame: the call returns when the frames
+    /// shrink to this.
+    base: usize,
+    ret: ReturnTo,
+}
+
+/// A URScript thread: the program's main thread (handle 0) or one started by `run`.
+#[derive(Debug, Clone, Default)]
+struct Thread {
+    id: i64,
+    frames: Vec<Frame>,
+    scopes: Vec<Scope>,
+    wait: Option<Wait>,
+    done: bool,
+    /// The result of the last nested call.
+    nested_result: Option<Value>,
+}
+
 enum Flow {
     Next,
     Wait(Wait),
     Halt,
 }
 
-/// A running program.
+/// What running a thread's next statement did.
+enum Unit {
+    Continue,
+    Wait(Wait),
+    Halt,
+    /// The thread has no statement left.
+    Done,
+}
+
+/// Threads alive at once at most (URScript programs start a handful).
+const MAX_THREADS: usize = 64;
+
+/// Statements a call inside an expression may run before it counts as a runaway.
+const NESTED_BUDGET: usize = 100_000;
+
+/// A running program: its main thread and the threads it started, stepped in order once per
+/// controller tick (each until it waits), as a controller schedules URScript threads.
 #[derive(Debug, Clone)]
 pub struct Interp {
     name: String,
     secondary: bool,
-    frames: Vec<Frame>,
-    vars: HashMap<String, Value>,
-    wait: Option<Wait>,
+    functions: Arc<HashMap<String, Arc<Function>>>,
+    globals: HashMap<String, Value>,
+    threads: Vec<Thread>,
+    next_thread: i64,
     done: bool,
     line: u32,
 }
 
-/// A built-in: its parameters (name, default) and whether it suspends the program.
-struct Builtin {
-    name: &'static str,
-    params: &'static [(&'static str, Option<f64>)],
-    blocking: bool,
-}
-
-const fn b(
-    name: &'static str,
-    params: &'static [(&'static str, Option<f64>)],
-    blocking: bool,
-) -> Builtin {
-    Builtin {
-        name,
-        params,
-        blocking,
-    }
-}
-
-const BUILTINS: &[Builtin] = &[
-    b(
-        "movej",
-        &[
-            ("q", None),
-            ("a", Some(1.4)),
-            ("v", Some(1.05)),
-            ("t", Some(0.0)),
-            ("r", Some(0.0)),
-        ],
-        true,
-    ),
-    b("stopj", &[("a", None)], true),
-    b("sleep", &[("t", None)], true),
-    b("sync", &[], true),
-    b("textmsg", &[("s1", None), ("s2", Some(f64::NAN))], false),
-    b("set_tcp", &[("pose", None)], false),
-    b("get_actual_joint_positions", &[], false),
-    b("get_target_joint_positions", &[], false),
-    b("get_actual_tcp_pose", &[], false),
-    b("read_input_boolean_register", &[("address", None)], false),
-    b("read_input_integer_register", &[("address", None)], false),
-    b("read_input_float_register", &[("address", None)], false),
-    b("read_output_boolean_register", &[("address", None)], false),
-    b("read_output_integer_register", &[("address", None)], false),
-    b("read_output_float_register", &[("address", None)], false),
-    b(
-        "write_output_boolean_register",
-        &[("address", None), ("value", None)],
-        false,
-    ),
-    b(
-        "write_output_integer_register",
-        &[("address", None), ("value", None)],
-        false,
-    ),
-    b(
-        "write_output_float_register",
-        &[("address", None), ("value", None)],
-        false,
-    ),
-    b("d2r", &[("d", None)], false),
-    b("r2d", &[("r", None)], false),
-    b("sqrt", &[("f", None)], false),
-    b("sin", &[("f", None)], false),
-    b("cos", &[("f", None)], false),
-    b("tan", &[("f", None)], false),
-    b("fabs", &[("f", None)], false),
-    b("floor", &[("f", None)], false),
-    b("ceil", &[("f", None)], false),
-    b("norm", &[("a", None)], false),
-    b("to_str", &[("val", None)], false),
-];
-
-fn builtin(name: &str) -> Option<&'static Builtin> {
-    BUILTINS.iter().find(|b| b.name == name)
-}
-
-/// Checks that every call names a built-in, before the program starts.
+/// Checks that every called name is a built-in or a function of the program, and every
+/// `run` names a thread, before the program starts.
 pub(crate) fn check_names(program: &Program) -> Result<(), ScriptError> {
-    fn expr(e: &Expr) -> Result<(), ScriptError> {
-        match &e.kind {
-            ExprKind::Call(name, args) => {
-                if builtin(name).is_none() {
-                    return Err(ScriptError {
-                        kind: ScriptErrorKind::NameNotFound,
-                        pos: e.pos,
-                        message: name.clone(),
-                    });
-                }
-                args.iter().try_for_each(|a| expr(&a.value))
-            }
-            ExprKind::List(items) | ExprKind::Pose(items) => items.iter().try_for_each(expr),
-            ExprKind::Neg(x) | ExprKind::Not(x) => expr(x),
-            ExprKind::Binary(_, l, r) | ExprKind::Index(l, r) => {
-                expr(l)?;
-                expr(r)
-            }
-            _ => Ok(()),
-        }
-    }
-    fn block(stmts: &[Stmt]) -> Result<(), ScriptError> {
-        for s in stmts {
-            match &s.kind {
-                StmtKind::Assign { index, value, .. } => {
-                    if let Some(i) = index {
-                        expr(i)?;
+    let functions = &program.functions;
+    let not_found = |pos: Pos, name: &str| ScriptError {
+        kind: ScriptErrorKind::NameNotFound,
+        pos,
+        message: name.to_string(),
+    };
+    let expr_check = |e: &Expr| -> Result<(), ScriptError> {
+        let mut stack = vec![e];
+        while let Some(e) = stack.pop() {
+            match &e.kind {
+                ExprKind::Call(name, args) => {
+                    if builtins::find(name).is_none() && !functions.contains_key(name) {
+                        return Err(not_found(e.pos, name));
                     }
-                    expr(value)?;
+                    stack.extend(args.iter().map(|a| &a.value));
                 }
-                StmtKind::Expr(e) => expr(e)?,
-                StmtKind::If {
-                    branches,
-                    otherwise,
-                } => {
-                    for (c, body) in branches {
-                        expr(c)?;
-                        block(body)?;
-                    }
-                    if let Some(o) = otherwise {
-                        block(o)?;
+                ExprKind::Run(name) => {
+                    if !functions.get(name).is_some_and(|f| f.thread) {
+                        return Err(not_found(e.pos, name));
                     }
                 }
-                StmtKind::While { cond, body } => {
-                    expr(cond)?;
-                    block(body)?;
+                ExprKind::List(items) | ExprKind::Pose(items) => stack.extend(items.iter()),
+                ExprKind::Neg(x) | ExprKind::Not(x) => stack.push(x),
+                ExprKind::Binary(_, l, r) | ExprKind::Index(l, r) => {
+                    stack.push(l);
+                    stack.push(r);
                 }
                 _ => {}
             }
         }
         Ok(())
+    };
+    let mut blocks: Vec<&[Stmt]> = vec![&program.body];
+    for f in functions.values() {
+        blocks.push(&f.body);
+        for (_, d) in &f.params {
+            if let Some(d) = d {
+                expr_check(d)?;
+            }
+        }
     }
-    block(&program.body)
+    while let Some(stmts) = blocks.pop() {
+        for s in stmts {
+            match &s.kind {
+                StmtKind::Assign { index, value, .. } => {
+                    if let Some(i) = index {
+                        expr_check(i)?;
+                    }
+                    expr_check(value)?;
+                }
+                StmtKind::Expr(e) | StmtKind::Kill(e) | StmtKind::Join(e) => expr_check(e)?,
+                StmtKind::Return(Some(e)) => expr_check(e)?,
+                StmtKind::If {
+                    branches,
+                    otherwise,
+                } => {
+                    for (c, body) in branches {
+                        expr_check(c)?;
+                        blocks.push(body);
+                    }
+                    if let Some(o) = otherwise {
+                        blocks.push(o);
+                    }
+                }
+                StmtKind::While { cond, body } => {
+                    expr_check(cond)?;
+                    blocks.push(body);
+                }
+                _ => {}
+            }
+        }
+    }
+    Ok(())
 }
 
 impl Interp {
@@ -292,13 +290,18 @@ impl Interp {
         Interp {
             name: program.name.clone(),
             secondary: program.secondary,
-            frames: vec![Frame {
-                block: program.body.clone(),
-                pc: 0,
-                cond: None,
+            functions: program.functions.clone(),
+            globals: HashMap::new(),
+            threads: vec![Thread {
+                id: 0,
+                frames: vec![Frame {
+                    block: program.body.clone(),
+                    pc: 0,
+                    cond: None,
+                }],
+                ..Thread::default()
             }],
-            vars: HashMap::new(),
-            wait: None,
+            next_thread: 1,
             done: false,
             line: 0,
         }
@@ -319,79 +322,186 @@ impl Interp {
         self.line
     }
 
-    /// A variable's value, for tests and the truth port.
+    /// A global variable's value, for tests and the truth port.
     pub fn var(&self, name: &str) -> Option<&Value> {
-        self.vars.get(name)
+        self.globals.get(name)
     }
 
-    /// Runs until the program waits, ends, fails or has used this tick's budget.
+    /// Threads started by `run` that are still alive.
+    pub fn thread_count(&self) -> usize {
+        self.threads.iter().filter(|t| t.id != 0 && !t.done).count()
+    }
+
+    /// Runs every thread until it waits, ends, fails or has used this tick's budget: the
+    /// main thread first, then the others in the order they were started. The program ends
+    /// with its main thread; an error in any thread ends it.
     pub fn step(&mut self, host: &mut dyn ScriptHost) -> StepOutcome {
         if self.done {
             return StepOutcome::Finished;
         }
-        if let Some(w) = self.wait {
+        let mut i = 0;
+        while i < self.threads.len() {
+            if self.threads[i].done {
+                i += 1;
+                continue;
+            }
+            let id = self.threads[i].id;
+            let mut th = std::mem::replace(
+                &mut self.threads[i],
+                Thread {
+                    id,
+                    ..Thread::default()
+                },
+            );
+            let r = self.run_thread(&mut th, host);
+            // `kill` of the running thread marks its placeholder.
+            if self.threads[i].done {
+                th.done = true;
+            }
+            self.threads[i] = th;
+            match r {
+                Err(e) => {
+                    self.done = true;
+                    return StepOutcome::Error(e);
+                }
+                Ok(true) => {
+                    self.done = true;
+                    return StepOutcome::Finished;
+                }
+                Ok(false) => {}
+            }
+            if i == 0 && self.threads[0].done {
+                self.done = true;
+                return StepOutcome::Finished;
+            }
+            i += 1;
+        }
+        self.threads.retain(|t| t.id == 0 || !t.done);
+        StepOutcome::Running
+    }
+
+    /// Runs one thread for this tick; Ok(true) when it halted the program.
+    fn run_thread(
+        &mut self,
+        th: &mut Thread,
+        host: &mut dyn ScriptHost,
+    ) -> Result<bool, ScriptError> {
+        if let Some(w) = th.wait {
             let waiting = match w {
                 Wait::Motion => host.is_moving(),
                 Wait::Blend => !host.blend_ready(),
                 Wait::Until(t) => host.now() < t - 1e-9,
                 Wait::AfterTick(n) => host.tick() <= n,
+                Wait::Join(id) => self.threads.iter().any(|t| t.id == id && !t.done),
             };
             if waiting {
-                return StepOutcome::Running;
+                return Ok(false);
             }
-            self.wait = None;
+            th.wait = None;
         }
         for _ in 0..BUDGET_PER_TICK {
-            let Some(frame) = self.frames.last_mut() else {
-                self.done = true;
-                return StepOutcome::Finished;
-            };
-            if frame.pc >= frame.block.len() {
-                match frame.cond.clone() {
-                    Some(cond) => match self.condition(&cond, host) {
-                        Ok(true) => {
-                            if let Some(f) = self.frames.last_mut() {
-                                f.pc = 0;
-                            }
-                        }
-                        Ok(false) => {
-                            self.frames.pop();
-                        }
-                        Err(e) => return self.fail(e),
-                    },
-                    None => {
-                        self.frames.pop();
-                    }
+            match self.unit(th, host)? {
+                Unit::Continue => {}
+                Unit::Wait(w) => {
+                    th.wait = Some(w);
+                    return Ok(false);
                 }
-                continue;
-            }
-            let block = frame.block.clone();
-            frame.pc += 1;
-            let stmt = &block[frame.pc - 1];
-            self.line = stmt.pos.line;
-            match self.exec(stmt, host) {
-                Ok(Flow::Next) => {}
-                Ok(Flow::Wait(w)) => {
-                    self.wait = Some(w);
-                    return StepOutcome::Running;
+                Unit::Halt => return Ok(true),
+                Unit::Done => {
+                    th.done = true;
+                    return Ok(false);
                 }
-                Ok(Flow::Halt) => {
-                    self.done = true;
-                    return StepOutcome::Finished;
-                }
-                Err(e) => return self.fail(e),
             }
         }
-        StepOutcome::Running
+        Ok(false)
     }
 
-    fn fail(&mut self, e: ScriptError) -> StepOutcome {
-        self.done = true;
-        StepOutcome::Error(e)
+    /// Runs the thread's next statement (or ends the block it is at the end of).
+    fn unit(&mut self, th: &mut Thread, host: &mut dyn ScriptHost) -> Result<Unit, ScriptError> {
+        let Some(frame) = th.frames.last_mut() else {
+            return Ok(Unit::Done);
+        };
+        if frame.pc >= frame.block.len() {
+            if let Some(cond) = frame.cond.clone() {
+                if self.condition(th, &cond, host)? {
+                    if let Some(f) = th.frames.last_mut() {
+                        f.pc = 0;
+                    }
+                    return Ok(Unit::Continue);
+                }
+            }
+            th.frames.pop();
+            if th.scopes.last().is_some_and(|s| s.base == th.frames.len()) {
+                self.finish_call(th, Value::None)?;
+            }
+            return Ok(Unit::Continue);
+        }
+        let block = frame.block.clone();
+        frame.pc += 1;
+        let stmt = &block[frame.pc - 1];
+        self.line = stmt.pos.line;
+        Ok(match self.exec(th, stmt, host)? {
+            Flow::Next => Unit::Continue,
+            Flow::Wait(w) => Unit::Wait(w),
+            Flow::Halt => Unit::Halt,
+        })
     }
 
-    fn condition(&mut self, cond: &Expr, host: &mut dyn ScriptHost) -> Result<bool, ScriptError> {
-        match self.eval(cond, host)? {
+    /// Ends the innermost call with `value`.
+    fn finish_call(&mut self, th: &mut Thread, value: Value) -> Result<(), ScriptError> {
+        let Some(scope) = th.scopes.pop() else {
+            return Ok(());
+        };
+        th.frames.truncate(scope.base);
+        match scope.ret {
+            ReturnTo::Discard => {}
+            ReturnTo::Assign(decl, name) => self.assign(th, decl, &name, value),
+            ReturnTo::Nested => th.nested_result = Some(value),
+        }
+        Ok(())
+    }
+
+    fn lookup<'a>(&'a self, th: &'a Thread, name: &str) -> Option<&'a Value> {
+        th.scopes
+            .last()
+            .and_then(|s| s.locals.get(name))
+            .or_else(|| self.globals.get(name))
+    }
+
+    fn lookup_mut<'a>(&'a mut self, th: &'a mut Thread, name: &str) -> Option<&'a mut Value> {
+        if let Some(v) = th.scopes.last_mut().and_then(|s| s.locals.get_mut(name)) {
+            return Some(v);
+        }
+        self.globals.get_mut(name)
+    }
+
+    /// URScript's scoping: at the program's top level every variable is global; in a
+    /// function or thread a plain assignment reaches a local of that name, else a global of
+    /// that name, else makes a local.
+    fn assign(&mut self, th: &mut Thread, decl: Decl, name: &str, value: Value) {
+        let Some(scope) = th.scopes.last_mut() else {
+            self.globals.insert(name.to_string(), value);
+            return;
+        };
+        let global = match decl {
+            Decl::Global => true,
+            Decl::Local => false,
+            Decl::Plain => !scope.locals.contains_key(name) && self.globals.contains_key(name),
+        };
+        if global {
+            self.globals.insert(name.to_string(), value);
+        } else {
+            scope.locals.insert(name.to_string(), value);
+        }
+    }
+
+    fn condition(
+        &mut self,
+        th: &mut Thread,
+        cond: &Expr,
+        host: &mut dyn ScriptHost,
+    ) -> Result<bool, ScriptError> {
+        match self.eval(th, cond, host)? {
             Value::Bool(b) => Ok(b),
             other => Err(ScriptError::type_error(
                 cond.pos,
@@ -400,25 +510,156 @@ impl Interp {
         }
     }
 
-    fn push(&mut self, block: Block, cond: Option<Arc<Expr>>, pos: Pos) -> Result<(), ScriptError> {
-        if self.frames.len() >= MAX_DEPTH {
+    fn push(
+        th: &mut Thread,
+        block: Block,
+        cond: Option<Arc<Expr>>,
+        pos: Pos,
+    ) -> Result<(), ScriptError> {
+        if th.frames.len() >= MAX_DEPTH {
             return Err(ScriptError::runtime(pos, "blocks nested too deep".into()));
         }
-        self.frames.push(Frame { block, pc: 0, cond });
+        th.frames.push(Frame { block, pc: 0, cond });
         Ok(())
     }
 
-    fn exec(&mut self, stmt: &Stmt, host: &mut dyn ScriptHost) -> Result<Flow, ScriptError> {
+    /// Binds a user function's arguments and pushes its body.
+    fn enter(
+        &mut self,
+        th: &mut Thread,
+        f: &Arc<Function>,
+        args: &[Arg],
+        pos: Pos,
+        ret: ReturnTo,
+        host: &mut dyn ScriptHost,
+    ) -> Result<(), ScriptError> {
+        if f.thread {
+            return Err(ScriptError::runtime(
+                pos,
+                format!("{} is a thread: start it with run", f.name),
+            ));
+        }
+        if th.scopes.len() >= MAX_DEPTH {
+            return Err(ScriptError::runtime(pos, "calls nested too deep".into()));
+        }
+        let mut bound: Vec<Option<Value>> = vec![None; f.params.len()];
+        let mut positional = 0;
+        for arg in args {
+            let slot = match &arg.name {
+                None => {
+                    positional += 1;
+                    positional - 1
+                }
+                Some(n) => f.params.iter().position(|(p, _)| p == n).ok_or_else(|| {
+                    ScriptError::runtime(arg.value.pos, format!("{} has no argument {n}", f.name))
+                })?,
+            };
+            if slot >= f.params.len() {
+                return Err(ScriptError::runtime(
+                    arg.value.pos,
+                    format!("{} takes {} arguments", f.name, f.params.len()),
+                ));
+            }
+            bound[slot] = Some(self.eval(th, &arg.value, host)?);
+        }
+        let mut locals = HashMap::new();
+        for ((pname, default), v) in f.params.iter().zip(bound) {
+            let v = match (v, default) {
+                (Some(v), _) => v,
+                (None, Some(d)) => self.eval(th, d, host)?,
+                (None, None) => {
+                    return Err(ScriptError::runtime(
+                        pos,
+                        format!("{}: missing argument {pname}", f.name),
+                    ))
+                }
+            };
+            locals.insert(pname.clone(), v);
+        }
+        th.scopes.push(Scope {
+            locals,
+            base: th.frames.len(),
+            ret,
+        });
+        Self::push(th, f.body.clone(), None, pos)
+    }
+
+    /// Runs a user function called inside an expression to its end at once; it may not wait.
+    fn call_nested(
+        &mut self,
+        th: &mut Thread,
+        f: &Arc<Function>,
+        args: &[Arg],
+        pos: Pos,
+        host: &mut dyn ScriptHost,
+    ) -> Result<Value, ScriptError> {
+        let depth = th.scopes.len();
+        self.enter(th, f, args, pos, ReturnTo::Nested, host)?;
+        for _ in 0..NESTED_BUDGET {
+            if th.scopes.len() <= depth {
+                return Ok(th.nested_result.take().unwrap_or(Value::None));
+            }
+            match self.unit(th, host)? {
+                Unit::Continue => {}
+                Unit::Wait(_) => {
+                    return Err(ScriptError::runtime(
+                        pos,
+                        format!(
+                            "{} waits (a motion, sleep or sync) inside an expression; the mock \
+                             runs such functions only as a statement or as `x = {}(…)`",
+                            f.name, f.name
+                        ),
+                    ))
+                }
+                Unit::Halt => {
+                    return Err(ScriptError::runtime(
+                        pos,
+                        format!("halt inside {}, called in an expression", f.name),
+                    ))
+                }
+                Unit::Done => break,
+            }
+        }
+        if th.scopes.len() <= depth {
+            return Ok(th.nested_result.take().unwrap_or(Value::None));
+        }
+        Err(ScriptError::runtime(
+            pos,
+            format!(
+                "{} ran {NESTED_BUDGET} statements without returning",
+                f.name
+            ),
+        ))
+    }
+
+    fn exec(
+        &mut self,
+        th: &mut Thread,
+        stmt: &Stmt,
+        host: &mut dyn ScriptHost,
+    ) -> Result<Flow, ScriptError> {
         match &stmt.kind {
-            StmtKind::Assign { name, index, value } => {
-                let v = self.eval(value, host)?;
-                match index {
-                    None => {
-                        self.vars.insert(name.clone(), v);
+            StmtKind::Assign {
+                decl,
+                name,
+                index,
+                value,
+            } => {
+                if index.is_none() {
+                    if let ExprKind::Call(fname, args) = &value.kind {
+                        if let Some(f) = self.functions.get(fname).cloned() {
+                            let ret = ReturnTo::Assign(*decl, name.clone());
+                            self.enter(th, &f, args, value.pos, ret, host)?;
+                            return Ok(Flow::Next);
+                        }
                     }
+                }
+                let v = self.eval(th, value, host)?;
+                match index {
+                    None => self.assign(th, *decl, name, v),
                     Some(ix) => {
-                        let i = self.eval(ix, host)?;
-                        let Some(target) = self.vars.get_mut(name) else {
+                        let i = self.eval(th, ix, host)?;
+                        let Some(target) = self.lookup_mut(th, name) else {
                             return Err(name_not_found(stmt.pos, name));
                         };
                         set_element(target, &i, v, ix.pos)?;
@@ -428,12 +669,15 @@ impl Interp {
             }
             StmtKind::Expr(e) => match &e.kind {
                 ExprKind::Call(name, args) => {
-                    let (value, wait) = self.call(name, args, e.pos, true, host)?;
-                    drop(value);
+                    if let Some(f) = self.functions.get(name).cloned() {
+                        self.enter(th, &f, args, e.pos, ReturnTo::Discard, host)?;
+                        return Ok(Flow::Next);
+                    }
+                    let (_, wait) = self.call(th, name, args, e.pos, true, host)?;
                     Ok(wait.map_or(Flow::Next, Flow::Wait))
                 }
                 _ => {
-                    self.eval(e, host)?;
+                    self.eval(th, e, host)?;
                     Ok(Flow::Next)
                 }
             },
@@ -442,37 +686,43 @@ impl Interp {
                 otherwise,
             } => {
                 for (cond, body) in branches {
-                    if self.condition(cond, host)? {
-                        self.push(body.clone(), None, stmt.pos)?;
+                    if self.condition(th, cond, host)? {
+                        Self::push(th, body.clone(), None, stmt.pos)?;
                         return Ok(Flow::Next);
                     }
                 }
                 if let Some(body) = otherwise {
-                    self.push(body.clone(), None, stmt.pos)?;
+                    Self::push(th, body.clone(), None, stmt.pos)?;
                 }
                 Ok(Flow::Next)
             }
             StmtKind::While { cond, body } => {
-                if self.condition(cond, host)? {
-                    self.push(body.clone(), Some(cond.clone()), stmt.pos)?;
+                if self.condition(th, cond, host)? {
+                    Self::push(th, body.clone(), Some(cond.clone()), stmt.pos)?;
                 }
                 Ok(Flow::Next)
             }
             StmtKind::Break | StmtKind::Continue => {
                 let is_break = matches!(stmt.kind, StmtKind::Break);
-                while let Some(top) = self.frames.last_mut() {
+                // A loop of this call: frames above the function's body frame (or the
+                // program's first frame).
+                let floor = th.scopes.last().map_or(0, |s| s.base) + 1;
+                while th.frames.len() >= floor {
+                    let Some(top) = th.frames.last_mut() else {
+                        break;
+                    };
                     if top.cond.is_some() {
                         if is_break {
-                            self.frames.pop();
+                            th.frames.pop();
                         } else {
                             top.pc = top.block.len();
                         }
                         return Ok(Flow::Next);
                     }
-                    if self.frames.len() == 1 {
+                    if th.frames.len() == floor {
                         break;
                     }
-                    self.frames.pop();
+                    th.frames.pop();
                 }
                 Err(ScriptError::syntax(
                     stmt.pos,
@@ -482,12 +732,64 @@ impl Interp {
                     ),
                 ))
             }
+            StmtKind::Return(value) => {
+                let v = match value {
+                    Some(e) => self.eval(th, e, host)?,
+                    None => Value::None,
+                };
+                if th.scopes.is_empty() {
+                    // `return` at the program's top level ends the thread.
+                    th.frames.clear();
+                    return Ok(Flow::Next);
+                }
+                self.finish_call(th, v)?;
+                Ok(Flow::Next)
+            }
+            StmtKind::Kill(e) => {
+                let id = match self.eval(th, e, host)? {
+                    Value::Int(id) => id,
+                    other => {
+                        return Err(ScriptError::type_error(
+                            e.pos,
+                            format!("kill needs a thread handle, not {}", other.type_name()),
+                        ))
+                    }
+                };
+                // Handle 0 is no thread (a handle variable before its `run`).
+                if id == 0 {
+                    return Ok(Flow::Next);
+                }
+                if id == th.id {
+                    th.done = true;
+                    th.frames.clear();
+                    return Ok(Flow::Wait(Wait::AfterTick(host.tick())));
+                }
+                if let Some(t) = self.threads.iter_mut().find(|t| t.id == id) {
+                    t.done = true;
+                }
+                Ok(Flow::Next)
+            }
+            StmtKind::Join(e) => match self.eval(th, e, host)? {
+                Value::Int(id) => Ok(Flow::Wait(Wait::Join(id))),
+                other => Err(ScriptError::type_error(
+                    e.pos,
+                    format!("join needs a thread handle, not {}", other.type_name()),
+                )),
+            },
+            // A thread runs until it waits, so no other thread runs inside a section that
+            // does not wait: the section is atomic without a lock.
+            StmtKind::Critical(_) => Ok(Flow::Next),
             StmtKind::Halt => Ok(Flow::Halt),
             StmtKind::Pass => Ok(Flow::Next),
         }
     }
 
-    fn eval(&mut self, e: &Expr, host: &mut dyn ScriptHost) -> Result<Value, ScriptError> {
+    fn eval(
+        &mut self,
+        th: &mut Thread,
+        e: &Expr,
+        host: &mut dyn ScriptHost,
+    ) -> Result<Value, ScriptError> {
         Ok(match &e.kind {
             ExprKind::Int(v) => Value::Int(*v),
             ExprKind::Float(v) => Value::Float(*v),
@@ -496,7 +798,7 @@ impl Interp {
             ExprKind::List(items) => {
                 let mut out = Vec::with_capacity(items.len());
                 for item in items {
-                    out.push(self.eval(item, host)?);
+                    out.push(self.eval(th, item, host)?);
                 }
                 let list = Value::List(out);
                 let (depth, count) = shape(&list);
@@ -520,16 +822,16 @@ impl Interp {
                 }
                 let mut p = [0.0; 6];
                 for (slot, item) in p.iter_mut().zip(items) {
-                    let v = self.eval(item, host)?;
+                    let v = self.eval(th, item, host)?;
                     *slot = number(&v, item.pos)?;
                 }
                 Value::Pose(p)
             }
-            ExprKind::Var(name) => match self.vars.get(name) {
+            ExprKind::Var(name) => match self.lookup(th, name) {
                 Some(v) => v.clone(),
                 None => return Err(name_not_found(e.pos, name)),
             },
-            ExprKind::Neg(x) => match self.eval(x, host)? {
+            ExprKind::Neg(x) => match self.eval(th, x, host)? {
                 Value::Int(v) => Value::Int(v.wrapping_neg()),
                 Value::Float(v) => Value::Float(-v),
                 Value::Pose(p) => Value::Pose(p.map(|v| -v)),
@@ -540,7 +842,7 @@ impl Interp {
                     ))
                 }
             },
-            ExprKind::Not(x) => match self.eval(x, host)? {
+            ExprKind::Not(x) => match self.eval(th, x, host)? {
                 Value::Bool(v) => Value::Bool(!v),
                 other => {
                     return Err(ScriptError::type_error(
@@ -550,22 +852,55 @@ impl Interp {
                 }
             },
             ExprKind::Binary(op, l, r) => {
-                let lv = self.eval(l, host)?;
+                let lv = self.eval(th, l, host)?;
                 // and/or short-circuit, as in URScript.
                 match (op, &lv) {
                     (BinOp::And, Value::Bool(false)) => return Ok(Value::Bool(false)),
                     (BinOp::Or, Value::Bool(true)) => return Ok(Value::Bool(true)),
                     _ => {}
                 }
-                let rv = self.eval(r, host)?;
+                let rv = self.eval(th, r, host)?;
                 binary(*op, lv, rv, e.pos)?
             }
             ExprKind::Index(base, ix) => {
-                let bv = self.eval(base, host)?;
-                let iv = self.eval(ix, host)?;
+                let bv = self.eval(th, base, host)?;
+                let iv = self.eval(th, ix, host)?;
                 get_element(&bv, &iv, ix.pos)?
             }
-            ExprKind::Call(name, args) => self.call(name, args, e.pos, false, host)?.0,
+            ExprKind::Call(name, args) => {
+                if let Some(f) = self.functions.get(name).cloned() {
+                    return self.call_nested(th, &f, args, e.pos, host);
+                }
+                self.call(th, name, args, e.pos, false, host)?.0
+            }
+            ExprKind::Run(name) => {
+                let Some(f) = self.functions.get(name).filter(|f| f.thread).cloned() else {
+                    return Err(name_not_found(e.pos, name));
+                };
+                if self.threads.iter().filter(|t| !t.done).count() >= MAX_THREADS {
+                    return Err(ScriptError::runtime(
+                        e.pos,
+                        format!("more than {MAX_THREADS} threads"),
+                    ));
+                }
+                let id = self.next_thread;
+                self.next_thread += 1;
+                self.threads.push(Thread {
+                    id,
+                    frames: vec![Frame {
+                        block: f.body.clone(),
+                        pc: 0,
+                        cond: None,
+                    }],
+                    scopes: vec![Scope {
+                        locals: HashMap::new(),
+                        base: 0,
+                        ret: ReturnTo::Discard,
+                    }],
+                    ..Thread::default()
+                });
+                Value::Int(id)
+            }
         })
     }
 
@@ -573,19 +908,19 @@ impl Interp {
     /// type error, because it returns no value.
     fn call(
         &mut self,
+        th: &mut Thread,
         name: &str,
         args: &[Arg],
         pos: Pos,
         statement: bool,
         host: &mut dyn ScriptHost,
     ) -> Result<(Value, Option<Wait>), ScriptError> {
-        let Some(def) = builtin(name) else {
-            return Err(ScriptError {
-                kind: ScriptErrorKind::NameNotFound,
-                pos,
-                message: name.to_string(),
-            });
+        let Some(def) = builtins::find(name) else {
+            return Err(name_not_found(pos, name));
         };
+        if def.unsupported {
+            return Err(builtins::unsupported(name, pos));
+        }
         if def.blocking && !statement {
             return Err(ScriptError::type_error(
                 pos,
@@ -618,7 +953,7 @@ impl Interp {
                     format!("{name} takes {} arguments", def.params.len()),
                 ));
             }
-            let v = self.eval(&arg.value, host)?;
+            let v = self.eval(th, &arg.value, host)?;
             bound[slot] = Some((v, arg.value.pos));
         }
         let mut values = Vec::with_capacity(def.params.len());
@@ -634,111 +969,7 @@ impl Interp {
                 }
             }
         }
-        let num = |i: usize| -> Result<f64, ScriptError> { number(&values[i].0, values[i].1) };
-        let host_err = |m: String| ScriptError::runtime(pos, format!("{name}: {m}"));
-        let none = Ok((Value::None, None));
-        match name {
-            "movej" => {
-                let q = joints(&values[0].0, values[0].1)?;
-                let (a, v, t, r) = (num(1)?, num(2)?, num(3)?, num(4)?);
-                host.movej(q, a, v, t, r).map_err(host_err)?;
-                let wait = if r > 0.0 { Wait::Blend } else { Wait::Motion };
-                Ok((Value::None, Some(wait)))
-            }
-            "stopj" => {
-                host.stopj(num(0)?).map_err(host_err)?;
-                Ok((Value::None, Some(Wait::Motion)))
-            }
-            "sleep" => {
-                let t = num(0)?;
-                if !t.is_finite() || t < 0.0 {
-                    return Err(host_err(format!("bad time {t}")));
-                }
-                Ok((Value::None, Some(Wait::Until(host.now() + t))))
-            }
-            "sync" => Ok((Value::None, Some(Wait::AfterTick(host.tick())))),
-            "textmsg" => {
-                let mut text = values[0].0.to_string();
-                if !matches!(values[1].0, Value::Float(f) if f.is_nan()) {
-                    text.push_str(&values[1].0.to_string());
-                }
-                host.textmsg(text);
-                none
-            }
-            "set_tcp" => match &values[0].0 {
-                Value::Pose(p) if p.iter().all(|v| v.is_finite()) => {
-                    host.set_tcp(*p);
-                    none
-                }
-                other => Err(ScriptError::type_error(
-                    values[0].1,
-                    format!("set_tcp needs a finite pose, not {}", other.type_name()),
-                )),
-            },
-            "get_actual_joint_positions" => Ok((joint_list(host.actual_q()), None)),
-            "get_target_joint_positions" => Ok((joint_list(host.target_q()), None)),
-            "get_actual_tcp_pose" => Ok((Value::Pose(host.actual_tcp_pose()), None)),
-            n if n.starts_with("read_") => {
-                let output = n.starts_with("read_output");
-                let kind = register_kind(n);
-                let index = integer(&values[0].0, values[0].1)?;
-                let v = host.read_register(kind, output, index).map_err(host_err)?;
-                Ok((v, None))
-            }
-            n if n.starts_with("write_output") => {
-                let kind = register_kind(n);
-                let index = integer(&values[0].0, values[0].1)?;
-                host.write_register(kind, index, &values[1].0)
-                    .map_err(|m| ScriptError::type_error(values[1].1, format!("{name}: {m}")))?;
-                none
-            }
-            "d2r" => Ok((Value::Float(num(0)?.to_radians()), None)),
-            "r2d" => Ok((Value::Float(num(0)?.to_degrees()), None)),
-            "sqrt" => {
-                let x = num(0)?;
-                if x < 0.0 {
-                    return Err(host_err(format!("negative argument {x}")));
-                }
-                Ok((Value::Float(x.sqrt()), None))
-            }
-            "sin" => Ok((Value::Float(num(0)?.sin()), None)),
-            "cos" => Ok((Value::Float(num(0)?.cos()), None)),
-            "tan" => Ok((Value::Float(num(0)?.tan()), None)),
-            "fabs" => Ok((Value::Float(num(0)?.abs()), None)),
-            "floor" => Ok((Value::Int(num(0)?.floor() as i64), None)),
-            "ceil" => Ok((Value::Int(num(0)?.ceil() as i64), None)),
-            "norm" => {
-                let n = match &values[0].0 {
-                    Value::List(items) => {
-                        let mut s = 0.0;
-                        for item in items {
-                            let x = number(item, values[0].1)?;
-                            s += x * x;
-                        }
-                        s.sqrt()
-                    }
-                    Value::Pose(p) => p.iter().map(|x| x * x).sum::<f64>().sqrt(),
-                    other => number(other, values[0].1)?.abs(),
-                };
-                Ok((Value::Float(n), None))
-            }
-            "to_str" => Ok((Value::Str(values[0].0.to_string()), None)),
-            _ => Err(ScriptError {
-                kind: ScriptErrorKind::NameNotFound,
-                pos,
-                message: name.to_string(),
-            }),
-        }
-    }
-}
-
-fn register_kind(name: &str) -> RegisterKind {
-    if name.contains("boolean") {
-        RegisterKind::Bool
-    } else if name.contains("integer") {
-        RegisterKind::Int
-    } else {
-        RegisterKind::Float
+        builtins::call(def, &values, pos, host)
     }
 }
 
@@ -748,59 +979,6 @@ fn name_not_found(pos: Pos, name: &str) -> ScriptError {
         pos,
         message: name.to_string(),
     }
-}
-
-fn number(v: &Value, pos: Pos) -> Result<f64, ScriptError> {
-    v.as_f64().ok_or_else(|| {
-        ScriptError::type_error(pos, format!("expected a number, got {}", v.type_name()))
-    })
-}
-
-fn integer(v: &Value, pos: Pos) -> Result<i64, ScriptError> {
-    match v {
-        Value::Int(i) => Ok(*i),
-        other => Err(ScriptError::type_error(
-            pos,
-            format!("expected an int, got {}", other.type_name()),
-        )),
-    }
-}
-
-fn joints(v: &Value, pos: Pos) -> Result<hp_arm::Joints, ScriptError> {
-    match v {
-        Value::List(items) if items.len() == 6 => {
-            let mut q = [0.0; 6];
-            for (slot, item) in q.iter_mut().zip(items) {
-                *slot = number(item, pos)?;
-                if !slot.is_finite() {
-                    return Err(ScriptError::runtime(
-                        pos,
-                        "joint value is not finite".into(),
-                    ));
-                }
-            }
-            Ok(q)
-        }
-        Value::List(items) => Err(ScriptError::type_error(
-            pos,
-            format!("expected 6 joint values, got {}", items.len()),
-        )),
-        Value::Pose(_) => Err(ScriptError::runtime(
-            pos,
-            "movej to a pose needs inverse kinematics, which this controller subset lacks".into(),
-        )),
-        other => Err(ScriptError::type_error(
-            pos,
-            format!(
-                "expected a list of 6 joint values, got {}",
-                other.type_name()
-            ),
-        )),
-    }
-}
-
-fn joint_list(q: hp_arm::Joints) -> Value {
-    Value::List(q.iter().map(|v| Value::Float(*v)).collect())
 }
 
 fn index_of(len: usize, i: &Value, pos: Pos) -> Result<usize, ScriptError> {
@@ -911,7 +1089,7 @@ fn binary(op: BinOp, l: Value, r: Value, pos: Pos) -> Result<Value, ScriptError>
 
 #[cfg(test)]
 mod tests {
-    use super::super::compile;
+    use super::super::{compile, RegisterKind};
     use super::*;
 
     /// A host with instant bookkeeping: movej takes `move_ticks` ticks.

@@ -36,9 +36,32 @@ pub struct Token {
     pub pos: Pos,
 }
 
-const KEYWORDS: [&str; 18] = [
-    "def", "sec", "end", "if", "elif", "else", "while", "and", "or", "not", "True", "False",
-    "break", "continue", "halt", "global", "local", "pass",
+const KEYWORDS: [&str; 25] = [
+    "def",
+    "sec",
+    "end",
+    "if",
+    "elif",
+    "else",
+    "while",
+    "and",
+    "or",
+    "not",
+    "True",
+    "False",
+    "break",
+    "continue",
+    "halt",
+    "global",
+    "local",
+    "pass",
+    "thread",
+    "return",
+    "run",
+    "kill",
+    "join",
+    "enter_critical",
+    "exit_critical",
 ];
 
 const OPS2: [&str; 4] = ["==", "!=", "<=", ">="];

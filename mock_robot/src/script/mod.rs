@@ -19,12 +19,13 @@
 //! not a built-in (found before the program starts, as a controller's compiler does), or a
 //! runtime type or value error, each with its line and column (1-based).
 
+mod builtins;
 mod interp;
 mod lexer;
 mod parser;
 
 pub use interp::{Interp, StepOutcome, Value};
-pub use parser::{parse, Program};
+pub use parser::{parse, Function, Program};
 
 use hp_arm::Joints;
 
@@ -151,6 +152,67 @@ pub trait ScriptHost {
         index: i64,
         value: &Value,
     ) -> Result<(), String>;
+    /// Starts a straight tool line to `pose` (m, axis-angle; m/s², m/s, s, m).
+    fn movel(&mut self, pose: [f64; 6], a: f64, v: f64, t: f64, r: f64) -> Result<(), String> {
+        let _ = (pose, a, v, t, r);
+        Err("movel is not supported by this controller".into())
+    }
+    /// Decelerates a tool-space move (m/s²).
+    fn stopl(&mut self, a: f64) -> Result<(), String> {
+        let _ = a;
+        Err("stopl is not supported by this controller".into())
+    }
+    /// Accelerates the joints to `qd` (rad/s) with `a` (rad/s²), until the next command.
+    fn speedj(&mut self, qd: Joints, a: f64) -> Result<(), String> {
+        let _ = (qd, a);
+        Err("speedj is not supported by this controller".into())
+    }
+    /// Tracks the joint target `q` (rad) with a lookahead time (s) and a gain.
+    fn servoj(&mut self, q: Joints, lookahead_time: f64, gain: f64) -> Result<(), String> {
+        let _ = (q, lookahead_time, gain);
+        Err("servoj is not supported by this controller".into())
+    }
+    /// Joints that put the TCP at `pose`, nearest `qnear` (the current joints by default).
+    fn inverse_kin(&self, pose: [f64; 6], qnear: Option<Joints>) -> Result<Joints, String> {
+        let _ = (pose, qnear);
+        Err("get_inverse_kin is not supported by this controller".into())
+    }
+    /// The TCP pose at `q`, with `tcp` or the active TCP offset.
+    fn forward_kin(&self, q: Joints, tcp: Option<[f64; 6]>) -> Result<[f64; 6], String> {
+        let _ = (q, tcp);
+        Err("get_forward_kin is not supported by this controller".into())
+    }
+    /// The TCP pose of the commanded joints.
+    fn target_tcp_pose(&self) -> [f64; 6] {
+        self.actual_tcp_pose()
+    }
+    /// The active TCP offset.
+    fn tcp_offset(&self) -> [f64; 6] {
+        [0.0; 6]
+    }
+    /// The controller period (s).
+    fn period_s(&self) -> f64 {
+        0.002
+    }
+    /// Sets the payload (kg, centre of gravity m).
+    fn set_payload(&mut self, mass_kg: f64, cog: Option<[f64; 3]>) -> Result<(), String> {
+        let _ = (mass_kg, cog);
+        Err("set_payload is not supported by this controller".into())
+    }
+    /// A protective stop asked for by the program: the program ends.
+    fn protective_stop(&mut self) -> Result<(), String> {
+        Err("protective_stop is not supported by this controller".into())
+    }
+    /// Arms the RTDE watchdog on input `variable` (at least `min_frequency_hz` updates).
+    fn set_watchdog(
+        &mut self,
+        variable: &str,
+        min_frequency_hz: f64,
+        action: &str,
+    ) -> Result<(), String> {
+        let _ = (variable, min_frequency_hz, action);
+        Err("rtde_set_watchdog is not supported by this controller".into())
+    }
 }
 
 /// Parses `src` and checks every called name, as a controller compiles before it runs.

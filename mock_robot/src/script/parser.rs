@@ -3,21 +3,33 @@
 //! # Grammar
 //! ```text
 //! script   := NL* (("def" | "sec") NAME "(" ")" ":" NL block "end" NL* | block) EOF
-//! block    := (stmt NL)*
+//! block    := (stmt (NL | before "global"/"local"))*
 //! stmt     := "if" expr ":" NL block ("elif" expr ":" NL block)* ["else" ":" NL block] "end"
 //!           | "while" expr ":" NL block "end"
+//!           | "def" NAME "(" [param ("," param)*] ")" ":" NL block "end"
+//!           | "thread" NAME "(" ")" ":" NL block "end"
+//!           | "return" [expr] | "kill" expr | "join" expr
+//!           | "enter_critical" | "exit_critical"
 //!           | "break" | "continue" | "halt" | "pass"
-//!           | ["global" | "local"] NAME ["[" expr "]"] "=" expr
+//!           | ["global" | "local"] NAME ["[" expr "]"] "=" NL* expr
 //!           | expr
+//! param    := NAME ["=" expr]
 //! expr     := or;  or := and ("or" and)*;  and := not ("and" not)*;  not := "not" not | cmp
 //! cmp      := sum [("==" | "!=" | "<" | "<=" | ">" | ">=") sum]
 //! sum      := term (("+" | "-") term)*;  term := unary (("*" | "/" | "%") unary)*
 //! unary    := "-" unary | postfix;  postfix := atom ("[" expr "]")*
 //! atom     := INT | FLOAT | STRING | "True" | "False" | "[" list "]" | "p[" list "]"
-//!           | NAME "(" args ")" | NAME | "(" expr ")"
+//!           | NAME "(" args ")" | NAME | "(" expr ")" | "run" NAME "(" ")"
 //! args     := [arg ("," arg)*];  arg := [NAME "="] expr
 //! ```
+//!
+//! Functions and threads are defined anywhere in the program and hoisted into one table, as
+//! a controller compiles them. A value may follow its `=` on the next line, and a `global` or
+//! `local` assignment may follow a statement on the same line: what ur_rtde's register
+//! offset injection (`= # float register offset` then `0` on the next line) produces. Inside
+//! a function with a parameter named `p`, `p[i]` indexes it (ur_rtde's `scale_pose(p, …)`).
 
+use std::collections::HashMap;
 use std::sync::Arc;
 
 use super::lexer::{tokenize, Tok, Token};
@@ -90,6 +102,8 @@ pub enum ExprKind {
     Index(Box<Expr>, Box<Expr>),
     /// `name(args)`
     Call(String, Vec<Arg>),
+    /// `run name()`: starts a thread, yields its handle.
+    Run(String),
 }
 
 /// A call argument, positional or named.
@@ -118,6 +132,8 @@ pub struct Stmt {
 pub enum StmtKind {
     /// `name = expr` or `name[index] = expr`.
     Assign {
+        /// How the variable is declared.
+        decl: Decl,
         /// The variable.
         name: String,
         /// The element index, for `name[i] = …`.
@@ -149,6 +165,41 @@ pub enum StmtKind {
     Halt,
     /// `pass`
     Pass,
+    /// `return [value]`.
+    Return(Option<Expr>),
+    /// `kill handle`: stops a thread.
+    Kill(Expr),
+    /// `join handle`: waits for a thread to end.
+    Join(Expr),
+    /// `enter_critical` (true) / `exit_critical` (false).
+    Critical(bool),
+}
+
+/// How an assignment names its variable.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Decl {
+    /// `x = …`: the local if there is one, else the global if there is one, else a new
+    /// local (a new global at the program's top level).
+    Plain,
+    /// `global x = …`
+    Global,
+    /// `local x = …`
+    Local,
+}
+
+/// A function (`def`) or thread (`thread`) of a program.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Function {
+    /// Its name.
+    pub name: String,
+    /// Parameters and their default values.
+    pub params: Vec<(String, Option<Expr>)>,
+    /// The body.
+    pub body: Block,
+    /// Whether it is a thread (started with `run`).
+    pub thread: bool,
+    /// Where it is defined.
+    pub pos: Pos,
 }
 
 /// A parsed program.
@@ -160,6 +211,8 @@ pub struct Program {
     pub secondary: bool,
     /// The body.
     pub body: Block,
+    /// Functions and threads defined in it, by name.
+    pub functions: Arc<HashMap<String, Arc<Function>>>,
 }
 
 /// Parses a script into a program.
@@ -169,6 +222,8 @@ pub fn parse(src: &str) -> Result<Program, ScriptError> {
         tokens,
         at: 0,
         depth: 0,
+        functions: HashMap::new(),
+        params: Vec::new(),
     };
     p.skip_newlines();
     let program = if let Tok::Kw(kw @ ("def" | "sec")) = p.peek().tok {
@@ -185,6 +240,7 @@ pub fn parse(src: &str) -> Result<Program, ScriptError> {
             name,
             secondary: kw == "sec",
             body,
+            functions: Arc::new(std::mem::take(&mut p.functions)),
         }
     } else {
         let body = p.block(&[])?;
@@ -192,6 +248,7 @@ pub fn parse(src: &str) -> Result<Program, ScriptError> {
             name: "script".into(),
             secondary: false,
             body,
+            functions: Arc::new(std::mem::take(&mut p.functions)),
         }
     };
     match p.peek().tok {
@@ -207,6 +264,9 @@ struct Parser {
     tokens: Vec<Token>,
     at: usize,
     depth: usize,
+    functions: HashMap<String, Arc<Function>>,
+    /// Parameter names of the function being parsed.
+    params: Vec<String>,
 }
 
 impl Parser {
@@ -306,19 +366,115 @@ impl Parser {
                 Tok::Kw(k) if terminators.contains(&k) => break,
                 _ => {}
             }
-            stmts.push(self.stmt()?);
-            self.expect_newline()?;
+            if let Some(stmt) = self.stmt()? {
+                stmts.push(stmt);
+            }
+            if !(self.is_kw("global") || self.is_kw("local")) {
+                self.expect_newline()?;
+            }
         }
         Ok(stmts.into())
     }
 
-    fn stmt(&mut self) -> Result<Stmt, ScriptError> {
-        self.nested(Self::stmt_inner)
+    /// A statement, or None for a definition (hoisted into the function table).
+    fn stmt(&mut self) -> Result<Option<Stmt>, ScriptError> {
+        if self.is_kw("def") || self.is_kw("thread") {
+            self.nested(Self::definition)?;
+            return Ok(None);
+        }
+        self.nested(Self::stmt_inner).map(Some)
+    }
+
+    fn definition(&mut self) -> Result<(), ScriptError> {
+        let pos = self.peek().pos;
+        let thread = self.is_kw("thread");
+        self.bump();
+        let name = self.ident()?;
+        self.expect_op("(")?;
+        let mut params: Vec<(String, Option<Expr>)> = Vec::new();
+        if !self.is_op(")") {
+            loop {
+                let pname = self.ident()?;
+                let default = if self.is_op("=") {
+                    self.bump();
+                    Some(self.expr()?)
+                } else {
+                    None
+                };
+                params.push((pname, default));
+                if self.is_op(",") {
+                    self.bump();
+                } else {
+                    break;
+                }
+            }
+        }
+        self.expect_op(")")?;
+        if thread && !params.is_empty() {
+            return Err(ScriptError::syntax(
+                pos,
+                "a thread takes no parameters".into(),
+            ));
+        }
+        self.expect_op(":")?;
+        self.expect_newline()?;
+        let outer = std::mem::replace(
+            &mut self.params,
+            params.iter().map(|(n, _)| n.clone()).collect(),
+        );
+        let body = self.block(&["end"]);
+        self.params = outer;
+        let body = body?;
+        self.expect_kw("end")?;
+        if self.functions.contains_key(&name) {
+            return Err(ScriptError::syntax(pos, format!("{name} is defined twice")));
+        }
+        self.functions.insert(
+            name.clone(),
+            Arc::new(Function {
+                name,
+                params,
+                body,
+                thread,
+                pos,
+            }),
+        );
+        Ok(())
+    }
+
+    /// The value of an assignment, which may begin on the next line.
+    fn assigned_value(&mut self) -> Result<Expr, ScriptError> {
+        self.skip_newlines();
+        self.expr()
     }
 
     fn stmt_inner(&mut self) -> Result<Stmt, ScriptError> {
         let pos = self.peek().pos;
         let kind = match self.peek().tok.clone() {
+            Tok::Kw("return") => {
+                self.bump();
+                if matches!(self.peek().tok, Tok::Newline | Tok::Eof) || self.is_kw("end") {
+                    StmtKind::Return(None)
+                } else {
+                    StmtKind::Return(Some(self.expr()?))
+                }
+            }
+            Tok::Kw("kill") => {
+                self.bump();
+                StmtKind::Kill(self.expr()?)
+            }
+            Tok::Kw("join") => {
+                self.bump();
+                StmtKind::Join(self.expr()?)
+            }
+            Tok::Kw("enter_critical") => {
+                self.bump();
+                StmtKind::Critical(true)
+            }
+            Tok::Kw("exit_critical") => {
+                self.bump();
+                StmtKind::Critical(false)
+            }
             Tok::Kw("if") => {
                 self.bump();
                 let mut branches = Vec::new();
@@ -381,12 +537,17 @@ impl Parser {
                 self.bump();
                 StmtKind::Pass
             }
-            Tok::Kw("global") | Tok::Kw("local") => {
+            Tok::Kw(kw @ ("global" | "local")) => {
                 self.bump();
                 let name = self.ident()?;
                 self.expect_op("=")?;
-                let value = self.expr()?;
+                let value = self.assigned_value()?;
                 StmtKind::Assign {
+                    decl: if kw == "global" {
+                        Decl::Global
+                    } else {
+                        Decl::Local
+                    },
                     name,
                     index: None,
                     value,
@@ -395,8 +556,9 @@ impl Parser {
             Tok::Ident(name) if matches!(self.peek2().tok, Tok::Op("=")) => {
                 self.bump();
                 self.bump();
-                let value = self.expr()?;
+                let value = self.assigned_value()?;
                 StmtKind::Assign {
+                    decl: Decl::Plain,
                     name,
                     index: None,
                     value,
@@ -409,9 +571,10 @@ impl Parser {
                     if let ExprKind::Index(base, index) = e.kind {
                         if let ExprKind::Var(name) = base.kind {
                             self.bump();
-                            let value = self.expr()?;
+                            let value = self.assigned_value()?;
                             return Ok(Stmt {
                                 kind: StmtKind::Assign {
+                                    decl: Decl::Plain,
                                     name,
                                     index: Some(*index),
                                     value,
@@ -601,9 +764,29 @@ impl Parser {
                 self.bump();
                 ExprKind::List(self.list("]")?)
             }
+            Tok::PoseOpen if self.params.iter().any(|n| n == "p") => {
+                // `p[i]` where `p` is a parameter: an index, not a pose literal.
+                self.bump();
+                let index = self.expr()?;
+                self.expect_op("]")?;
+                ExprKind::Index(
+                    Box::new(Expr {
+                        kind: ExprKind::Var("p".into()),
+                        pos,
+                    }),
+                    Box::new(index),
+                )
+            }
             Tok::PoseOpen => {
                 self.bump();
                 ExprKind::Pose(self.list("]")?)
+            }
+            Tok::Kw("run") => {
+                self.bump();
+                let name = self.ident()?;
+                self.expect_op("(")?;
+                self.expect_op(")")?;
+                ExprKind::Run(name)
             }
             Tok::Op("(") => {
                 self.bump();

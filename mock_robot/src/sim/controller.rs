@@ -13,8 +13,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
+use super::drive::{servo_tau, Drive, DriveMode};
+use super::linear::LinearMove;
 use super::modes::{ProgramState, RobotMode, SafetyMode};
-use super::motion::{Motion, PlanError};
+use super::motion::{Motion, PlanError, MAX_JOINT_SPEED};
 use crate::script::{self, Interp, RegisterKind, ScriptHost, StepOutcome, Value};
 use crate::MockError;
 
@@ -302,6 +304,12 @@ struct Robot {
     blend: Option<Motion>,
     /// Whether the last movej asked to blend into the next one.
     blend_next: bool,
+    /// A movel under way (instead of `motion`).
+    linear: Option<LinearMove>,
+    /// speedj / servoj, or their stop (instead of `motion`).
+    drive: Option<Drive>,
+    /// set_payload: mass (kg) and centre of gravity (m).
+    payload: (f64, [f64; 3]),
     last_move: Option<PausedMove>,
     prev_tcp: [f64; 6],
     tcp_speed: [f64; 6],
@@ -375,6 +383,9 @@ impl Controller {
                 motion: None,
                 blend: None,
                 blend_next: false,
+                linear: None,
+                drive: None,
+                payload: (0.0, [0.0; 3]),
                 last_move: None,
                 prev_tcp: tcp,
                 tcp_speed: [0.0; 6],
@@ -441,6 +452,13 @@ impl Controller {
                             .push(Event::ProgramStopped(p.name().into()));
                     }
                     StepOutcome::Error(e) => {
+                        tracing::warn!(
+                            program = p.name(),
+                            line = e.pos.line,
+                            column = e.pos.col,
+                            "RUNTIME_EXCEPTION {}",
+                            e.controller_text()
+                        );
                         self.robot.motion_abort();
                         self.robot.events.push(Event::RuntimeException {
                             line: e.pos.line,
@@ -676,9 +694,7 @@ impl Controller {
         let Some(p) = self.program.take() else {
             return Err(Refused::WrongState);
         };
-        if let Some(m) = self.robot.motion.as_mut() {
-            m.stop(4.0);
-        }
+        self.robot.decelerate(4.0);
         self.paused = false;
         self.paused_move = None;
         self.robot
@@ -693,7 +709,7 @@ impl Controller {
             return Err(Refused::WrongState);
         }
         self.paused = true;
-        if self.robot.motion.is_some() {
+        if self.robot.is_moving() {
             self.robot.decelerate(4.0);
             self.paused_move = self.robot.last_move;
         }
@@ -771,6 +787,14 @@ impl Controller {
 
 impl Robot {
     fn step_motion(&mut self) {
+        if self.linear.is_some() {
+            self.step_linear();
+            return;
+        }
+        if self.drive.is_some() {
+            self.step_drive();
+            return;
+        }
         let Some(motion) = self.motion.as_mut() else {
             self.qd = [0.0; 6];
             self.target_qd = [0.0; 6];
@@ -812,6 +836,96 @@ impl Robot {
         }
     }
 
+    /// Sets the joints of this tick, or protective-stops at a hardware limit.
+    fn move_to(&mut self, q: Joints) -> bool {
+        if let Err(e) = self.limits.check(&q) {
+            let q = self.limits.clamp(&q);
+            self.q = q;
+            self.target_q = q;
+            self.protective_stop(&format!("C153 joint position limit: {e}"));
+            return false;
+        }
+        let dt = self.period;
+        let qd: Joints = std::array::from_fn(|i| (q[i] - self.q[i]) / dt);
+        self.target_qdd = std::array::from_fn(|i| (qd[i] - self.qd[i]) / dt);
+        self.q = q;
+        self.target_q = q;
+        self.qd = qd;
+        self.target_qd = qd;
+        true
+    }
+
+    /// Comes to rest at `q`: speeds zero, a new hidden deflection.
+    fn come_to_rest(&mut self) {
+        self.qd = [0.0; 6];
+        self.target_qd = [0.0; 6];
+        self.target_qdd = [0.0; 6];
+        self.new_deflection();
+    }
+
+    fn step_linear(&mut self) {
+        let Some(line) = self.linear.as_mut() else {
+            return;
+        };
+        let pose = line.advance(self.period);
+        let done = line.is_done();
+        let goal_q = line.goal_q;
+        let stopped = line.is_stopped();
+        let q = if done && !stopped {
+            goal_q
+        } else {
+            let flange = pose * pose_isometry(&self.tcp_offset).inverse();
+            match self
+                .controller_arm
+                .inverse_flange_pose(&flange, &self.q, &self.limits)
+            {
+                Ok(q) if done => self.resolution.quantize(&q),
+                Ok(q) => q,
+                Err(e) => {
+                    self.protective_stop(&format!(
+                        "movel: the line leaves the reachable space ({e})"
+                    ));
+                    return;
+                }
+            }
+        };
+        let jump = q
+            .iter()
+            .zip(&self.q)
+            .zip(&MAX_JOINT_SPEED)
+            .any(|((a, b), vmax)| (a - b).abs() > 1.5 * vmax * self.period);
+        if jump && !done {
+            self.protective_stop("C204 movel: joint speed limit (the line passes a singularity)");
+            return;
+        }
+        if !self.move_to(q) {
+            return;
+        }
+        if done {
+            self.linear = None;
+            self.come_to_rest();
+        }
+    }
+
+    fn step_drive(&mut self) {
+        let Some(drive) = self.drive.as_mut() else {
+            return;
+        };
+        let (q, rest) = drive.advance(&self.q, self.period);
+        let stopping = matches!(drive.mode, DriveMode::Stop { .. });
+        if !self.move_to(q) {
+            return;
+        }
+        if rest && stopping {
+            // At rest the joints hold a grid position, as every motion ends on the grid.
+            let q = self.resolution.quantize_within(&self.q, &self.limits);
+            self.q = q;
+            self.target_q = q;
+            self.drive = None;
+            self.come_to_rest();
+        }
+    }
+
     /// Draws the hidden per-move deflection: a random joint-space direction scaled so that
     /// its tip effect is uniform in [0, repeatability].
     fn new_deflection(&mut self) {
@@ -838,11 +952,47 @@ impl Robot {
         {
             m.stop(a);
         }
+        if let Some(line) = self.linear.as_mut() {
+            line.stop(a);
+        }
+        if let Some(d) = self.drive.as_mut() {
+            d.mode = DriveMode::Stop { decel: a };
+        }
+    }
+
+    /// Whether any motion is under way.
+    fn is_moving(&self) -> bool {
+        self.motion.is_some() || self.linear.is_some() || self.drive.is_some()
+    }
+
+    /// Refuses motion from a secondary program or a robot that is not ready.
+    fn ready_to_move(&self) -> Result<(), String> {
+        if self.in_secondary {
+            return Err("a secondary program cannot move the arm".into());
+        }
+        if self.robot_mode != RobotMode::Running || self.safety_mode != SafetyMode::Normal {
+            return Err(format!(
+                "robot not ready (robot mode {}, safety mode {})",
+                self.robot_mode, self.safety_mode
+            ));
+        }
+        Ok(())
+    }
+
+    /// Ends joint-space, tool-space and velocity motion for a new command, keeping the
+    /// joints where they are.
+    fn replace_motion(&mut self) {
+        self.motion = None;
+        self.blend = None;
+        self.linear = None;
+        self.blend_next = false;
     }
 
     fn motion_abort(&mut self) {
         self.motion = None;
         self.blend = None;
+        self.linear = None;
+        self.drive = None;
         self.target_q = self.q;
         self.qd = [0.0; 6];
         self.target_qd = [0.0; 6];
@@ -900,14 +1050,10 @@ impl Robot {
 
 impl ScriptHost for Robot {
     fn movej(&mut self, q: Joints, a: f64, v: f64, t: f64, r: f64) -> Result<(), String> {
-        if self.in_secondary {
-            return Err("a secondary program cannot move the arm".into());
-        }
-        if self.robot_mode != RobotMode::Running || self.safety_mode != SafetyMode::Normal {
-            return Err(format!(
-                "robot not ready (robot mode {}, safety mode {})",
-                self.robot_mode, self.safety_mode
-            ));
+        self.ready_to_move()?;
+        if self.linear.is_some() || self.drive.is_some() {
+            self.replace_motion();
+            self.drive = None;
         }
         if q.iter().any(|v| !v.is_finite()) {
             return Err("joint value is not finite".into());
@@ -946,11 +1092,134 @@ impl ScriptHost for Robot {
     }
 
     fn is_moving(&self) -> bool {
-        self.motion.is_some()
+        Robot::is_moving(self)
     }
 
     fn blend_ready(&self) -> bool {
-        self.blend.is_none() && self.motion.as_ref().is_none_or(Motion::is_decelerating)
+        self.blend.is_none()
+            && self.motion.as_ref().is_none_or(Motion::is_decelerating)
+            && self.linear.as_ref().is_none_or(LinearMove::is_decelerating)
+            && self.drive.is_none()
+    }
+
+    fn movel(&mut self, pose: [f64; 6], a: f64, v: f64, t: f64, r: f64) -> Result<(), String> {
+        self.ready_to_move()?;
+        if pose.iter().any(|x| !x.is_finite()) {
+            return Err("pose is not finite".into());
+        }
+        if !r.is_finite() || r < 0.0 {
+            return Err(format!("bad blend radius r={r}"));
+        }
+        if r > 0.0 {
+            return Err("a movel blend radius (r > 0) is not supported by the mock".into());
+        }
+        let goal_q = self.inverse_kin(pose, None)?;
+        let goal_q = self.resolution.quantize(&goal_q);
+        self.limits.check(&goal_q).map_err(|e| e.to_string())?;
+        let speed_scale = self.io.speed_slider_fraction.clamp(0.0, 1.0).max(1e-3);
+        let start = pose_isometry(&self.tcp_pose(&self.q));
+        let line = LinearMove::new(start, pose_isometry(&pose), goal_q, a, v * speed_scale, t)?;
+        self.replace_motion();
+        self.drive = None;
+        self.linear = Some(line);
+        Ok(())
+    }
+
+    fn stopl(&mut self, a: f64) -> Result<(), String> {
+        if !a.is_finite() || a <= 0.0 {
+            return Err(format!("bad deceleration {a}"));
+        }
+        self.decelerate(a);
+        self.blend_next = false;
+        Ok(())
+    }
+
+    fn speedj(&mut self, qd: Joints, a: f64) -> Result<(), String> {
+        self.ready_to_move()?;
+        if qd.iter().any(|x| !x.is_finite()) {
+            return Err("joint speed is not finite".into());
+        }
+        if !a.is_finite() || a <= 0.0 {
+            return Err(format!("bad acceleration a={a}"));
+        }
+        let speed_scale = self.io.speed_slider_fraction.clamp(0.0, 1.0);
+        let current = self.drive.map_or(self.qd, |d| d.qd);
+        self.replace_motion();
+        self.drive = Some(Drive {
+            mode: DriveMode::Speed {
+                target: qd.map(|v| v * speed_scale),
+                accel: a,
+            },
+            qd: current,
+        });
+        Ok(())
+    }
+
+    fn servoj(&mut self, q: Joints, lookahead_time: f64, gain: f64) -> Result<(), String> {
+        self.ready_to_move()?;
+        if q.iter().any(|x| !x.is_finite()) {
+            return Err("joint value is not finite".into());
+        }
+        let goal = self.resolution.quantize(&q);
+        self.limits.check(&goal).map_err(|e| e.to_string())?;
+        let current = self.drive.map_or(self.qd, |d| d.qd);
+        self.replace_motion();
+        self.drive = Some(Drive {
+            mode: DriveMode::Servo {
+                goal,
+                tau: servo_tau(lookahead_time, gain),
+            },
+            qd: current,
+        });
+        Ok(())
+    }
+
+    fn inverse_kin(&self, pose: [f64; 6], qnear: Option<Joints>) -> Result<Joints, String> {
+        if pose.iter().any(|x| !x.is_finite()) {
+            return Err("pose is not finite".into());
+        }
+        let flange = pose_isometry(&pose) * pose_isometry(&self.tcp_offset).inverse();
+        let seed = qnear.unwrap_or(self.q);
+        self.controller_arm
+            .inverse_flange_pose(&flange, &seed, &self.limits)
+            .map_err(|e| format!("no inverse kinematics solution near the seed: {e}"))
+    }
+
+    fn forward_kin(&self, q: Joints, tcp: Option<[f64; 6]>) -> Result<[f64; 6], String> {
+        let tcp = tcp.unwrap_or(self.tcp_offset);
+        Ok(pose_vector(
+            &(self.controller_arm.flange_pose(&q) * pose_isometry(&tcp)),
+        ))
+    }
+
+    fn target_tcp_pose(&self) -> [f64; 6] {
+        self.tcp_pose(&self.target_q)
+    }
+
+    fn tcp_offset(&self) -> [f64; 6] {
+        self.tcp_offset
+    }
+
+    fn period_s(&self) -> f64 {
+        self.period
+    }
+
+    fn set_payload(&mut self, mass_kg: f64, cog: Option<[f64; 3]>) -> Result<(), String> {
+        // A UR3 carries 3 kg.
+        if !mass_kg.is_finite() || !(0.0..=3.0).contains(&mass_kg) {
+            return Err(format!("payload {mass_kg} kg outside 0..3 kg"));
+        }
+        let cog = cog.unwrap_or(self.payload.1);
+        if cog.iter().any(|c| !c.is_finite()) {
+            return Err("centre of gravity is not finite".into());
+        }
+        self.payload = (mass_kg, cog);
+        Ok(())
+    }
+
+    fn protective_stop(&mut self) -> Result<(), String> {
+        Robot::protective_stop(self, "requested by the program (protective_stop())");
+        Ok(())
     }
 
     fn now(&self) -> f64 {

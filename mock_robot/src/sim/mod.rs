@@ -1,6 +1,8 @@
 //! The simulated arm and controller, stepped tick by tick without sockets.
 
 mod controller;
+pub mod drive;
+pub mod linear;
 pub mod modes;
 pub mod motion;
 
