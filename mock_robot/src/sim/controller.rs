@@ -689,10 +689,17 @@ impl Controller {
         Ok(())
     }
 
-    /// Dashboard `stop`: stops the program; the arm decelerates.
+    /// Dashboard `stop`: stops the program; the arm decelerates. With a program loaded that
+    /// has already ended it succeeds and changes nothing, as PolyScope answers `Stopped`
+    /// (ur_rtde stops its script itself, then sends `stop` and expects that answer); with
+    /// none ever loaded it is refused.
     pub fn stop_program(&mut self) -> Result<(), Refused> {
         let Some(p) = self.program.take() else {
-            return Err(Refused::WrongState);
+            return if self.last_program.is_empty() {
+                Err(Refused::WrongState)
+            } else {
+                Ok(())
+            };
         };
         self.robot.decelerate(4.0);
         self.paused = false;
@@ -828,6 +835,12 @@ impl Robot {
             // The blend's move carries on alone from the waypoint it started at.
             self.motion = self.blend.take();
         } else if done {
+            // A stopped move rests where its deceleration ends, on the joint grid.
+            if self.motion.as_ref().is_some_and(Motion::is_stopped) {
+                let q = self.resolution.quantize_within(&self.q, &self.limits);
+                self.q = q;
+                self.target_q = q;
+            }
             self.motion = None;
             self.qd = [0.0; 6];
             self.target_qd = [0.0; 6];

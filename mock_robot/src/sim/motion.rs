@@ -231,6 +231,11 @@ impl Motion {
         self.stop.is_some() || self.elapsed >= self.profile.duration - self.profile.t_accel
     }
 
+    /// Whether a stopj interrupted the move (it then ends off its goal).
+    pub fn is_stopped(&self) -> bool {
+        self.stop.is_some()
+    }
+
     /// Whether the move (or its stop) has come to rest.
     pub fn is_done(&self) -> bool {
         match self.stop {
