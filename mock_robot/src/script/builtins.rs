@@ -107,6 +107,8 @@ const BUILTINS: &[Builtin] = &[
     b("get_tcp_offset", &[], false),
     b("get_actual_tool_flange_pose", &[], false),
     b("get_steptime", &[], false),
+    b("get_target_payload", &[], false),
+    b("get_target_payload_cog", &[], false),
     b("is_steady", &[], false),
     b(
         "get_inverse_kin",
@@ -198,8 +200,6 @@ const UNSUPPORTED: &[&str] = &[
     "enable_external_ft_sensor",
     "ft_rtde_input_enable",
     "set_gravity",
-    "get_target_payload",
-    "get_target_payload_cog",
     "get_target_payload_inertia",
     "is_within_safety_limits",
     "direct_torque",
@@ -424,6 +424,10 @@ pub(crate) fn call(
                 .map_err(host_err)?,
         )),
         "get_steptime" => value(Value::Float(host.period_s())),
+        "get_target_payload" => value(Value::Float(host.payload().0)),
+        "get_target_payload_cog" => value(Value::List(
+            host.payload().1.iter().map(|v| Value::Float(*v)).collect(),
+        )),
         "is_steady" => value(Value::Bool(!host.is_moving())),
         "get_inverse_kin" | "get_inverse_kin_has_solution" => {
             let x = pose(0)?;

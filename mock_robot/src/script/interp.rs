@@ -1405,4 +1405,88 @@ mod tests {
         assert_eq!(host.tcp[2], 0.0848);
         assert_eq!(host.messages, vec!["0.3"]);
     }
+
+    #[test]
+    fn functions_return_values_and_scope_as_urscript() {
+        let mut host = TestHost::default();
+        let src = "def p():\n  global counter = 0\n  def bump(by=1):\n    counter = counter + by\n    local tmp = counter * 2\n    return tmp\n  end\n  def scale(p, k):\n    p[0] = p[0] * k\n    return p\n  end\n  x = bump()\n  y = bump(by=3) + 1\n  q = scale(p[1, 2, 3, 0, 0, 0], 2)\n  textmsg(x, y)\n  textmsg(counter)\n  textmsg(q[0])\nend\n";
+        assert_eq!(run(src, &mut host, 10), StepOutcome::Finished);
+        assert_eq!(host.messages, vec!["29", "4", "2.0"]);
+    }
+
+    #[test]
+    fn a_value_may_follow_its_equals_sign_on_the_next_line() {
+        // What ur_rtde's register offset injection produces.
+        let mut host = TestHost::default();
+        let src = "def p():\n  global a = # float register offset\n0  global b = # int\n24  global c = 2\n  textmsg(a + b + c)\nend\n";
+        assert_eq!(run(src, &mut host, 5), StepOutcome::Finished);
+        assert_eq!(host.messages, vec!["26"]);
+    }
+
+    #[test]
+    fn threads_run_one_step_per_tick_and_die_when_killed() {
+        let mut host = TestHost::default();
+        let src = "def p():\n  global n = 0\n  thread counter():\n    while True:\n      n = n + 1\n      sync()\n    end\n  end\n  t = run counter()\n  sleep(0.01)\n  kill t\n  seen = n\n  sleep(0.01)\n  textmsg(seen, n)\nend\n";
+        let program = compile(src).unwrap();
+        let mut interp = Interp::new(&program);
+        let mut ticks = 0;
+        loop {
+            match interp.step(&mut host) {
+                StepOutcome::Running => {
+                    host.tick += 1;
+                    ticks += 1;
+                    assert!(ticks < 100);
+                    if ticks == 2 {
+                        assert_eq!(interp.thread_count(), 1);
+                    }
+                }
+                StepOutcome::Finished => break,
+                StepOutcome::Error(e) => panic!("{e}"),
+            }
+        }
+        // One increment per tick in ticks 0–4 (the main thread sleeps 5 ticks and runs
+        // first in tick 5), none after the kill.
+        assert_eq!(host.messages, vec!["55"]);
+        assert_eq!(interp.thread_count(), 0);
+    }
+
+    #[test]
+    fn a_function_that_waits_inside_an_expression_is_an_error_with_its_position() {
+        let mut host = TestHost::default();
+        let src =
+            "def p():\n  def slow():\n    sleep(0.1)\n    return 1\n  end\n  x = 1 + slow()\nend\n";
+        let StepOutcome::Error(e) = run(src, &mut host, 5) else {
+            panic!("no error")
+        };
+        assert_eq!(e.pos, Pos { line: 6, col: 11 });
+        // As a statement's whole value it waits as a controller does.
+        let src = "def p():\n  def slow():\n    sleep(0.01)\n    return 7\n  end\n  x = slow()\n  textmsg(x)\nend\n";
+        assert_eq!(run(src, &mut host, 20), StepOutcome::Finished);
+        assert_eq!(host.messages, vec!["7"]);
+    }
+
+    #[test]
+    fn unsupported_functions_compile_and_fail_where_they_are_called() {
+        let mut host = TestHost::default();
+        let src = "def p():\n  textmsg(\"a\")\n  force_mode(p[0,0,0,0,0,0], [0,0,1,0,0,0], [0,0,5,0,0,0], 2, [1,1,1,1,1,1])\nend\n";
+        let StepOutcome::Error(e) = run(src, &mut host, 5) else {
+            panic!("no error")
+        };
+        assert_eq!(e.kind, ScriptErrorKind::Runtime);
+        assert_eq!(e.pos, Pos { line: 3, col: 3 });
+        assert!(
+            e.message.contains("force_mode is not supported"),
+            "{}",
+            e.message
+        );
+        assert_eq!(host.messages, vec!["a"]);
+    }
+
+    #[test]
+    fn pose_arithmetic() {
+        let mut host = TestHost::default();
+        let src = "def p():\n  a = p[0.1, 0, 0, 0, 0, 1.5707963267948966]\n  b = pose_trans(a, p[0.2, 0, 0, 0, 0, 0])\n  c = pose_trans(a, pose_inv(a))\n  textmsg(norm([b[0] - 0.1, b[1] - 0.2, b[2]]) < 1e-12)\n  textmsg(norm(c) < 1e-12)\n  d = pose_add(p[1, 2, 3, 0, 0, 0], p[1, 1, 1, 0, 0, 0])\n  textmsg(d[2])\nend\n";
+        assert_eq!(run(src, &mut host, 5), StepOutcome::Finished);
+        assert_eq!(host.messages, vec!["True", "True", "4.0"]);
+    }
 }

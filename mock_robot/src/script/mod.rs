@@ -199,6 +199,10 @@ pub trait ScriptHost {
         let _ = (mass_kg, cog);
         Err("set_payload is not supported by this controller".into())
     }
+    /// The payload: mass (kg) and centre of gravity (m).
+    fn payload(&self) -> (f64, [f64; 3]) {
+        (0.0, [0.0; 3])
+    }
     /// A protective stop asked for by the program: the program ends.
     fn protective_stop(&mut self) -> Result<(), String> {
         Err("protective_stop is not supported by this controller".into())

@@ -1230,6 +1230,10 @@ impl ScriptHost for Robot {
         Ok(())
     }
 
+    fn payload(&self) -> (f64, [f64; 3]) {
+        self.payload
+    }
+
     fn protective_stop(&mut self) -> Result<(), String> {
         Robot::protective_stop(self, "requested by the program (protective_stop())");
         Ok(())
