@@ -225,10 +225,8 @@ pub(crate) fn check_names(program: &Program) -> Result<(), ScriptError> {
                     }
                     stack.extend(args.iter().map(|a| &a.value));
                 }
-                ExprKind::Run(name) => {
-                    if !functions.get(name).is_some_and(|f| f.thread) {
-                        return Err(not_found(e.pos, name));
-                    }
+                ExprKind::Run(name) if !functions.get(name).is_some_and(|f| f.thread) => {
+                    return Err(not_found(e.pos, name));
                 }
                 ExprKind::List(items) | ExprKind::Pose(items) => stack.extend(items.iter()),
                 ExprKind::Neg(x) | ExprKind::Not(x) => stack.push(x),
