@@ -1,6 +1,15 @@
 //! `mock-ur3 bench`: runs a mock as a child process, streams RTDE from it with the ur_rtde
 //! receive recipe, and reports the mock's CPU use and the package interval statistics.
+//!
+//! Beside the stream it can run, for the whole measurement: ur_rtde's own
+//! RTDEControlInterface with a servoJ loop at the controller rate (`--ur-rtde-python`, the
+//! control script then runs in the mock), and hp-learner and hpd connected to the mock
+//! (`--with-cell`). A bare SCHED_FIFO thread sleeping to the controller's deadlines runs
+//! through the same window, so a loaded machine shows as the machine's lateness next to the
+//! mock's jitter.
 
+use std::net::{IpAddr, Ipv4Addr};
+use std::path::PathBuf;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
@@ -27,6 +36,159 @@ pub struct BenchArgs {
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
+    /// A Python interpreter with ur_rtde (e.g. .venv/bin/python): runs RTDEControlInterface
+    /// and a servoJ loop at the controller rate against the mock for the whole measurement.
+    /// The mock then listens on UR's ports of a loopback address of its own.
+    #[arg(long)]
+    ur_rtde_python: Option<PathBuf>,
+    /// Runs hp-learner serve (with this model file) and hpd, connected to the mock, beside
+    /// it for the whole measurement.
+    #[arg(long)]
+    with_cell: Option<PathBuf>,
+    /// Where hp-learner and hpd are (default: next to mock-ur3).
+    #[arg(long)]
+    cell_bin_dir: Option<PathBuf>,
+}
+
+/// ur_rtde's side of the bench: RTDEControlInterface, then servoJ at the controller rate
+/// (a slow sine on the base around the start) paced by initPeriod / waitPeriod until the
+/// time is up; one JSON line when ready, one with the counts at the end.
+const UR_RTDE_SERVO_LOOP: &str = r#"
+import json, math, sys, time
+import rtde_control
+host, seconds, period = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+q0 = [float(v) for v in sys.argv[4].split(",")]
+c = rtde_control.RTDEControlInterface(host)
+print(json.dumps({"ready": c.isProgramRunning()}), flush=True)
+calls = failed = 0
+end = time.monotonic() + seconds
+while time.monotonic() < end:
+    t = c.initPeriod()
+    q = list(q0)
+    q[0] = q0[0] + 0.1 * math.sin(2 * math.pi * 0.25 * calls * period)
+    if not c.servoJ(q, 0.5, 0.5, period, 0.1, 300):
+        failed += 1
+    calls += 1
+    c.waitPeriod(t)
+c.servoStop(4.0)
+running = c.isProgramRunning()
+c.stopScript()
+c.disconnect()
+print(json.dumps({"servoj_calls": calls, "servoj_failed": failed, "script_running_at_end": running}), flush=True)
+"#;
+
+/// Children killed when the bench ends, and a temp dir removed.
+struct Beside {
+    children: Vec<tokio::process::Child>,
+    dir: Option<PathBuf>,
+}
+
+impl Drop for Beside {
+    fn drop(&mut self) {
+        for c in &mut self.children {
+            let _ = c.start_kill();
+        }
+        if let Some(d) = &self.dir {
+            let _ = std::fs::remove_dir_all(d);
+        }
+    }
+}
+
+async fn first_line(child: &mut tokio::process::Child, what: &str) -> Result<String> {
+    let out = child
+        .stdout
+        .take()
+        .with_context(|| format!("{what}: stdout"))?;
+    let mut line = String::new();
+    let mut rd = BufReader::new(out);
+    tokio::time::timeout(Duration::from_secs(60), rd.read_line(&mut line))
+        .await
+        .with_context(|| format!("{what} did not start within 60 s"))??;
+    // Keep reading (and dropping) the rest so the child never blocks on a full pipe.
+    child.stdout = None;
+    tokio::spawn(async move {
+        let mut rest = String::new();
+        while rd.read_line(&mut rest).await.is_ok_and(|n| n > 0) {
+            rest.clear();
+        }
+    });
+    Ok(line)
+}
+
+/// A loopback address of the bench's own (127.x.y.z) for a mock on UR's fixed ports.
+fn private_loopback() -> IpAddr {
+    let n = std::process::id();
+    IpAddr::V4(Ipv4Addr::new(
+        127,
+        ((n >> 16) % 254 + 1) as u8,
+        ((n >> 8) % 255) as u8,
+        (n % 253 + 2) as u8,
+    ))
+}
+
+/// Starts hp-learner serve and hpd connected to the mock.
+async fn start_cell(
+    args: &BenchArgs,
+    model: &std::path::Path,
+    host: IpAddr,
+    ports: &serde_json::Value,
+    beside: &mut Beside,
+) -> Result<()> {
+    let bin = match &args.cell_bin_dir {
+        Some(d) => d.clone(),
+        None => std::env::current_exe()?
+            .parent()
+            .context("mock-ur3's directory")?
+            .to_path_buf(),
+    };
+    let dir = std::env::temp_dir().join(format!("mock-ur3-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).context("bench temp dir")?;
+    beside.dir = Some(dir.clone());
+    let prefix = format!("bench{}", std::process::id());
+    let mut learner = tokio::process::Command::new(bin.join("hp-learner"))
+        .arg("serve")
+        .arg("--model")
+        .arg(model)
+        .args(["--ipc-prefix", &prefix, "--ipc-root"])
+        .arg(dir.join("iox"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .kill_on_drop(true)
+        .spawn()
+        .with_context(|| format!("starting {}", bin.join("hp-learner").display()))?;
+    first_line(&mut learner, "hp-learner serve").await?;
+    beside.children.push(learner);
+    let config = dir.join("hpd.toml");
+    std::fs::write(&config, format!("[robot]\nmodel = \"{}\"\n", args.model))
+        .context("writing hpd.toml")?;
+    let port = |k: &str| {
+        ports[k]
+            .as_u64()
+            .map(|p| p.to_string())
+            .with_context(|| format!("{k} port"))
+    };
+    let hpd = tokio::process::Command::new(bin.join("hpd"))
+        .arg("--config")
+        .arg(&config)
+        .arg("--socket")
+        .arg(dir.join("hpd.sock"))
+        .arg("--journal")
+        .arg(dir.join("journal.jsonl"))
+        .args(["--robot-host", &host.to_string()])
+        .args(["--rtde-port", &port("rtde")?])
+        .args(["--script-port", &port("primary")?])
+        .args(["--dashboard-port", &port("dashboard")?])
+        .args(["--ipc-prefix", &prefix, "--ipc-root"])
+        .arg(dir.join("iox"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .kill_on_drop(true)
+        .spawn()
+        .with_context(|| format!("starting {}", bin.join("hpd").display()))?;
+    beside.children.push(hpd);
+    // Give hpd time to connect its RTDE stream before the measurement starts.
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    Ok(())
 }
 
 fn cpu_ticks(pid: u32) -> Result<u64> {
@@ -71,8 +233,8 @@ async fn read_package(s: &mut TcpStream, buf: &mut Vec<u8>) -> Result<Controller
     }
 }
 
-async fn control(port: u16, request: &str) -> Result<serde_json::Value> {
-    let s = TcpStream::connect(("127.0.0.1", port)).await?;
+async fn control(host: IpAddr, port: u16, request: &str) -> Result<serde_json::Value> {
+    let s = TcpStream::connect((host, port)).await?;
     let (rd, mut wr) = s.into_split();
     wr.write_all(format!("{request}\n").as_bytes()).await?;
     let mut line = String::new();
@@ -83,8 +245,26 @@ async fn control(port: u16, request: &str) -> Result<serde_json::Value> {
 /// Runs the bench.
 pub async fn run(args: BenchArgs) -> Result<()> {
     let exe = std::env::current_exe().context("finding the mock-ur3 binary")?;
+    let host = if args.ur_rtde_python.is_some() {
+        private_loopback()
+    } else {
+        IpAddr::V4(Ipv4Addr::LOCALHOST)
+    };
+    let ports_mode = if args.ur_rtde_python.is_some() {
+        "default"
+    } else {
+        "auto"
+    };
+    let host_arg = host.to_string();
     let mut child = tokio::process::Command::new(exe)
-        .args(["--model", &args.model, "--ports", "auto"])
+        .args([
+            "--model",
+            &args.model,
+            "--ports",
+            ports_mode,
+            "--listen",
+            &host_arg,
+        ])
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .kill_on_drop(true)
@@ -104,7 +284,15 @@ pub async fn run(args: BenchArgs) -> Result<()> {
     let port = ports["rtde"].as_u64().context("rtde port")? as u16;
     let control_port = ports["control"].as_u64().context("control port")? as u16;
 
-    let mut s = TcpStream::connect(("127.0.0.1", port)).await?;
+    let mut beside = Beside {
+        children: Vec::new(),
+        dir: None,
+    };
+    if let Some(model) = &args.with_cell {
+        start_cell(&args, model, host, &ports, &mut beside).await?;
+    }
+
+    let mut s = TcpStream::connect((host, port)).await?;
     s.set_nodelay(true)?;
     let mut buf = Vec::new();
     request(
@@ -140,15 +328,60 @@ pub async fn run(args: BenchArgs) -> Result<()> {
     let mut values = recipe.zero_values();
     request(&mut s, &mut buf, ClientPackage::Start(Start)).await?;
 
+    let period = 1.0 / frequency;
+    let mut ur_rtde = None;
+    if let Some(python) = &args.ur_rtde_python {
+        let truth = control(host, control_port, r#"{"cmd":"truth"}"#).await?;
+        let q0: Vec<String> = truth["q_deg"]
+            .as_array()
+            .context("truth q_deg")?
+            .iter()
+            .map(|v| v.as_f64().unwrap_or(0.0).to_radians().to_string())
+            .collect();
+        let mut py = tokio::process::Command::new(python)
+            .arg("-c")
+            .arg(UR_RTDE_SERVO_LOOP)
+            .arg(&host_arg)
+            .arg((args.duration + 2.0).to_string())
+            .arg(period.to_string())
+            .arg(q0.join(","))
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .kill_on_drop(true)
+            .spawn()
+            .with_context(|| format!("starting {}", python.display()))?;
+        let out = py.stdout.take().context("ur_rtde stdout")?;
+        let mut lines = BufReader::new(out).lines();
+        // The stream must be read while ur_rtde starts, or the mock drops this client.
+        let ready = loop {
+            tokio::select! {
+                l = lines.next_line() => break l?,
+                p = read_package(&mut s, &mut buf) => { p?; }
+            }
+        };
+        let ready: serde_json::Value =
+            serde_json::from_str(ready.as_deref().unwrap_or("")).context("ur_rtde's ready line")?;
+        if ready["ready"] != serde_json::Value::Bool(true) {
+            bail!("ur_rtde's control script does not run on the mock");
+        }
+        ur_rtde = Some((py, lines));
+    }
+
     // Warm up, then measure.
     let warmup = Instant::now();
     while warmup.elapsed() < Duration::from_secs(1) {
         read_package(&mut s, &mut buf).await?;
     }
-    control(control_port, r#"{"cmd":"clock","record":true}"#).await?;
+    control(host, control_port, r#"{"cmd":"clock","record":true}"#).await?;
+    // What this machine's scheduler allows anyone, through the same window: a bare thread
+    // sleeping to absolute deadlines at the same period with the clock thread's priority.
+    let window = Duration::from_secs_f64(args.duration);
+    let sleeper = std::thread::spawn(move || {
+        hp_mock_robot::set_realtime_priority();
+        hp_mock_robot::sleep_lateness(period, window)
+    });
     let cpu0 = cpu_ticks(pid)?;
     let t0 = Instant::now();
-    let period = 1.0 / frequency;
     let mut intervals = Vec::new();
     let mut last_arrival: Option<Instant> = None;
     let mut last_stamp: Option<f64> = None;
@@ -174,11 +407,34 @@ pub async fn run(args: BenchArgs) -> Result<()> {
     }
     let wall = t0.elapsed().as_secs_f64();
     let cpu1 = cpu_ticks(pid)?;
-    let clock = control(control_port, r#"{"cmd":"clock","record":false}"#).await?;
+    let clock = control(host, control_port, r#"{"cmd":"clock","record":false}"#).await?;
     // SAFETY: sysconf has no preconditions.
     let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
     let cpu_percent = (cpu1 - cpu0) as f64 / hz / wall * 100.0;
+    let ur_rtde_report = match ur_rtde.take() {
+        Some((mut py, mut lines)) => {
+            let last = tokio::time::timeout(Duration::from_secs(30), async {
+                loop {
+                    tokio::select! {
+                        l = lines.next_line() => break l,
+                        p = read_package(&mut s, &mut buf) => {
+                            if p.is_err() {
+                                break Ok(None);
+                            }
+                        }
+                    }
+                }
+            })
+            .await
+            .context("ur_rtde did not finish its servoJ loop")??;
+            let _ = py.wait().await;
+            serde_json::from_str(last.as_deref().unwrap_or("null"))
+                .unwrap_or(serde_json::Value::Null)
+        }
+        None => serde_json::Value::Null,
+    };
     let _ = child.kill().await;
+    drop(beside);
 
     let mut dev: Vec<f64> = intervals.iter().map(|i| (i - period).abs()).collect();
     dev.sort_by(f64::total_cmp);
@@ -190,19 +446,7 @@ pub async fn run(args: BenchArgs) -> Result<()> {
             .unwrap_or(0.0)
     };
     let expected = (wall * frequency).round() as u64;
-    // What this machine's scheduler allows anyone: a bare thread sleeping to absolute
-    // deadlines at the same period with the clock thread's priority, 5 s, nothing else
-    // to do.
-    let (late_p99_us, late_max_us) = tokio::task::spawn_blocking(move || {
-        std::thread::spawn(move || {
-            hp_mock_robot::set_realtime_priority();
-            hp_mock_robot::sleep_lateness(period, Duration::from_secs(5))
-        })
-        .join()
-        .unwrap_or((u64::MAX, u64::MAX))
-    })
-    .await
-    .context("the sleep baseline thread")?;
+    let (late_p99_us, late_max_us) = sleeper.join().unwrap_or((u64::MAX, u64::MAX));
     let result = serde_json::json!({
         "model": args.model,
         "frequency_hz": frequency,
@@ -221,6 +465,8 @@ pub async fn run(args: BenchArgs) -> Result<()> {
         "clock_interval_max_us": clock["interval_max_us"],
         "machine_sleep_late_p99_us": late_p99_us,
         "machine_sleep_late_max_us": late_max_us,
+        "ur_rtde_servoj": ur_rtde_report,
+        "with_cell": args.with_cell.is_some(),
     });
     if args.json {
         println!("{result}");

@@ -711,7 +711,10 @@ fn apply_inputs(c: &mut Controller, sinks: &[In], values: &[Value]) {
                     regs.input_bits &= !(1 << n);
                 }
             }
-            (In::InputInt(n), Value::Int32(x)) => c.registers_mut().input_int[n] = x,
+            (In::InputInt(n), Value::Int32(x)) => {
+                c.registers_mut().input_int[n] = x;
+                c.note_input_int(n);
+            }
             (In::InputDouble(n), Value::Double(x)) => c.registers_mut().input_double[n] = x,
             (In::SpeedSliderFraction, Value::Double(f))
                 if slider_mask.unwrap_or(1) & 1 == 1 && f.is_finite() =>

@@ -275,6 +275,25 @@ struct PausedMove {
     v: f64,
 }
 
+/// What the RTDE input watchdog does when its input goes stale.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum WatchdogAction {
+    Ignore,
+    Pause,
+    Stop,
+}
+
+/// rtde_set_watchdog: an RTDE input integer register that must be written at least at
+/// `min_hz`, or the program is paused or stopped.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Watchdog {
+    register: usize,
+    min_hz: f64,
+    action: WatchdogAction,
+    /// Tick of the last write of the register (or of the watchdog's setting).
+    last_tick: u64,
+}
+
 /// The robot side of the controller: everything but the programs.
 #[derive(Debug, Clone)]
 struct Robot {
@@ -310,6 +329,8 @@ struct Robot {
     drive: Option<Drive>,
     /// set_payload: mass (kg) and centre of gravity (m).
     payload: (f64, [f64; 3]),
+    /// rtde_set_watchdog of the running program.
+    watchdog: Option<Watchdog>,
     last_move: Option<PausedMove>,
     prev_tcp: [f64; 6],
     tcp_speed: [f64; 6],
@@ -386,6 +407,7 @@ impl Controller {
                 linear: None,
                 drive: None,
                 payload: (0.0, [0.0; 3]),
+                watchdog: None,
                 last_move: None,
                 prev_tcp: tcp,
                 tcp_speed: [0.0; 6],
@@ -487,8 +509,10 @@ impl Controller {
             }
             self.robot.in_secondary = false;
         }
+        self.check_watchdog();
         if self.program.is_none() {
             self.paused = false;
+            self.robot.watchdog = None;
         }
         self.robot.update_tcp();
     }
@@ -585,6 +609,64 @@ impl Controller {
     /// Registers (RTDE inputs write here).
     pub fn registers_mut(&mut self) -> &mut Registers {
         &mut self.robot.registers
+    }
+
+    /// An RTDE client wrote input integer register `n`: feeds the watchdog watching it.
+    pub fn note_input_int(&mut self, n: usize) {
+        let tick = self.robot.tick;
+        if let Some(w) = self.robot.watchdog.as_mut().filter(|w| w.register == n) {
+            w.last_tick = tick;
+        }
+    }
+
+    /// Pauses or stops the program whose RTDE watchdog input went stale.
+    fn check_watchdog(&mut self) {
+        let Some(w) = self.robot.watchdog else {
+            return;
+        };
+        if self.program.is_none() || self.paused {
+            return;
+        }
+        let stale_s = (self.robot.tick - w.last_tick) as f64 * self.robot.period;
+        if stale_s <= 1.0 / w.min_hz {
+            return;
+        }
+        let text = format!(
+            "RTDE input watchdog: input_int_register_{} not updated for {:.0} ms (at least \
+             {} Hz asked)",
+            w.register,
+            stale_s * 1e3,
+            w.min_hz
+        );
+        tracing::warn!("{text}");
+        match w.action {
+            WatchdogAction::Ignore => {}
+            WatchdogAction::Pause => {
+                self.robot.events.push(Event::Error {
+                    code: 268,
+                    argument: 0,
+                    level: ReportLevel::Warning,
+                    text,
+                });
+                self.robot.watchdog = None;
+                let _ = self.pause();
+            }
+            WatchdogAction::Stop => {
+                self.robot.events.push(Event::Error {
+                    code: 268,
+                    argument: 0,
+                    level: ReportLevel::Warning,
+                    text,
+                });
+                if let Some(p) = self.program.take() {
+                    self.robot.decelerate(4.0);
+                    self.robot.watchdog = None;
+                    self.robot
+                        .events
+                        .push(Event::ProgramStopped(p.name().into()));
+                }
+            }
+        }
     }
 
     /// RTDE-written IO.
@@ -1232,6 +1314,40 @@ impl ScriptHost for Robot {
 
     fn payload(&self) -> (f64, [f64; 3]) {
         self.payload
+    }
+
+    fn set_watchdog(
+        &mut self,
+        variable: &str,
+        min_frequency_hz: f64,
+        action: &str,
+    ) -> Result<(), String> {
+        let register = variable
+            .strip_prefix("input_int_register_")
+            .and_then(|n| n.parse::<usize>().ok())
+            .filter(|n| *n < REGISTER_COUNT)
+            .ok_or_else(|| {
+                format!(
+                    "the mock watches input_int_register_0..{} only, not {variable:?}",
+                    REGISTER_COUNT - 1
+                )
+            })?;
+        if !min_frequency_hz.is_finite() || min_frequency_hz <= 0.0 {
+            return Err(format!("bad min_frequency {min_frequency_hz}"));
+        }
+        let action = match action {
+            "ignore" => WatchdogAction::Ignore,
+            "pause" => WatchdogAction::Pause,
+            "stop" => WatchdogAction::Stop,
+            other => return Err(format!("bad action {other:?} (ignore, pause or stop)")),
+        };
+        self.watchdog = Some(Watchdog {
+            register,
+            min_hz: min_frequency_hz,
+            action,
+            last_tick: self.tick,
+        });
+        Ok(())
     }
 
     fn protective_stop(&mut self) -> Result<(), String> {

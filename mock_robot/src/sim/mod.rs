@@ -12,4 +12,6 @@ pub use controller::{
 };
 
 #[cfg(test)]
+mod control_tests;
+#[cfg(test)]
 mod tests;

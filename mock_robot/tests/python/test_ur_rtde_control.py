@@ -180,3 +180,21 @@ def test_protective_stop_kills_the_script_and_reupload_brings_it_back(mock):
     finally:
         c.disconnect()
         r.disconnect()
+
+
+def test_the_watchdog_stops_the_script_when_kicks_stop(mock):
+    host, ports = mock
+    c = rtde_control.RTDEControlInterface(host)
+    try:
+        assert c.setWatchdog(10.0)
+        for _ in range(25):
+            c.kickWatchdog()
+            time.sleep(0.02)
+        assert c.isProgramRunning(), "the script stopped although the watchdog was kicked"
+        # No kick for longer than 1 / 10 Hz: the controller stops the program.
+        wait_for("the watchdog to stop the script", lambda: not c.isProgramRunning())
+        assert truth(host, ports)["program_state"] == "STOPPED"
+        assert c.reuploadScript()
+        wait_for("the script to run again", lambda: c.isProgramRunning())
+    finally:
+        c.disconnect()
