@@ -172,3 +172,65 @@ fn the_rtde_watchdog_stops_a_program_whose_input_goes_stale() {
         .iter()
         .any(|e| matches!(e, Event::Error { text, .. } if text.contains("watchdog"))));
 }
+
+#[test]
+fn movel_with_a_blend_radius_rounds_the_corner_without_stopping() {
+    let mut c = controller();
+    let start = c.snapshot().actual_tcp_pose;
+    let mut corner = start;
+    corner[0] += 0.05;
+    let mut goal = corner;
+    goal[2] -= 0.04;
+    c.submit_script(&format!(
+        "def b():\n  movel({}, a=1.0, v=0.1, r=0.01)\n  movel({}, a=1.0, v=0.1)\nend\n",
+        pose_literal(&corner),
+        pose_literal(&goal)
+    ));
+    let mut events = Vec::new();
+    let mut nearest_corner = f64::INFINITY;
+    let mut slowest_mid = f64::INFINITY;
+    let mut ticks = 0;
+    while ticks < 20_000 {
+        c.step();
+        c.drain_events(&mut events);
+        ticks += 1;
+        let s = c.snapshot();
+        let p = s.actual_tcp_pose;
+        let d =
+            ((p[0] - corner[0]).powi(2) + (p[1] - corner[1]).powi(2) + (p[2] - corner[2]).powi(2))
+                .sqrt();
+        nearest_corner = nearest_corner.min(d);
+        let speed = s.actual_tcp_speed[..3]
+            .iter()
+            .map(|v| v * v)
+            .sum::<f64>()
+            .sqrt();
+        if d < 0.005 {
+            slowest_mid = slowest_mid.min(speed);
+        }
+        if stopped(&c) && s.actual_qd == [0.0; 6] {
+            break;
+        }
+    }
+    assert!(
+        !events
+            .iter()
+            .any(|e| matches!(e, Event::RuntimeException { .. })),
+        "{events:?}"
+    );
+    // It passes the corner inside the radius, without touching it and without stopping.
+    assert!(
+        nearest_corner > 1e-4 && nearest_corner < 0.01,
+        "{nearest_corner}"
+    );
+    assert!(
+        slowest_mid > 0.02,
+        "slowed to {slowest_mid} m/s at the corner"
+    );
+    let s = c.snapshot();
+    assert!(c.resolution().is_on_grid(&s.actual_q, 1e-12));
+    let p = s.actual_tcp_pose;
+    let end =
+        ((p[0] - goal[0]).powi(2) + (p[1] - goal[1]).powi(2) + (p[2] - goal[2]).powi(2)).sqrt();
+    assert!(end < 2e-4, "{end} m from the goal");
+}

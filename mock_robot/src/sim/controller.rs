@@ -325,6 +325,10 @@ struct Robot {
     blend_next: bool,
     /// A movel under way (instead of `motion`).
     linear: Option<LinearMove>,
+    /// The next movel, begun inside the blend radius of `linear`'s goal.
+    linear_blend: Option<LinearMove>,
+    /// The blend radius of the last move (m).
+    blend_radius_m: f64,
     /// speedj / servoj, or their stop (instead of `motion`).
     drive: Option<Drive>,
     /// set_payload: mass (kg) and centre of gravity (m).
@@ -405,6 +409,8 @@ impl Controller {
                 blend: None,
                 blend_next: false,
                 linear: None,
+                linear_blend: None,
+                blend_radius_m: 0.0,
                 drive: None,
                 payload: (0.0, [0.0; 3]),
                 watchdog: None,
@@ -962,11 +968,20 @@ impl Robot {
         let Some(line) = self.linear.as_mut() else {
             return;
         };
-        let pose = line.advance(self.period);
+        let mut pose = line.advance(self.period);
         let done = line.is_done();
         let goal_q = line.goal_q;
         let stopped = line.is_stopped();
-        let q = if done && !stopped {
+        let blending = self.linear_blend.is_some();
+        if let Some(next) = self.linear_blend.as_mut() {
+            let p = next.advance(self.period);
+            let start = next.start_pose();
+            let translation =
+                pose.translation.vector + (p.translation.vector - start.translation.vector);
+            let rotation = p.rotation * start.rotation.inverse() * pose.rotation;
+            pose = Isometry3::from_parts(translation.into(), rotation);
+        }
+        let q = if done && !stopped && !blending {
             goal_q
         } else {
             let flange = pose * pose_isometry(&self.tcp_offset).inverse();
@@ -974,7 +989,7 @@ impl Robot {
                 .controller_arm
                 .inverse_flange_pose(&flange, &self.q, &self.limits)
             {
-                Ok(q) if done => self.resolution.quantize(&q),
+                Ok(q) if done && !blending => self.resolution.quantize(&q),
                 Ok(q) => q,
                 Err(e) => {
                     self.protective_stop(&format!(
@@ -996,7 +1011,10 @@ impl Robot {
         if !self.move_to(q) {
             return;
         }
-        if done {
+        if done && blending {
+            // The blend's line carries on alone from here.
+            self.linear = self.linear_blend.take();
+        } else if done {
             self.linear = None;
             self.come_to_rest();
         }
@@ -1047,7 +1065,10 @@ impl Robot {
         {
             m.stop(a);
         }
-        if let Some(line) = self.linear.as_mut() {
+        for line in [self.linear.as_mut(), self.linear_blend.as_mut()]
+            .into_iter()
+            .flatten()
+        {
             line.stop(a);
         }
         if let Some(d) = self.drive.as_mut() {
@@ -1080,6 +1101,7 @@ impl Robot {
         self.motion = None;
         self.blend = None;
         self.linear = None;
+        self.linear_blend = None;
         self.blend_next = false;
     }
 
@@ -1087,6 +1109,7 @@ impl Robot {
         self.motion = None;
         self.blend = None;
         self.linear = None;
+        self.linear_blend = None;
         self.drive = None;
         self.target_q = self.q;
         self.qd = [0.0; 6];
@@ -1146,6 +1169,9 @@ impl Robot {
 impl ScriptHost for Robot {
     fn movej(&mut self, q: Joints, a: f64, v: f64, t: f64, r: f64) -> Result<(), String> {
         self.ready_to_move()?;
+        if self.linear.is_some() && self.blend_next {
+            return Err("blending a movel into a movej is not supported by the mock".into());
+        }
         if self.linear.is_some() || self.drive.is_some() {
             self.replace_motion();
             self.drive = None;
@@ -1192,8 +1218,12 @@ impl ScriptHost for Robot {
 
     fn blend_ready(&self) -> bool {
         self.blend.is_none()
+            && self.linear_blend.is_none()
             && self.motion.as_ref().is_none_or(Motion::is_decelerating)
-            && self.linear.as_ref().is_none_or(LinearMove::is_decelerating)
+            && self
+                .linear
+                .as_ref()
+                .is_none_or(|l| l.is_stopped() || l.remaining() <= self.blend_radius_m)
             && self.drive.is_none()
     }
 
@@ -1205,18 +1235,29 @@ impl ScriptHost for Robot {
         if !r.is_finite() || r < 0.0 {
             return Err(format!("bad blend radius r={r}"));
         }
-        if r > 0.0 {
-            return Err("a movel blend radius (r > 0) is not supported by the mock".into());
+        if self.motion.is_some() && self.blend_next {
+            return Err("blending a movej into a movel is not supported by the mock".into());
         }
-        let goal_q = self.inverse_kin(pose, None)?;
+        // Blending into a line still under way: the new one starts from its goal.
+        let blending = self.blend_next && self.linear_blend.is_none();
+        let (start, seed) = match self.linear.as_ref().filter(|_| blending) {
+            Some(l) => (l.goal_pose(), l.goal_q),
+            None => (pose_isometry(&self.tcp_pose(&self.q)), self.q),
+        };
+        let goal_q = self.inverse_kin(pose, Some(seed))?;
         let goal_q = self.resolution.quantize(&goal_q);
         self.limits.check(&goal_q).map_err(|e| e.to_string())?;
         let speed_scale = self.io.speed_slider_fraction.clamp(0.0, 1.0).max(1e-3);
-        let start = pose_isometry(&self.tcp_pose(&self.q));
         let line = LinearMove::new(start, pose_isometry(&pose), goal_q, a, v * speed_scale, t)?;
-        self.replace_motion();
-        self.drive = None;
-        self.linear = Some(line);
+        if blending && self.linear.is_some() {
+            self.linear_blend = Some(line);
+        } else {
+            self.replace_motion();
+            self.drive = None;
+            self.linear = Some(line);
+        }
+        self.blend_next = r > 0.0;
+        self.blend_radius_m = r;
         Ok(())
     }
 

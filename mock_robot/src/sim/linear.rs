@@ -1,6 +1,8 @@
 //! movel: the tool on a straight line (position linear, orientation slerped) under one
 //! trapezoidal profile of the path length, with the joints from inverse kinematics at every
-//! tick; stopl decelerates along the same line.
+//! tick; stopl decelerates along the same line. With a blend radius the next line starts
+//! when the tool comes within the radius of the waypoint, and the tool follows the sum of
+//! the two, so it rounds the corner without stopping.
 
 use hp_arm::{Isometry3, Joints};
 
@@ -99,6 +101,21 @@ impl LinearMove {
             let (s, sd, _) = self.profile.at(self.elapsed);
             self.stop = Some((self.elapsed, s, sd, decel.max(1e-3)));
         }
+    }
+
+    /// Where the line starts (TCP pose).
+    pub fn start_pose(&self) -> Isometry3<f64> {
+        self.start
+    }
+
+    /// Where the line ends (TCP pose).
+    pub fn goal_pose(&self) -> Isometry3<f64> {
+        self.goal
+    }
+
+    /// Path left to the goal (m, or rad for a pure rotation).
+    pub fn remaining(&self) -> f64 {
+        self.profile.distance - self.path_at(self.elapsed)
     }
 
     /// Whether a stopl interrupted the move (it then ends off its goal).

@@ -93,6 +93,19 @@ def test_control_interface_drives_the_mock(mock):
         tip_error_mm = dist([v * 1e-3 for v in t["tip_mm"]], goal[:3]) * 1e3
         assert tip_error_mm < REPEATABILITY_MM + GRID_TIP_MM, tip_error_mm
 
+        # A moveL path with a blend radius (ur_rtde re-sends its script with the moves in it):
+        # the tool rounds the waypoint and ends on the last pose.
+        a = list(goal)
+        a[1] -= 0.03
+        b = list(a)
+        b[2] -= 0.03
+        assert c.moveL([a + [0.25, 1.2, 0.01], b + [0.25, 1.2, 0.0]])
+        t = truth(host, ports)
+        assert on_grid(t["q_deg"]), t["q_deg"]
+        tip_error_mm = dist([v * 1e-3 for v in t["tip_mm"]], b[:3]) * 1e3
+        assert tip_error_mm < REPEATABILITY_MM + GRID_TIP_MM, tip_error_mm
+        assert c.isProgramRunning()
+
         # getInverseKinematics: a solution of the true kinematics, next to the current joints.
         dh = control(host, ports["control"], {"cmd": "dh"})["true"]
         q_now = r.getActualQ()
