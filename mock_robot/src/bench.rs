@@ -186,9 +186,37 @@ async fn start_cell(
         .spawn()
         .with_context(|| format!("starting {}", bin.join("hpd").display()))?;
     beside.children.push(hpd);
-    // Give hpd time to connect its RTDE stream before the measurement starts.
-    tokio::time::sleep(Duration::from_secs(2)).await;
-    Ok(())
+    // The measurement starts once hpd reports the robot connected on its control socket.
+    let socket = dir.join("hpd.sock");
+    let start = Instant::now();
+    loop {
+        if hpd_connected(&socket).await {
+            return Ok(());
+        }
+        if start.elapsed() > Duration::from_secs(60) {
+            bail!("hpd did not connect to the mock within 60 s");
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// Whether hpd's status says the robot is connected.
+async fn hpd_connected(socket: &std::path::Path) -> bool {
+    let Ok(s) = tokio::net::UnixStream::connect(socket).await else {
+        return false;
+    };
+    let (rd, mut wr) = s.into_split();
+    if wr.write_all(b"{\"cmd\":\"status\"}\n").await.is_err() {
+        return false;
+    }
+    let mut line = String::new();
+    let mut rd = BufReader::new(rd);
+    let read = rd.read_line(&mut line);
+    if !matches!(tokio::time::timeout(Duration::from_secs(2), read).await, Ok(Ok(n)) if n > 0) {
+        return false;
+    }
+    serde_json::from_str::<serde_json::Value>(&line)
+        .is_ok_and(|v| v["robot_connected"] == serde_json::Value::Bool(true))
 }
 
 fn cpu_ticks(pid: u32) -> Result<u64> {
