@@ -147,6 +147,23 @@ async fn run(args: RunArgs) -> Result<()> {
     Ok(())
 }
 
+/// SCHED_FIFO priority of the protocol threads: below the controller clock (20), above
+/// every normal process, so a busy machine delays the packages no more than the ticks.
+const IO_PRIORITY: i32 = 10;
+
+/// Gives each runtime thread (the protocol servers; the bench's client) real-time priority
+/// when the OS allows it; without the privilege they run normally.
+fn io_realtime_priority() {
+    let param = libc::sched_param {
+        sched_priority: IO_PRIORITY,
+    };
+    // SAFETY: sets the scheduling policy of the calling thread with a valid parameter.
+    let r = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
+    if r != 0 {
+        tracing::debug!(errno = r, "no real-time priority for a protocol thread");
+    }
+}
+
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
@@ -159,6 +176,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
+        .on_thread_start(io_realtime_priority)
         .enable_all()
         .build()
     {

@@ -7,10 +7,9 @@
 //! does not model (currents, temperatures, voltages, accelerometer) are zero.
 
 use std::sync::Arc;
-use std::time::Duration;
 
 use hp_arm::RobotModel;
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::io::AsyncReadExt;
 use tokio::net::TcpStream;
 use tokio::sync::broadcast::error::RecvError;
 
@@ -81,18 +80,21 @@ pub fn encode(s: &Snapshot, model: RobotModel, out: &mut Vec<u8>) {
     debug_assert_eq!(out.len() - start, len);
 }
 
-/// Serves one realtime connection: scripts in, one package per tick out. A client that
-/// reads too slowly skips packages, as on a controller.
+/// Serves one realtime connection: scripts in, one package per tick out. The packages are
+/// written without waiting: a client that does not read (ur_rtde's script client never
+/// does) fills its socket and then skips packages, as on a controller, and its connection
+/// stays open for the next script.
 pub(crate) async fn serve(stream: TcpStream, shared: Arc<Shared>, mut shutdown: Shutdown) {
-    let (mut rd, mut wr) = stream.into_split();
+    let (mut rd, wr) = stream.into_split();
     let mut ticks = shared.ticks.subscribe();
     let mut framer = ScriptFramer::default();
     let mut chunk = vec![0u8; 8192];
     let mut programs = Vec::new();
-    let mut out = Vec::with_capacity(2 * 1116);
+    // The package being written and how much of it is out.
+    let mut pending = Vec::with_capacity(1116);
+    let mut sent = 0;
     let model = shared.model;
     loop {
-        out.clear();
         tokio::select! {
             _ = shutdown.requested() => break,
             n = rd.read(&mut chunk) => {
@@ -110,16 +112,22 @@ pub(crate) async fn serve(stream: TcpStream, shared: Arc<Shared>, mut shutdown: 
                 }
             }
             tick = ticks.recv() => match tick {
-                Ok(s) => encode(&s, model, &mut out),
+                Ok(s) => {
+                    if sent == pending.len() {
+                        pending.clear();
+                        sent = 0;
+                        encode(&s, model, &mut pending);
+                    }
+                    // Otherwise the last package is still going out: this one is skipped.
+                    match wr.try_write(&pending[sent..]) {
+                        Ok(n) => sent += n,
+                        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}
+                        Err(_) => break,
+                    }
+                }
                 Err(RecvError::Lagged(_)) => {}
                 Err(RecvError::Closed) => break,
             },
-        }
-        if !out.is_empty() {
-            match tokio::time::timeout(Duration::from_secs(5), wr.write_all(&out)).await {
-                Ok(Ok(())) => {}
-                _ => break,
-            }
         }
     }
 }
