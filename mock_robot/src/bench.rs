@@ -474,7 +474,11 @@ pub async fn run(args: BenchArgs) -> Result<()> {
             .unwrap_or(0.0)
     };
     let expected = (wall * frequency).round() as u64;
-    let (late_p99_us, late_max_us) = sleeper.join().unwrap_or((u64::MAX, u64::MAX));
+    let sleep = sleeper.join().unwrap_or(hp_mock_robot::SleepStats {
+        late_p99_us: u64::MAX,
+        late_max_us: u64::MAX,
+        jitter_p99_us: u64::MAX,
+    });
     let result = serde_json::json!({
         "model": args.model,
         "frequency_hz": frequency,
@@ -483,6 +487,7 @@ pub async fn run(args: BenchArgs) -> Result<()> {
         "received": received,
         "expected": expected,
         "lost_by_timestamp": lost,
+        "interval_p1_ms": pct(&sorted, 0.01) * 1e3,
         "interval_p50_ms": pct(&sorted, 0.5) * 1e3,
         "interval_p99_ms": pct(&sorted, 0.99) * 1e3,
         "interval_max_ms": sorted.last().copied().unwrap_or(0.0) * 1e3,
@@ -491,8 +496,9 @@ pub async fn run(args: BenchArgs) -> Result<()> {
         "clock_interval_p50_us": clock["interval_p50_us"],
         "clock_interval_p99_us": clock["interval_p99_us"],
         "clock_interval_max_us": clock["interval_max_us"],
-        "machine_sleep_late_p99_us": late_p99_us,
-        "machine_sleep_late_max_us": late_max_us,
+        "machine_sleep_late_p99_us": sleep.late_p99_us,
+        "machine_sleep_late_max_us": sleep.late_max_us,
+        "machine_sleep_jitter_p99_ms": sleep.jitter_p99_us as f64 * 1e-3,
         "ur_rtde_servoj": ur_rtde_report,
         "with_cell": args.with_cell.is_some(),
     });

@@ -74,5 +74,5 @@ pub use error::MockError;
 pub use primary::{FramingError, ScriptFramer};
 pub use server::{
     set_realtime_priority, sleep_lateness, urcontrol_version, ClockStats, MockConfig, MockUr3,
-    PortMode, Ports, DEFAULT_CAMERA_PORT, DEFAULT_CONTROL_PORT,
+    PortMode, Ports, SleepStats, DEFAULT_CAMERA_PORT, DEFAULT_CONTROL_PORT,
 };

@@ -151,7 +151,7 @@ async fn run(args: RunArgs) -> Result<()> {
 /// every normal process, so a busy machine delays the packages no more than the ticks.
 const IO_PRIORITY: i32 = 10;
 
-/// Gives each runtime thread (the protocol servers; the bench's client) real-time priority
+/// Gives a runtime thread (the protocol servers; the bench's client) real-time priority
 /// when the OS allows it; without the privilege they run normally.
 fn io_realtime_priority() {
     let param = libc::sched_param {
@@ -189,7 +189,12 @@ fn main() -> ExitCode {
     let result = runtime.block_on(async {
         match cli.command {
             None => run(cli.run).await,
-            Some(Command::Bench(args)) => bench::run(args).await,
+            Some(Command::Bench(args)) => {
+                // The bench's client runs on this thread: as real-time as the mock's servers,
+                // so its lateness is not counted against the mock.
+                io_realtime_priority();
+                bench::run(args).await
+            }
         }
     });
     match result {

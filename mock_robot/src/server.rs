@@ -535,10 +535,22 @@ fn run_clock(shared: &Shared, state: watch::Sender<Snapshot>, stop: &AtomicBool)
     }
 }
 
+/// What a bare thread sleeping to the clock's absolute deadlines gets from this machine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SleepStats {
+    /// Wake-up lateness, p99 (µs).
+    pub late_p99_us: u64,
+    /// Wake-up lateness, max (µs).
+    pub late_max_us: u64,
+    /// |interval between wake-ups − period|, p99 (µs): the same measure as a client's
+    /// package jitter, so the two compare directly.
+    pub jitter_p99_us: u64,
+}
+
 /// How late the calling thread wakes from the clock's own absolute sleeps at `period_s`
-/// over `duration`: (p99, max) in µs. The controller clock cannot hold its period better
-/// than this machine lets any thread.
-pub fn sleep_lateness(period_s: f64, duration: Duration) -> (u64, u64) {
+/// over `duration`. The controller clock cannot hold its period better than this machine
+/// lets any thread.
+pub fn sleep_lateness(period_s: f64, duration: Duration) -> SleepStats {
     let period_ns = (period_s * 1e9).round() as i64;
     let start = Instant::now();
     let mut deadline = now_monotonic();
@@ -546,14 +558,22 @@ pub fn sleep_lateness(period_s: f64, duration: Duration) -> (u64, u64) {
     while start.elapsed() < duration {
         add_ns(&mut deadline, period_ns);
         sleep_until(&deadline);
-        late.push((diff_ns(&now_monotonic(), &deadline).max(0) / 1000) as u64);
+        late.push(diff_ns(&now_monotonic(), &deadline).max(0) / 1000);
     }
+    let mut jitter: Vec<u64> = late.windows(2).map(|w| w[1].abs_diff(w[0])).collect();
+    let mut late: Vec<u64> = late.into_iter().map(|v| v as u64).collect();
     late.sort_unstable();
-    let p99 = late
-        .get(((late.len() as f64 - 1.0) * 0.99) as usize)
-        .copied()
-        .unwrap_or(0);
-    (p99, late.last().copied().unwrap_or(0))
+    jitter.sort_unstable();
+    let p99 = |v: &[u64]| {
+        v.get(((v.len() as f64 - 1.0) * 0.99) as usize)
+            .copied()
+            .unwrap_or(0)
+    };
+    SleepStats {
+        late_p99_us: p99(&late),
+        late_max_us: late.last().copied().unwrap_or(0),
+        jitter_p99_us: p99(&jitter),
+    }
 }
 
 /// Asks for SCHED_FIFO on the calling thread; without the privilege the clock runs normally.
