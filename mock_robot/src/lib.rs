@@ -60,6 +60,7 @@ mod control;
 mod dashboard;
 mod error;
 mod primary;
+pub mod realtime;
 pub mod recording;
 mod rtde_server;
 pub mod script;
@@ -73,5 +74,5 @@ pub use error::MockError;
 pub use primary::{FramingError, ScriptFramer};
 pub use server::{
     set_realtime_priority, sleep_lateness, urcontrol_version, ClockStats, MockConfig, MockUr3,
-    PortMode, Ports, DEFAULT_CAMERA_PORT, DEFAULT_CONTROL_PORT,
+    PortMode, Ports, SleepStats, DEFAULT_CAMERA_PORT, DEFAULT_CONTROL_PORT,
 };

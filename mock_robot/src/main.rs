@@ -33,8 +33,9 @@ enum PortsArg {
 /// A simulated UR3 controller that real UR clients accept.
 ///
 /// When ready it prints one JSON line with its ports on stdout:
-/// {"rtde","primary","secondary","dashboard","control","camera"}. Logs go to stderr
-/// (RUST_LOG). Default ports: UR's 30004, 30001, 30002, 29999; control 30020, camera 30030.
+/// {"rtde","primary","secondary","realtime","dashboard","control","camera"}. Logs go to stderr
+/// (RUST_LOG). Default ports: UR's 30004, 30001, 30002, 30003, 29999; control 30020, camera
+/// 30030.
 #[derive(Debug, Parser)]
 #[command(name = "mock-ur3", version)]
 struct Cli {
@@ -146,6 +147,23 @@ async fn run(args: RunArgs) -> Result<()> {
     Ok(())
 }
 
+/// SCHED_FIFO priority of the protocol threads: below the controller clock (20), above
+/// every normal process, so a busy machine delays the packages no more than the ticks.
+const IO_PRIORITY: i32 = 10;
+
+/// Gives a runtime thread (the protocol servers; the bench's client) real-time priority
+/// when the OS allows it; without the privilege they run normally.
+fn io_realtime_priority() {
+    let param = libc::sched_param {
+        sched_priority: IO_PRIORITY,
+    };
+    // SAFETY: sets the scheduling policy of the calling thread with a valid parameter.
+    let r = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
+    if r != 0 {
+        tracing::debug!(errno = r, "no real-time priority for a protocol thread");
+    }
+}
+
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
@@ -158,6 +176,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
+        .on_thread_start(io_realtime_priority)
         .enable_all()
         .build()
     {
@@ -170,7 +189,12 @@ fn main() -> ExitCode {
     let result = runtime.block_on(async {
         match cli.command {
             None => run(cli.run).await,
-            Some(Command::Bench(args)) => bench::run(args).await,
+            Some(Command::Bench(args)) => {
+                // The bench's client runs on this thread: as real-time as the mock's servers,
+                // so its lateness is not counted against the mock.
+                io_realtime_priority();
+                bench::run(args).await
+            }
         }
     });
     match result {

@@ -25,7 +25,7 @@ use crate::MockError;
 /// Which ports to listen on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PortMode {
-    /// UR's ports: 30004, 30001, 30002, 29999, and 30020 for the control port.
+    /// UR's ports: 30004, 30001, 30002, 30003, 29999, and 30020 for the control port.
     Default,
     /// Free ports chosen by the OS (port 0), for parallel tests.
     Auto,
@@ -82,6 +82,8 @@ pub struct Ports {
     pub primary: u16,
     /// Secondary interface (30002).
     pub secondary: u16,
+    /// Realtime interface (30003): scripts in, the realtime state out.
+    pub realtime: u16,
     /// Dashboard server (29999).
     pub dashboard: u16,
     /// The mock-only control port.
@@ -234,6 +236,7 @@ impl MockUr3 {
         let rtde_l = bind(config.listen, pick(30004), "rtde").await?;
         let primary_l = bind(config.listen, pick(30001), "primary").await?;
         let secondary_l = bind(config.listen, pick(30002), "secondary").await?;
+        let realtime_l = bind(config.listen, pick(30003), "realtime").await?;
         let dashboard_l = bind(config.listen, pick(29999), "dashboard").await?;
         let control_l = bind(config.listen, pick(DEFAULT_CONTROL_PORT), "control").await?;
         let camera_l = bind(config.listen, pick(DEFAULT_CAMERA_PORT), "camera").await?;
@@ -242,6 +245,7 @@ impl MockUr3 {
             rtde: port(&rtde_l),
             primary: port(&primary_l),
             secondary: port(&secondary_l),
+            realtime: port(&realtime_l),
             dashboard: port(&dashboard_l),
             control: port(&control_l),
             camera: port(&camera_l),
@@ -326,6 +330,13 @@ impl MockUr3 {
                     crate::primary::Interface::Secondary,
                 ))
             },
+        );
+        spawn_listener(
+            realtime_l,
+            "realtime",
+            shared.clone(),
+            shutdown.clone(),
+            |s, sh, sd| Box::pin(crate::realtime::serve(s, sh, sd)),
         );
         spawn_listener(
             dashboard_l,
@@ -524,10 +535,22 @@ fn run_clock(shared: &Shared, state: watch::Sender<Snapshot>, stop: &AtomicBool)
     }
 }
 
+/// What a bare thread sleeping to the clock's absolute deadlines gets from this machine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SleepStats {
+    /// Wake-up lateness, p99 (µs).
+    pub late_p99_us: u64,
+    /// Wake-up lateness, max (µs).
+    pub late_max_us: u64,
+    /// |interval between wake-ups − period|, p99 (µs): the same measure as a client's
+    /// package jitter, so the two compare directly.
+    pub jitter_p99_us: u64,
+}
+
 /// How late the calling thread wakes from the clock's own absolute sleeps at `period_s`
-/// over `duration`: (p99, max) in µs. The controller clock cannot hold its period better
-/// than this machine lets any thread.
-pub fn sleep_lateness(period_s: f64, duration: Duration) -> (u64, u64) {
+/// over `duration`. The controller clock cannot hold its period better than this machine
+/// lets any thread.
+pub fn sleep_lateness(period_s: f64, duration: Duration) -> SleepStats {
     let period_ns = (period_s * 1e9).round() as i64;
     let start = Instant::now();
     let mut deadline = now_monotonic();
@@ -535,14 +558,22 @@ pub fn sleep_lateness(period_s: f64, duration: Duration) -> (u64, u64) {
     while start.elapsed() < duration {
         add_ns(&mut deadline, period_ns);
         sleep_until(&deadline);
-        late.push((diff_ns(&now_monotonic(), &deadline).max(0) / 1000) as u64);
+        late.push(diff_ns(&now_monotonic(), &deadline).max(0) / 1000);
     }
+    let mut jitter: Vec<u64> = late.windows(2).map(|w| w[1].abs_diff(w[0])).collect();
+    let mut late: Vec<u64> = late.into_iter().map(|v| v as u64).collect();
     late.sort_unstable();
-    let p99 = late
-        .get(((late.len() as f64 - 1.0) * 0.99) as usize)
-        .copied()
-        .unwrap_or(0);
-    (p99, late.last().copied().unwrap_or(0))
+    jitter.sort_unstable();
+    let p99 = |v: &[u64]| {
+        v.get(((v.len() as f64 - 1.0) * 0.99) as usize)
+            .copied()
+            .unwrap_or(0)
+    };
+    SleepStats {
+        late_p99_us: p99(&late),
+        late_max_us: late.last().copied().unwrap_or(0),
+        jitter_p99_us: p99(&jitter),
+    }
 }
 
 /// Asks for SCHED_FIFO on the calling thread; without the privilege the clock runs normally.

@@ -1,6 +1,8 @@
 //! The simulated arm and controller, stepped tick by tick without sockets.
 
 mod controller;
+pub mod drive;
+pub mod linear;
 pub mod modes;
 pub mod motion;
 
@@ -9,5 +11,7 @@ pub use controller::{
     Io, Refused, Registers, ReportLevel, SimConfig, Snapshot, Truth, REGISTER_COUNT, START_TIME_S,
 };
 
+#[cfg(test)]
+mod control_tests;
 #[cfg(test)]
 mod tests;
