@@ -303,7 +303,7 @@ impl Measure for StereoMeasure {
             );
             Ok(Measurement {
                 dp: m.delta_m,
-                sigma_m: Some(m.sigma_m()),
+                cov_m2: Some(m.cov_m2),
             })
         })
     }
@@ -402,7 +402,7 @@ mod tests {
         let measured = m.relative(&estimate, &q).await.unwrap();
         let dp = measured.dp;
         // It says how sure it is: hundredths of a millimetre over 2 frames at 50 mm.
-        let sigma = measured.sigma_m.expect("a camera measurement has a σ");
+        let sigma = measured.sigma_m().expect("a camera measurement has a σ");
         assert!(sigma > 0.0 && sigma < 0.2e-3, "σ {sigma}");
         let err = (dp - (target - tip)).norm();
         assert!(

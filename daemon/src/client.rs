@@ -163,7 +163,7 @@ mod tests {
     fn call_skips_progress_and_turns_an_error_reply_into_refused() {
         // A progress line as hpd writes it (every optional field left out).
         let progress = "{\"event\":\"progress\",\"iteration\":1,\"measured_residual_mm\":1.0}\n";
-        let busy = Reply::error(&DaemonError::Busy(Busy::Running(Activity::Reach(3))));
+        let busy = Reply::error(&DaemonError::Busy(Busy::Running(Activity::Reach(3.into()))));
         let (_dir, path) = serve_once(progress.to_string() + &busy.to_line());
         let err = Connection::open(&path)
             .unwrap()

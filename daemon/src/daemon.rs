@@ -10,7 +10,7 @@ use tokio_util::sync::CancellationToken;
 use crate::camera::{Camera, CameraError};
 use crate::config::Config;
 use crate::error::{Activity, Busy, Stopped, Unreachable};
-use crate::journal::Journal;
+use crate::journal::{Journal, ReachIds};
 use crate::protocol::{Command, Controller, FrameHeader, Reply, StatusReport};
 use crate::reach::{self, ReachContext};
 use crate::robot::{Measure, Robot, RobotError, StepSource};
@@ -35,7 +35,9 @@ pub struct Daemon {
     pbvs: crate::reach::pbvs::PbvsSteps,
     journal: Mutex<Journal>,
     running: std::sync::Mutex<Option<Running>>,
-    next_reach: AtomicU64,
+    reach_ids: ReachIds,
+    /// Reaches asked for since start.
+    reaches: AtomicU64,
     shutdown: CancellationToken,
 }
 
@@ -68,6 +70,7 @@ impl Daemon {
     ) -> Self {
         let gate = SafetyGate::from_config(&config.motion);
         let arm = Arm::new(config.robot.model.nominal_dh(), hp_arm::Tool::default());
+        let reach_ids = ReachIds::after(journal.newest_id());
         Daemon {
             config,
             gate,
@@ -80,7 +83,8 @@ impl Daemon {
             pbvs: crate::reach::pbvs::PbvsSteps::new(arm),
             journal: Mutex::new(journal),
             running: std::sync::Mutex::new(None),
-            next_reach: AtomicU64::new(1),
+            reach_ids,
+            reaches: AtomicU64::new(0),
             shutdown,
         }
     }
@@ -188,7 +192,8 @@ impl Daemon {
             }
             Command::Capture => self.capture().await.map(Reply::Frame),
             Command::Reach(req) => {
-                let id = self.next_reach.fetch_add(1, Ordering::Relaxed);
+                let id = self.reach_ids.next();
+                self.reaches.fetch_add(1, Ordering::Relaxed);
                 let (_slot, cancel) = self.claim(Activity::Reach(id))?;
                 let blind = req.blind.unwrap_or(self.config.reach.blind);
                 let measure: &dyn Measure = match (&self.stereo, blind) {
@@ -204,10 +209,10 @@ impl Daemon {
                 if req.controller == Controller::Pbvs {
                     ctx.learner = &self.pbvs;
                 }
-                tracing::info!(reach = id, target_m = ?req.target_m, blind, "reach started");
+                tracing::info!(reach = %id, target_m = ?req.target_m, blind, "reach started");
                 let result = reach::reach(&ctx, id, &req).await?;
                 tracing::info!(
-                    reach = id,
+                    reach = %id,
                     ok = result.ok,
                     residual_mm = result.measured_residual_mm,
                     "reach ended"
@@ -316,7 +321,7 @@ impl Daemon {
             safety_mode: live.map(|l| l.safety_mode.value()),
             learner: learner.to_string(),
             activity,
-            reaches: self.next_reach.load(Ordering::Relaxed) - 1,
+            reaches: self.reaches.load(Ordering::Relaxed),
             resolution_deg: self.config.motion.resolution.step_deg(),
             threshold_mm: self
                 .config

@@ -6,6 +6,7 @@
 use std::sync::Arc;
 
 use crate::camera::CameraError;
+use crate::journal::ReachId;
 use crate::protocol::BadRequest;
 use crate::robot::RobotError;
 use crate::safety::SafetyError;
@@ -84,7 +85,7 @@ pub enum Busy {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Activity {
     /// A reach, by id.
-    Reach(u64),
+    Reach(ReachId),
     /// A joint motion (home, move-joints).
     Motion(&'static str),
     /// A camera capture.
@@ -149,7 +150,7 @@ pub enum Abort {
     #[error("step {iteration} of reach {reach_id}: the learner answered status {status}")]
     NoStep {
         /// The reach.
-        reach_id: u64,
+        reach_id: ReachId,
         /// The step asked for.
         iteration: u32,
         /// The status it answered, in words.
@@ -165,7 +166,7 @@ pub enum Stopped {
     Motion,
     /// A reach.
     #[error("reach {0} was stopped")]
-    Reach(u64),
+    Reach(ReachId),
 }
 
 impl DaemonError {

@@ -337,7 +337,7 @@ impl IterationReport {
         IterationReport {
             iteration,
             measured_residual_mm: m.dp.norm() * 1e3,
-            measured_sigma_mm: m.sigma_m.map(|s| s * 1e3),
+            measured_sigma_mm: m.sigma_m().map(|s| s * 1e3),
             predicted_residual_mm: None,
             strategy: None,
             dq_deg: None,
@@ -351,7 +351,7 @@ impl IterationReport {
     pub fn carried(iteration: u32, dp: hp_arm::Vector3<f64>) -> Self {
         IterationReport {
             source: Some("camera+model".into()),
-            ..Self::measured(iteration, &Measurement { dp, sigma_m: None })
+            ..Self::measured(iteration, &Measurement::model(dp))
         }
     }
 }
@@ -361,8 +361,8 @@ impl IterationReport {
 pub struct ReachResult {
     /// Whether the measured residual fell below the threshold.
     pub ok: bool,
-    /// Reach id (unique per hpd run).
-    pub reach_id: u64,
+    /// Reach id (unique in the journal: `hpctl journal --reach ID` shows its lines).
+    pub reach_id: crate::journal::ReachId,
     /// Fine-loop iterations with a move.
     pub iterations: u32,
     /// The last measured residual (mm).
@@ -630,7 +630,7 @@ mod tests {
         );
         assert_eq!(serde_json::from_str::<Reply>(&line).unwrap(), r);
         let e = Reply::error(&DaemonError::Busy(crate::error::Busy::Running(
-            crate::error::Activity::Reach(3),
+            crate::error::Activity::Reach(3.into()),
         )));
         assert!(e.to_line().contains("\"code\":\"busy\""));
     }

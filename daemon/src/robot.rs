@@ -6,6 +6,7 @@ use std::pin::Pin;
 use std::time::Duration;
 
 use hp_arm::{Arm, Isometry3, Joints, Vector3};
+use nalgebra::Matrix3;
 use hp_ipc::{AsyncStepClient, IpcError, PeerState, StepRequest, StepResponse};
 use hp_rtde::{RobotMode, SafetyMode};
 use serde::{Deserialize, Serialize};
@@ -182,9 +183,21 @@ impl std::fmt::Display for Mode {
 pub struct Measurement {
     /// Δp = target − tip (m), base frame.
     pub dp: Vector3<f64>,
-    /// 1-σ uncertainty (m, √trace of the covariance), when the measurement has one: a
-    /// camera does, the model does not.
-    pub sigma_m: Option<f64>,
+    /// The covariance of Δp (m², base frame), when the measurement has one: a camera does
+    /// (hand-eye rotation included), the model does not.
+    pub cov_m2: Option<Matrix3<f64>>,
+}
+
+impl Measurement {
+    /// Δp from the model kinematics: no covariance, the model's error is not known.
+    pub fn model(dp: Vector3<f64>) -> Self {
+        Measurement { dp, cov_m2: None }
+    }
+
+    /// 1-σ uncertainty (m, √trace of the covariance), when there is a covariance.
+    pub fn sigma_m(&self) -> Option<f64> {
+        self.cov_m2.map(|c| c.trace().max(0.0).sqrt())
+    }
 }
 
 /// Measures the relative position target − tip in the base frame.
@@ -220,6 +233,6 @@ impl Measure for BlindMeasure {
         q: &Joints,
     ) -> BoxFut<'_, Result<Measurement, DaemonError>> {
         let dp = target_estimate - self.arm.tip_position(q);
-        Box::pin(async move { Ok(Measurement { dp, sigma_m: None }) })
+        Box::pin(async move { Ok(Measurement::model(dp)) })
     }
 }

@@ -331,6 +331,14 @@ async fn the_socket_answers_garbage_with_an_error_and_stays_open() {
     rig.shutdown.complete().await;
 }
 
+/// The id after the word "reach" in an error message.
+fn reach_id_in(message: &str) -> crate::journal::ReachId {
+    let (_, rest) = message.split_once("reach ").expect("names a reach");
+    let word = rest.split_whitespace().next().unwrap_or_default();
+    word.parse()
+        .unwrap_or_else(|e| panic!("{e} in {message:?}"))
+}
+
 #[tokio::test]
 async fn a_second_client_during_a_reach_gets_busy_and_stop_cancels_it() {
     let rig = rig(Duration::from_millis(5));
@@ -361,17 +369,22 @@ async fn a_second_client_during_a_reach_gets_busy_and_stop_cancels_it() {
         panic!("{r:?}")
     };
     assert_eq!(code, "busy");
-    assert!(refused && message.contains("reach 1"), "{message}");
+    // The busy reach by its id: a time, now.
+    let busy_id = reach_id_in(&message);
+    let started = busy_id.started().expect("a time-ordered id").unix_ms();
+    let now = crate::journal::Timestamp::now().unix_ms();
+    assert!(refused && started <= now && now - started < 600_000, "{message}");
     assert_eq!(rig.robot.q(), q_before, "the busy refusal moved nothing");
     let Reply::Done { what, .. } = send(&mut b, r#"{"cmd":"stop"}"#).await else {
         panic!()
     };
     assert_eq!(what, "stop");
     let r = next(&mut a).await;
-    let Reply::Error { code, .. } = r else {
+    let Reply::Error { code, message, .. } = r else {
         panic!("{r:?}")
     };
     assert_eq!(code, "stopped");
+    assert_eq!(reach_id_in(&message), busy_id, "{message}");
     assert!(rig.robot.stops.load(Ordering::SeqCst) >= 1);
     let recs = read_records(&rig._dir.path().join("j.jsonl")).unwrap();
     let end = recs.last().unwrap();

@@ -91,7 +91,7 @@ impl Robot for SimRobot {
     }
 }
 
-/// A camera that sees the truth.
+/// A camera that sees the truth, and says it is good to 10 µm on each axis.
 pub struct TrueCamera<'a>(pub &'a SimRobot);
 
 impl Measure for TrueCamera<'_> {
@@ -105,7 +105,8 @@ impl Measure for TrueCamera<'_> {
         q: &Joints,
     ) -> BoxFut<'_, Result<Measurement, DaemonError>> {
         let dp = target - self.0.truth.tip_position(q);
-        Box::pin(async move { Ok(Measurement { dp, sigma_m: None }) })
+        let cov_m2 = Some(nalgebra::Matrix3::identity() * 1e-10);
+        Box::pin(async move { Ok(Measurement { dp, cov_m2 }) })
     }
 }
 

@@ -16,6 +16,8 @@
 //! Every motion goes through [`motion::GatedMotion`]; every journal line is written by
 //! [`Reach::record`] or [`Reach::journal`].
 
+#[cfg(test)]
+mod journal_tests;
 pub mod motion;
 pub mod pbvs;
 pub mod timing;
@@ -24,13 +26,14 @@ use std::time::{Duration, Instant};
 
 use hp_arm::{joints_add, joints_to_deg, Arm, Joints, Resolution, TipTarget, Vector3};
 use hp_ipc::{StepRequest, StepStatus};
-use serde_json::json;
 use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 
 use crate::config::{MotionConfig, ReachConfig};
 use crate::error::{Abort, Stopped, Unreachable};
-use crate::journal::Journal;
+use crate::journal::{
+    record, BackOff, IterationRecord, Journal, ReachEnd, ReachId, ReachStart, Record, Residual,
+};
 use crate::protocol::{Controller, IterationReport, ReachRequest, ReachResult, Reply};
 use crate::robot::{Measure, Measurement, Mode, Robot, StepSource};
 use crate::safety::SafetyGate;
@@ -92,11 +95,11 @@ impl ReachContext<'_> {
 /// Runs one reach. Refusals (unreachable target, no learner, gate) come before any motion.
 pub async fn reach(
     ctx: &ReachContext<'_>,
-    reach_id: u64,
+    reach_id: impl Into<ReachId>,
     req: &ReachRequest,
 ) -> Result<ReachResult, DaemonError> {
     let start = Instant::now();
-    let mut reach = Reach::plan(ctx, reach_id, req)?;
+    let mut reach = Reach::plan(ctx, reach_id.into(), req)?;
     reach.journal_start().await?;
     let outcome = reach.run().await.map_err(DaemonError::after_motion);
     reach.finish(outcome, start).await
@@ -127,7 +130,7 @@ pub enum Recovery {
 /// One reach in progress.
 pub struct Reach<'a> {
     ctx: &'a ReachContext<'a>,
-    id: u64,
+    id: ReachId,
     target: Vector3<f64>,
     resolution: Resolution,
     threshold_m: f64,
@@ -138,6 +141,10 @@ pub struct Reach<'a> {
     goal: Joints,
     /// Where the arm is (read back after the last move).
     q: Joints,
+    /// Where the last move was commanded to (on the grid); `None` before the first.
+    q_commanded: Option<Joints>,
+    /// Where the last residual recorded comes from.
+    residual: Residual,
     /// The best pose measured below the threshold (on the grid) and its residual (m).
     best: Option<(Joints, f64)>,
     /// The last camera measurement: where it was taken and Δp.
@@ -166,7 +173,7 @@ impl<'a> Reach<'a> {
     /// coarse approach through the gate.
     pub fn plan(
         ctx: &'a ReachContext<'a>,
-        id: u64,
+        id: ReachId,
         req: &ReachRequest,
     ) -> Result<Self, DaemonError> {
         let planning = Instant::now();
@@ -208,6 +215,8 @@ impl<'a> Reach<'a> {
             gate,
             goal,
             q: live.unwrap_or(goal),
+            q_commanded: None,
+            residual: Residual::of_mode(ctx.measure.mode()),
             best: None,
             last: None,
             polish_left: match ctx.measure.mode() {
@@ -249,17 +258,18 @@ impl<'a> Reach<'a> {
             let below = match self.judge(iteration, &m) {
                 Verdict::Step { below } => below,
                 Verdict::End(residual) => {
-                    self.record(report).await?;
+                    self.record(report, &m, None).await?;
                     return Ok(residual);
                 }
                 Verdict::BackToBest(residual) => {
-                    self.record(report).await?;
+                    self.record(report, &m, None).await?;
                     self.return_to_best().await?;
                     return Ok(residual);
                 }
             };
             let proposal = self.propose(iteration, &m, &mut report).await;
-            self.record(report).await?;
+            let next = proposal.as_ref().ok().copied().flatten();
+            self.record(report, &m, next).await?;
             let Some(target_q) = proposal? else {
                 return Ok(m.dp.norm());
             };
@@ -276,7 +286,7 @@ impl<'a> Reach<'a> {
     pub async fn coarse_approach(&mut self) -> Result<(), DaemonError> {
         let goal = self.goal;
         let travel = self.motion().travel(&goal).await?;
-        self.arrived(travel);
+        self.arrived(goal, travel);
         Ok(())
     }
 
@@ -304,12 +314,17 @@ impl<'a> Reach<'a> {
         let camera_lost =
             matches!(error, DaemonError::Camera(_)) && self.ctx.measure.mode() == Mode::Stereo;
         if let Some(dp) = self.carried().filter(|_| camera_lost) {
-            tracing::warn!(reach_id = self.id, %error, "the camera lost the mark; the last measurement carried over the move ends the reach");
-            self.record(IterationReport::carried(iteration, dp)).await?;
+            tracing::warn!(reach_id = %self.id, %error, "the camera lost the mark; the last measurement carried over the move ends the reach");
+            self.record(
+                IterationReport::carried(iteration, dp),
+                &Measurement::model(dp),
+                None,
+            )
+            .await?;
             return Ok(Recovery::End(dp.norm()));
         }
         if let Some((_, best_residual)) = self.best {
-            tracing::warn!(reach_id = self.id, %error, "no measurement after a polish step; back to the best pose");
+            tracing::warn!(reach_id = %self.id, %error, "no measurement after a polish step; back to the best pose");
             self.return_to_best().await?;
             return Ok(Recovery::End(best_residual));
         }
@@ -326,14 +341,16 @@ impl<'a> Reach<'a> {
         let q_away = self
             .resolution
             .quantize_within(&q_away.q, &self.gate.working);
-        tracing::warn!(reach_id = self.id, %error, "the camera does not see the mark; backing off along the needle");
-        self.journal(
-            json!({"type": "back_off", "reach_id": self.id, "iteration": iteration,
-                            "distance_mm": LIFT_M * 1e3, "reason": error.to_string()}),
-        )
+        tracing::warn!(reach_id = %self.id, %error, "the camera does not see the mark; backing off along the needle");
+        self.journal(Record::BackOff(BackOff {
+            reach_id: self.id,
+            iteration,
+            distance_mm: LIFT_M * 1e3,
+            reason: error.to_string(),
+        }))
         .await?;
         let travel = self.motion().travel(&q_away).await?;
-        self.arrived(travel);
+        self.arrived(q_away, travel);
         Ok(Recovery::LookAgain)
     }
 
@@ -385,7 +402,7 @@ impl<'a> Reach<'a> {
     ) -> Result<Option<Joints>, DaemonError> {
         let residual = m.dp.norm();
         let request = StepRequest {
-            reach_id: self.id,
+            reach_id: self.id.as_u64(),
             iteration: iteration + 1,
             strategy: self.ctx.reach.strategy.code(),
             q: self.q,
@@ -452,7 +469,7 @@ impl<'a> Reach<'a> {
     /// One gated move to `target_q`.
     pub async fn step(&mut self, target_q: &Joints) -> Result<(), DaemonError> {
         let travel = self.motion().step(target_q).await?;
-        self.arrived(travel);
+        self.arrived(*target_q, travel);
         Ok(())
     }
 
@@ -460,7 +477,8 @@ impl<'a> Reach<'a> {
     async fn return_to_best(&mut self) -> Result<(), DaemonError> {
         if let Some((best_q, _)) = self.best {
             let travel = self.motion().travel(&best_q).await?;
-            self.arrived(travel);
+            self.arrived(best_q, travel);
+            self.residual = Residual::of_mode(self.ctx.measure.mode());
         }
         Ok(())
     }
@@ -477,6 +495,7 @@ impl<'a> Reach<'a> {
         let optimal_motion_s = self.clock.optimal_motion_s();
         match outcome {
             Ok(residual) => {
+                let end = self.end_record(elapsed_s);
                 let iterations = self.reports.iter().filter(|r| r.dq_deg.is_some()).count() as u32;
                 let result = ReachResult {
                     ok: residual < self.threshold_m,
@@ -491,18 +510,25 @@ impl<'a> Reach<'a> {
                     optimal_motion_s,
                     per_iteration: std::mem::take(&mut self.reports),
                 };
-                self.journal(json!({"type": "reach_end", "reach_id": self.id, "ok": result.ok,
-                                    "iterations": iterations, "measured_residual_mm": result.measured_residual_mm,
-                                    "elapsed_s": elapsed_s, "times": times, "optimal_motion_s": optimal_motion_s}))
-                    .await?;
+                self.journal(Record::ReachEnd(ReachEnd {
+                    ok: result.ok,
+                    iterations: Some(iterations),
+                    residual: Some(self.residual),
+                    residual_mm: Some(result.measured_residual_mm),
+                    ..end
+                }))
+                .await?;
                 Ok(result)
             }
             Err(e) => {
                 let stop = self.ctx.robot.stop().await;
-                self.journal(json!({"type": "reach_end", "reach_id": self.id, "ok": false,
-                                    "error": e.to_string(), "code": e.code(), "arm_stopped": stop.is_ok(),
-                                    "elapsed_s": elapsed_s, "times": times, "optimal_motion_s": optimal_motion_s}))
-                    .await?;
+                self.journal(Record::ReachEnd(ReachEnd {
+                    code: Some(e.code().into()),
+                    error: Some(e.to_string()),
+                    arm_stopped: Some(stop.is_ok()),
+                    ..self.end_record(elapsed_s)
+                }))
+                .await?;
                 Err(e)
             }
         }
@@ -512,34 +538,85 @@ impl<'a> Reach<'a> {
         self.ctx.motion(&self.gate, Stopped::Reach(self.id))
     }
 
-    fn arrived(&mut self, travel: Travel) {
+    /// The arm arrived from a move commanded to `commanded`.
+    fn arrived(&mut self, commanded: Joints, travel: Travel) {
+        self.q_commanded = Some(commanded);
         self.q = travel.q;
         self.clock.add_motion(travel.times, travel.optimal_s);
     }
 
-    async fn journal_start(&mut self) -> Result<(), DaemonError> {
-        self.journal(json!({"type": "reach", "reach_id": self.id, "target_mm": (self.target * 1e3).as_slice(),
-                            "resolution_deg": self.resolution.step_deg(), "threshold_mm": self.threshold_m * 1e3,
-                            "mode": self.ctx.measure.mode(), "controller": self.controller,
-                            "max_iterations": self.max_iterations,
-                            "stamp_ns": hp_ipc::now_ns()}))
-            .await
+    /// The `reach_end` line's common part: where the arm ended (read back, after the stop
+    /// on an error) and the time.
+    fn end_record(&self, elapsed_s: f64) -> ReachEnd {
+        let q = self.ctx.robot.live().map_or(self.q, |l| l.q);
+        ReachEnd {
+            reach_id: self.id,
+            q_end_deg: Some(joints_to_deg(&q)),
+            tip_model_mm: Some(record::mm(&self.ctx.arm.tip_position(&q))),
+            elapsed_s: Some(elapsed_s),
+            times: Some(self.clock.total()),
+            optimal_motion_s: Some(self.clock.optimal_motion_s()),
+            ..ReachEnd::default()
+        }
     }
 
-    /// One iteration's line, with the time spent since the line before it.
-    async fn record(&mut self, mut report: IterationReport) -> Result<(), DaemonError> {
+    async fn journal_start(&mut self) -> Result<(), DaemonError> {
+        let q_start = self.ctx.robot.live().map(|l| l.q);
+        self.journal(Record::Reach(ReachStart {
+            reach_id: self.id,
+            target_mm: record::mm(&self.target),
+            resolution_deg: self.resolution.step_deg(),
+            threshold_mm: self.threshold_m * 1e3,
+            mode: self.ctx.measure.mode(),
+            controller: self.controller,
+            max_iterations: self.max_iterations,
+            q_start_deg: q_start.map(|q| joints_to_deg(&q)),
+            tip_model_mm: q_start.map(|q| record::mm(&self.ctx.arm.tip_position(&q))),
+        }))
+        .await
+    }
+
+    /// One iteration's line: the arm here (commanded and read back), Δp measured (or
+    /// predicted, blind) with its covariance, the step asked for, `next` the joints it
+    /// commands and Δp after it as the model predicts; and the time spent since the line
+    /// before it.
+    async fn record(
+        &mut self,
+        mut report: IterationReport,
+        m: &Measurement,
+        next: Option<Joints>,
+    ) -> Result<(), DaemonError> {
         report.times = Some(self.clock.take());
-        let mut rec = serde_json::to_value(&report).unwrap_or_default();
-        if let Some(obj) = rec.as_object_mut() {
-            obj.insert("type".into(), json!("iteration"));
-            obj.insert("reach_id".into(), json!(self.id));
-        }
-        self.journal(rec).await?;
+        self.residual = match report.source.as_deref() {
+            Some("camera+model") => Residual::Carried,
+            _ => Residual::of_mode(self.ctx.measure.mode()),
+        };
+        let arm = &self.ctx.arm;
+        let predicted_dp = next.map(|q| m.dp - (arm.tip_position(&q) - arm.tip_position(&self.q)));
+        let line = IterationRecord {
+            reach_id: self.id,
+            iteration: report.iteration,
+            residual: Some(self.residual),
+            residual_mm: report.measured_residual_mm,
+            dp_mm: Some(record::mm(&m.dp)),
+            dp_cov_mm2: m.cov_m2.as_ref().map(record::cov_mm2),
+            sigma_mm: report.measured_sigma_mm,
+            q_commanded_deg: self.q_commanded.map(|q| joints_to_deg(&q)),
+            q_read_deg: Some(joints_to_deg(&self.q)),
+            dq_deg: report.dq_deg,
+            q_next_deg: next.map(|q| joints_to_deg(&q)),
+            predicted_dp_mm: predicted_dp.as_ref().map(record::mm),
+            predicted_residual_mm: report.predicted_residual_mm,
+            strategy: report.strategy,
+            compute_s: report.compute_s,
+            times: report.times,
+        };
+        self.journal(Record::Iteration(line)).await?;
         self.reports.push(report);
         Ok(())
     }
 
-    async fn journal(&self, record: serde_json::Value) -> Result<(), DaemonError> {
-        self.ctx.journal.lock().await.append(&record)
+    async fn journal(&self, record: Record) -> Result<(), DaemonError> {
+        self.ctx.journal.lock().await.append(record)
     }
 }
