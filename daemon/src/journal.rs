@@ -232,7 +232,10 @@ mod tests {
         .unwrap();
         drop(Journal::open(&path).unwrap());
         let recs = read_records(&path).unwrap();
-        assert_eq!((recs.len(), &recs[1]["reach_id"]), (2, &serde_json::json!(1)));
+        assert_eq!(
+            (recs.len(), &recs[1]["reach_id"]),
+            (2, &serde_json::json!(1))
+        );
         assert_eq!(recs[1]["interrupted"], true);
     }
 

@@ -6,9 +6,9 @@ use std::pin::Pin;
 use std::time::Duration;
 
 use hp_arm::{Arm, Isometry3, Joints, Vector3};
-use nalgebra::Matrix3;
 use hp_ipc::{AsyncStepClient, IpcError, PeerState, StepRequest, StepResponse};
 use hp_rtde::{RobotMode, SafetyMode};
+use nalgebra::Matrix3;
 use serde::{Deserialize, Serialize};
 
 use crate::safety::{ApprovedMove, LiveState};

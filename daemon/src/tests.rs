@@ -373,7 +373,10 @@ async fn a_second_client_during_a_reach_gets_busy_and_stop_cancels_it() {
     let busy_id = reach_id_in(&message);
     let started = busy_id.started().expect("a time-ordered id").unix_ms();
     let now = crate::journal::Timestamp::now().unix_ms();
-    assert!(refused && started <= now && now - started < 600_000, "{message}");
+    assert!(
+        refused && started <= now && now - started < 600_000,
+        "{message}"
+    );
     assert_eq!(rig.robot.q(), q_before, "the busy refusal moved nothing");
     let Reply::Done { what, .. } = send(&mut b, r#"{"cmd":"stop"}"#).await else {
         panic!()

@@ -324,8 +324,9 @@ fn stereo_reach_calibrated_on_the_mock_ends_below_the_minimum_displacement_at_1_
     assert!(true_error < 2.91, "true error {true_error} mm at 1°");
     let journal = std::fs::read_to_string(&cell.journal).expect("journal");
     assert!(journal.contains("\"mode\":\"stereo\""), "{journal}");
-    // Every camera measurement carries its uncertainty.
-    assert!(journal.contains("\"measured_sigma_mm\""), "{journal}");
+    // Every camera measurement carries its uncertainty, and its covariance in the base frame.
+    assert!(journal.contains("\"sigma_mm\""), "{journal}");
+    assert!(journal.contains("\"dp_cov_mm2\""), "{journal}");
 }
 
 #[test]

@@ -313,6 +313,13 @@ impl Cell {
         );
     }
 
+    /// Starts hpd again (blind, grid `resolution_deg`) on the same journal, after
+    /// [`Cell::terminate_hpd`].
+    #[allow(dead_code)] // not every test binary restarts hpd
+    pub fn restart_hpd_blind(&mut self, resolution_deg: f64) {
+        self.start_hpd(resolution_deg, Camera::None);
+    }
+
     /// Runs hpctl against this cell's hpd.
     pub fn hpctl(&self, args: &[&str]) -> Output {
         Command::new(bin("hpctl"))

@@ -27,7 +27,9 @@ pub struct ReachId(u64);
 
 /// Why a reach id does not parse.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("{0:?} is not a reach id: one looks like 20261218T134500.123Z-3f2a (hpctl journal lists them)")]
+#[error(
+    "{0:?} is not a reach id: one looks like 20261218T134500.123Z-3f2a (hpctl journal lists them)"
+)]
 pub struct BadReachId(pub String);
 
 impl ReachId {

@@ -314,8 +314,11 @@ mod tests {
             residual: Some(residual),
             residual_mm: 1.671,
             dp_mm: Some([1.0, -1.2, 0.5]),
-            dp_cov_mm2: (residual == Residual::Measured)
-                .then_some([[0.01, 0.0, 0.0], [0.0, 0.02, 0.001], [0.0, 0.001, 0.03]]),
+            dp_cov_mm2: (residual == Residual::Measured).then_some([
+                [0.01, 0.0, 0.0],
+                [0.0, 0.02, 0.001],
+                [0.0, 0.001, 0.03],
+            ]),
             sigma_mm: (residual == Residual::Measured).then_some(0.245),
             q_commanded_deg: Some([-40.0, -120.0, -60.0, -85.0, 95.0, 130.0]),
             q_read_deg: Some([-40.001, -120.0, -60.0, -85.0, 95.0, 130.0]),

@@ -127,7 +127,10 @@ fn check_common(result: &ReachResult, robot: &SimRobot, log: &JournalLog) -> Rea
 async fn a_stereo_reach_journals_the_measured_vector_its_covariance_and_the_joints() {
     let (result, robot, log, _) = journaled_reach(false).await;
     let r = check_common(&result, &robot, &log);
-    let moved = r.iterations.iter().filter(|i| i.record.q_next_deg.is_some());
+    let moved = r
+        .iterations
+        .iter()
+        .filter(|i| i.record.q_next_deg.is_some());
     assert!(moved.count() >= 1, "the reach made a fine step");
     for it in &r.iterations {
         let i = &it.record;
@@ -142,10 +145,7 @@ async fn a_stereo_reach_journals_the_measured_vector_its_covariance_and_the_join
         }
         assert!((i.sigma_mm.unwrap() - (3e-4f64).sqrt()).abs() < 1e-9);
     }
-    assert_eq!(
-        r.end.unwrap().record.residual,
-        Some(Residual::Measured)
-    );
+    assert_eq!(r.end.unwrap().record.residual, Some(Residual::Measured));
 }
 
 #[tokio::test]
@@ -162,11 +162,11 @@ async fn a_blind_reach_journals_predictions_and_never_says_measured() {
         if let Some(predicted) = it.record.predicted_dp_mm {
             let found = r.iterations[k + 1].record.dp_mm.unwrap();
             let diff: Vec<f64> = (0..3).map(|j| predicted[j] - found[j]).collect();
-            assert!(norm(&[diff[0], diff[1], diff[2]]) < 0.05, "{predicted:?} {found:?}");
+            assert!(
+                norm(&[diff[0], diff[1], diff[2]]) < 0.05,
+                "{predicted:?} {found:?}"
+            );
         }
     }
-    assert_eq!(
-        r.end.unwrap().record.residual,
-        Some(Residual::Predicted)
-    );
+    assert_eq!(r.end.unwrap().record.residual, Some(Residual::Predicted));
 }

@@ -174,6 +174,10 @@ pub fn reach(args: ReachArgs) -> Result<ExitCode> {
                         r.mode,
                         r.elapsed_s
                     );
+                    println!(
+                        "reach {}: `hpctl journal --reach {}` shows it iteration by iteration",
+                        r.reach_id, r.reach_id
+                    );
                 }
                 return Ok(ExitCode::from(if r.ok { 0 } else { 1 }));
             }

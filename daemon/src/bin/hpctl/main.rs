@@ -10,6 +10,7 @@ mod calib;
 mod calib_live;
 mod control;
 mod dashboard;
+mod journal;
 mod kin;
 mod rtde;
 
@@ -51,6 +52,9 @@ enum Command {
     Rtde(rtde::RtdeCommand),
     /// One dashboard (29999) command, its reply on stdout.
     Dashboard(dashboard::DashboardArgs),
+    /// The reach journal: the last reaches, or one iteration by iteration (read from the
+    /// file, so it works while hpd is down).
+    Journal(journal::JournalArgs),
 }
 
 fn main() -> ExitCode {
@@ -64,5 +68,6 @@ fn main() -> ExitCode {
         Command::MoveJoints(args) => control::move_joints(args),
         Command::Rtde(cmd) => rtde::run(cmd),
         Command::Dashboard(args) => dashboard::run(args),
+        Command::Journal(args) => journal::run(args),
     })
 }
