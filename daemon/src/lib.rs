@@ -12,7 +12,8 @@
 //! - [`protocol`] + [`server`]: the control socket (JSON lines over a Unix socket);
 //!   [`client`] is its other end, for hpctl and the simulator's benches.
 //! - [`cli`]: the exit codes and error lines every command line shares.
-//! - [`journal`]: the append-only, fsynced reach journal.
+//! - [`journal`]: the append-only, fsynced reach journal, its typed records and reader
+//!   (`hpctl journal`), and the reach ids (times, unique across restarts).
 //! - [`shutdown`], [`notify`]: one shutdown path (stop the arm first), systemd notify.
 //! - [`startup`]: the dashboard start-up sequence (power on, brake release).
 //! - [`camera::Camera`]: the frame link; it also serves `capture` for `hpctl calib --live`.

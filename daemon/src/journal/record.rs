@@ -37,6 +37,9 @@ pub struct Line {
 }
 
 /// What a line records; its `"type"` says which.
+// A record lives for one write or one read: boxing the iteration would only add an
+// allocation.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum Record {

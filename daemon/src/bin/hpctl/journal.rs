@@ -113,7 +113,7 @@ fn summary(reaches: &[ReachLog]) -> String {
                 .or(r.reach_id.started());
             vec![
                 r.reach_id.to_string(),
-                started.map_or("-".into(), |t| day_time(t)),
+                started.map_or("-".into(), day_time),
                 start.map_or("-".into(), |s| s.mode.to_string()),
                 start.map_or("-".into(), |s| vector(&s.target_mm, 1)),
                 end.and_then(|e| e.iterations)
