@@ -8,7 +8,7 @@ use std::process::ExitCode;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use hp_daemon::journal::{JournalLog, ReachLog, Residual, Timestamp};
-use hp_daemon::Config;
+use hp_daemon::{Config, DaemonError, DEFAULT_CONFIG_PATH, DEFAULT_JOURNAL};
 
 /// `hpctl journal`.
 #[derive(Debug, Clone, Args)]
@@ -36,11 +36,7 @@ pub struct JournalArgs {
 pub fn run(args: JournalArgs) -> Result<ExitCode> {
     let path = match &args.file {
         Some(f) => f.clone(),
-        None => {
-            let (config, _) = Config::load(args.config.as_deref())
-                .context("hpd's configuration (for journal.path; --file names the journal)")?;
-            config.journal.path
-        }
+        None => journal_path(args.config.as_deref())?,
     };
     let log = JournalLog::parse(&read(&path)?);
     const SHOWN: usize = 20;
@@ -78,6 +74,25 @@ pub fn run(args: JournalArgs) -> Result<ExitCode> {
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `journal.path` of hpd's configuration. The installed one may be readable by hpd alone:
+/// then the default path, said on stderr.
+fn journal_path(config: Option<&Path>) -> Result<PathBuf> {
+    match Config::load(config) {
+        Ok((config, _)) => Ok(config.journal.path),
+        Err(DaemonError::Io { source, .. })
+            if config.is_none() && source.kind() == ErrorKind::PermissionDenied =>
+        {
+            eprintln!(
+                "hpctl: {DEFAULT_CONFIG_PATH} is not readable by you; reading the default \
+                 journal {DEFAULT_JOURNAL} (--file names another)"
+            );
+            Ok(DEFAULT_JOURNAL.into())
+        }
+        Err(e) => Err(e)
+            .context("hpd's configuration (for journal.path; --file names the journal instead)"),
+    }
 }
 
 /// The file's bytes, or what to do about it.
