@@ -160,6 +160,12 @@ mod tests {
         let mut ask = |l: &str| answer(&mut c, RobotModel::Ur3e, l).0;
         assert_eq!(ask("safetymode\n"), "Safetymode: PROTECTIVE_STOP");
         assert_eq!(ask("unlock protective stop\n"), "Protective stop releasing");
+        // Releasing takes a few hundred milliseconds of controller time.
+        assert_eq!(ask("safetymode\n"), "Safetymode: PROTECTIVE_STOP");
+        for _ in 0..(crate::sim::UNLOCK_RELEASE_S / c.period_s()) as usize + 1 {
+            c.step();
+        }
+        let mut ask = |l: &str| answer(&mut c, RobotModel::Ur3e, l).0;
         assert_eq!(ask("safetymode\n"), "Safetymode: NORMAL");
         assert!(answer(&mut c, RobotModel::Ur3e, "quit\n").1);
     }

@@ -33,7 +33,8 @@
 //!
 //! # What the mock simplifies
 //! Programs replaced or stopped by a fault stop the arm at once; a protective stop can be
-//! unlocked at once (no 5 s wait); `movej` takes joint lists (no inverse kinematics); the
+//! unlocked at once (no 5 s wait), and is released 0.3 s after the unlock (programs are
+//! refused until then, as on a controller); `movej` takes joint lists (no inverse kinematics); the
 //! ERROR_CODE for "robot not ready" uses code 211, chosen by the mock.
 //!
 //! # Running and measuring it

@@ -146,6 +146,69 @@ wire_enum! {
     }
 }
 
+impl RobotMode {
+    /// What the mode means, in words for the operator (the word and number stay in
+    /// [`RobotMode::word`] and [`RobotMode::value`]).
+    pub fn describe(self) -> String {
+        match self {
+            Self::NoController => "no controller: the control box is not running".into(),
+            Self::Disconnected => "disconnected: the controller does not reach the arm".into(),
+            Self::ConfirmSafety => {
+                "waiting for the safety configuration to be confirmed on the pendant".into()
+            }
+            Self::Booting => "booting: the arm is powering up".into(),
+            Self::PowerOff => "powered off: the arm has no power and its brakes hold".into(),
+            Self::PowerOn => "powering on".into(),
+            Self::Idle => "powered on with the brakes engaged".into(),
+            Self::Backdrive => {
+                "backdrive: the brakes are released for moving the arm by hand".into()
+            }
+            Self::Running => "running: powered, brakes released, ready to move".into(),
+            Self::UpdatingFirmware => "updating the joint firmware".into(),
+            Self::Unknown(v) => format!("robot mode {v}, unknown to hpreach"),
+        }
+    }
+}
+
+impl SafetyMode {
+    /// What the mode means, in words for the operator: what stopped the arm, if anything.
+    pub fn describe(self) -> String {
+        match self {
+            Self::Normal => "normal: no stop is active".into(),
+            Self::Reduced => "reduced: the safety system limits speed and force".into(),
+            Self::ProtectiveStop => "protective stop: the arm stopped itself (a collision, a \
+                 joint or tool limit, or a stop from a program) and refuses programs until \
+                 the stop is unlocked"
+                .into(),
+            Self::Recovery => "recovery: a joint is outside its safety limits; move it back \
+                 by hand on the pendant"
+                .into(),
+            Self::SafeguardStop => "safeguard stop: a safeguard input (a door, a light \
+                 curtain) is open"
+                .into(),
+            Self::SystemEmergencyStop => {
+                "system emergency stop: an emergency stop of the cell is pressed".into()
+            }
+            Self::RobotEmergencyStop => {
+                "robot emergency stop: the emergency stop button on the pendant is pressed".into()
+            }
+            Self::Violation => "safety violation: the safety system found an inconsistency \
+                 and stopped the arm"
+                .into(),
+            Self::Fault => "safety fault: the safety system stopped the arm on a fault".into(),
+            Self::ValidateJointId => "validating the joint ids".into(),
+            Self::Undefined => "undefined safety mode".into(),
+            Self::AutomaticModeSafeguardStop => {
+                "automatic-mode safeguard stop: a safeguard input of automatic mode is open".into()
+            }
+            Self::SystemThreePositionEnablingStop => {
+                "three-position enabling stop: the enabling device is not held".into()
+            }
+            Self::Unknown(v) => format!("safety mode {v}, unknown to hpreach"),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -166,5 +229,18 @@ mod tests {
         assert_eq!(RobotMode::Unknown(42).to_string(), "42");
         assert_eq!(RuntimeState::from_value(2), RuntimeState::Playing);
         assert_eq!(RuntimeState::from_value(6), RuntimeState::Unknown(6));
+    }
+
+    #[test]
+    fn every_mode_has_words_that_are_not_its_number() {
+        for v in -2..15 {
+            let r = RobotMode::from_value(v).describe();
+            let s = SafetyMode::from_value(v).describe();
+            assert!(r.len() > 8 && s.len() > 8, "{v}: {r} / {s}");
+        }
+        assert!(SafetyMode::ProtectiveStop.describe().contains("unlocked"));
+        assert!(SafetyMode::RobotEmergencyStop
+            .describe()
+            .contains("pendant"));
     }
 }

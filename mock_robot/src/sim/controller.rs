@@ -21,6 +21,11 @@ use crate::MockError;
 /// Controller time at start-up (s): above 40 s, as URCL's boot check expects.
 pub const START_TIME_S: f64 = 43.2;
 
+/// How long an unlocked protective stop takes to release (s): a controller answers
+/// `Protective stop releasing` at once and refuses programs until safety mode is NORMAL
+/// again, a few hundred milliseconds later.
+pub const UNLOCK_RELEASE_S: f64 = 0.3;
+
 /// Number of integer and double general-purpose registers per direction.
 pub const REGISTER_COUNT: usize = 48;
 
@@ -314,6 +319,8 @@ struct Robot {
     events: Vec<Event>,
     /// Set while a `sec` program steps: secondary programs may not move the arm.
     in_secondary: bool,
+    /// The controller time at which an unlocked protective stop is released (s).
+    release_at: Option<f64>,
 }
 
 /// The simulated controller.
@@ -386,6 +393,7 @@ impl Controller {
                 io: Io::default(),
                 events: Vec::new(),
                 in_secondary: false,
+                release_at: None,
             },
             program: None,
             secondary: None,
@@ -426,6 +434,12 @@ impl Controller {
         let r = &mut self.robot;
         r.tick += 1;
         r.time += r.period;
+        if r.release_at.is_some_and(|t| r.time >= t) {
+            r.release_at = None;
+            if r.safety_mode == SafetyMode::ProtectiveStop {
+                r.set_safety(SafetyMode::Normal);
+            }
+        }
         r.step_motion();
         if r.safety_mode != SafetyMode::Normal {
             // A protective stop found by the motion (a hardware limit) stops the program.
@@ -715,12 +729,16 @@ impl Controller {
         Ok(())
     }
 
-    /// Dashboard `unlock protective stop`.
+    /// Dashboard `unlock protective stop`: the stop is released [`UNLOCK_RELEASE_S`] later
+    /// (safety mode stays PROTECTIVE_STOP, and programs are refused, until then).
     pub fn unlock_protective_stop(&mut self) -> Result<(), Refused> {
-        if self.robot.safety_mode != SafetyMode::ProtectiveStop {
+        let r = &mut self.robot;
+        if r.safety_mode != SafetyMode::ProtectiveStop {
             return Err(Refused::WrongState);
         }
-        self.robot.set_safety(SafetyMode::Normal);
+        if r.release_at.is_none() {
+            r.release_at = Some(r.time + UNLOCK_RELEASE_S);
+        }
         Ok(())
     }
 
@@ -736,6 +754,7 @@ impl Controller {
         let r = &mut self.robot;
         r.motion_abort();
         r.robot_mode = RobotMode::PowerOff;
+        r.release_at = None;
         r.set_safety(SafetyMode::RobotEmergencyStop);
     }
 
@@ -851,6 +870,8 @@ impl Robot {
 
     fn protective_stop(&mut self, reason: &str) {
         self.motion_abort();
+        // A new stop while an unlock is releasing needs its own unlock.
+        self.release_at = None;
         if self.safety_mode == SafetyMode::Normal {
             self.events.push(Event::Error {
                 code: 153,

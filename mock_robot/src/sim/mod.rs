@@ -7,6 +7,7 @@ pub mod motion;
 pub use controller::{
     controller_rate_hz, datasheet_repeatability_m, pose_isometry, pose_vector, Controller, Event,
     Io, Refused, Registers, ReportLevel, SimConfig, Snapshot, Truth, REGISTER_COUNT, START_TIME_S,
+    UNLOCK_RELEASE_S,
 };
 
 #[cfg(test)]

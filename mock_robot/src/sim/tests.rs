@@ -109,6 +109,18 @@ fn hardware_limit_gives_a_protective_stop() {
         .iter()
         .any(|e| matches!(e, Event::Error { code: 211, .. })));
     c.unlock_protective_stop().unwrap();
+    // Released a few hundred milliseconds later; programs are refused until then.
+    assert_eq!(c.safety_mode(), SafetyMode::ProtectiveStop);
+    c.submit_script("def early():\n  sync()\nend\n");
+    let mut ev = Vec::new();
+    c.drain_events(&mut ev);
+    assert!(ev
+        .iter()
+        .any(|e| matches!(e, Event::Error { code: 211, .. })));
+    let ticks = (crate::sim::UNLOCK_RELEASE_S / c.period_s()).ceil() as usize + 1;
+    for _ in 0..ticks {
+        c.step();
+    }
     assert_eq!(c.safety_mode(), SafetyMode::Normal);
     assert_eq!(c.unlock_protective_stop(), Err(Refused::WrongState));
 }

@@ -13,8 +13,8 @@ use tokio::net::tcp::{OwnedReadHalf, OwnedWriteHalf};
 use crate::connection::{connect_tcp, with_timeout, PackageReader};
 use crate::error::{Error, Result};
 use crate::primary::{
-    self, JointData, KinematicsInfo, ParseMode, PrimaryPackage, RobotMessageBody, RobotModeData,
-    VersionMessage, PROGRAM_STARTED, PROGRAM_STOPPED,
+    self, JointData, KinematicsInfo, ParseMode, PrimaryPackage, RobotMessage, RobotMessageBody,
+    RobotModeData, VersionMessage, PROGRAM_STARTED, PROGRAM_STOPPED,
 };
 use crate::script::{ProgramKind, ScriptText};
 
@@ -177,10 +177,40 @@ impl PrimaryClient {
             .map_err(|e| Error::from(e).at(&self.host, self.port, "send script"))
     }
 
+    /// Reads and drops every package that has already arrived, without waiting: messages
+    /// the controller sent before now answer nothing sent after now. Returns the robot
+    /// messages dropped (a refusal of an earlier program, its end …), oldest first.
+    ///
+    /// The primary interface broadcasts every robot message to every client, so a
+    /// connection that sat idle holds the answers to other connections' programs too.
+    pub async fn drain_received(&mut self) -> Result<Vec<RobotMessage>> {
+        let mut dropped = Vec::new();
+        loop {
+            // A zero deadline polls the read once: a package already buffered, or bytes
+            // the socket already holds, come back at once; otherwise nothing is waiting.
+            match self
+                .next_package_until(Instant::now(), "drop what arrived before sending")
+                .await
+            {
+                Ok(PrimaryPackage::RobotMessage(m)) => dropped.push(m),
+                Ok(_) => {}
+                Err(e) if matches!(e.kind(), Error::Timeout { .. }) => return Ok(dropped),
+                Err(e) => return Err(e),
+            }
+        }
+    }
+
     /// Sends a program and waits until it started or ended (per `until`), or failed:
     /// RUNTIME_EXCEPTION → [`Error::RuntimeException`] with line and column, an ERROR_CODE of
     /// level VIOLATION / FAULT / CRITICAL_FAULT (C210: not in remote control) →
     /// [`Error::ControllerError`], nothing within `timeout` → [`Error::Timeout`].
+    ///
+    /// Only an answer to this program counts: whatever arrived before sending is dropped
+    /// ([`PrimaryClient::drain_received`]), KEY messages count for this program's name
+    /// only, and an error whose text names another program (`Cannot start program
+    /// hp_stop`, sent to every client) is not this program's. Give programs names unique
+    /// per send (a sequence number) so that even a late end of an earlier run of the same
+    /// program is not taken for this one's.
     ///
     /// `sec` programs report no start or stop, so they return right after sending. A typed
     /// [`crate::script::Program`] is sent as `&ScriptText::from(&program)`, no parse needed.
@@ -192,6 +222,14 @@ impl PrimaryClient {
     ) -> Result<ProgramReport> {
         let t0 = Instant::now();
         let deadline = t0 + timeout;
+        for m in self.drain_received().await? {
+            if let Some(what) = answer_text(&m.body) {
+                tracing::debug!(
+                    program = %script.name,
+                    "dropped a message that arrived before the program was sent: {what}"
+                );
+            }
+        }
         self.send_script(&script.text).await?;
         let mut report = ProgramReport {
             name: script.name.clone(),
@@ -226,6 +264,16 @@ impl PrimaryClient {
                         return Ok(report);
                     }
                 }
+                RobotMessageBody::RuntimeException(e)
+                    if names_another_program(&e.text, &script.name) =>
+                {
+                    tracing::debug!(program = %script.name, "not this program's: {}", e.text);
+                }
+                RobotMessageBody::ErrorCode(e)
+                    if e.level.is_error() && names_another_program(&e.text, &script.name) =>
+                {
+                    tracing::debug!(program = %script.name, "not this program's: C{}A{} {}", e.code, e.argument, e.text);
+                }
                 RobotMessageBody::RuntimeException(e) => {
                     return Err(Error::RuntimeException {
                         program: script.name.clone(),
@@ -248,5 +296,69 @@ impl PrimaryClient {
                 _ => {}
             }
         }
+    }
+}
+
+/// What a dropped message would have answered, for the log; `None` for chatter (state,
+/// VERSION, unknown kinds).
+fn answer_text(body: &RobotMessageBody) -> Option<String> {
+    match body {
+        RobotMessageBody::Key(k) => Some(format!("{} {}", k.title, k.text)),
+        RobotMessageBody::ErrorCode(e) => Some(format!(
+            "C{}A{} ({}) {}",
+            e.code,
+            e.argument,
+            e.level.name(),
+            e.text
+        )),
+        RobotMessageBody::RuntimeException(e) => Some(format!(
+            "runtime exception at {}:{}: {}",
+            e.line, e.column, e.text
+        )),
+        RobotMessageBody::Text(t) => Some(t.clone()),
+        _ => None,
+    }
+}
+
+/// Whether `text` names a program other than `ours`, as a refusal does:
+/// `Cannot start program hp_stop_3: robot mode …` (the word after `program`, an
+/// identifier, ending in a colon). A text naming no program may be anyone's and is kept.
+fn names_another_program(text: &str, ours: &str) -> bool {
+    let lower = text.to_ascii_lowercase();
+    let mut from = 0;
+    while let Some(at) = lower[from..].find("program ") {
+        let start = from + at + "program ".len();
+        let rest = &text[start..];
+        let len = rest
+            .find(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
+            .unwrap_or(rest.len());
+        let name = &rest[..len];
+        let named = !name.is_empty()
+            && !name.starts_with(|c: char| c.is_ascii_digit())
+            && rest[len..].starts_with(':');
+        if named && name != ours {
+            return true;
+        }
+        from = start;
+    }
+    false
+}
+
+#[cfg(test)]
+mod tests {
+    use super::names_another_program;
+
+    #[test]
+    fn an_error_naming_another_program_is_not_this_ones() {
+        let refusal =
+            "Cannot start program hp_stop_3: robot mode RUNNING, safety mode PROTECTIVE_STOP";
+        assert!(names_another_program(refusal, "hp_move_4"));
+        assert!(!names_another_program(refusal, "hp_stop_3"));
+        // No program named: it may be this one's.
+        assert!(!names_another_program(
+            "Socket is read-only: the robot is not in remote control",
+            "hp_move_4"
+        ));
+        assert!(!names_another_program("the program stopped", "hp_move_4"));
     }
 }
