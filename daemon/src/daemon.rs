@@ -168,7 +168,8 @@ impl Daemon {
                 let at = ctx
                     .motion(&self.gate, Stopped::Motion)
                     .travel(&self.config.motion.home_rad)
-                    .await?;
+                    .await
+                    .map_err(|e| self.outside_hint(e))?;
                 Ok(Reply::Done {
                     what: "home".into(),
                     q_deg: Some(joints_to_deg(&at.q)),
@@ -179,14 +180,44 @@ impl Daemon {
                 let ctx = self.context(progress, cancel);
                 let motion = ctx.motion(&self.gate, Stopped::Motion);
                 // The target itself must pass the gate (grid, ranges) before any segment moves.
-                motion.check_from(Some(q), &q)?;
-                let at = motion.travel(&q).await?;
+                motion
+                    .check_from(Some(q), &q)
+                    .map_err(|e| self.outside_hint(e.into()))?;
+                let at = motion.travel(&q).await.map_err(|e| self.outside_hint(e))?;
                 Ok(Reply::Done {
                     what: "move-joints".into(),
                     q_deg: Some(joints_to_deg(&at.q)),
                 })
             }
             Command::Capture => self.capture().await.map(Reply::Frame),
+            Command::Recover(options) => {
+                let (_slot, _cancel) = self.claim(Activity::Recovery)?;
+                let report = crate::recovery::recover(
+                    &self.config.robot,
+                    self.robot.as_ref(),
+                    &self.gate,
+                    options,
+                )
+                .await?;
+                Ok(Reply::Recovery(report))
+            }
+            Command::RecoveryHome => {
+                let (_slot, cancel) = self.claim(Activity::Motion("recovery home"))?;
+                let steps = crate::recovery::home_from_outside(
+                    self.robot.as_ref(),
+                    self.arm,
+                    &self.gate,
+                    &self.config.motion,
+                    &cancel,
+                    &self.config.motion.home_rad,
+                )
+                .await?;
+                let q = self.robot.live().ok_or(RobotError::NoState)?.q;
+                Ok(Reply::RecoveryHome {
+                    steps,
+                    q_deg: joints_to_deg(&q),
+                })
+            }
             Command::Reach(req) => {
                 let id = self.next_reach.fetch_add(1, Ordering::Relaxed);
                 let (_slot, cancel) = self.claim(Activity::Reach(id))?;
@@ -205,7 +236,9 @@ impl Daemon {
                     ctx.learner = &self.pbvs;
                 }
                 tracing::info!(reach = id, target_m = ?req.target_m, blind, "reach started");
-                let result = reach::reach(&ctx, id, &req).await?;
+                let result = reach::reach(&ctx, id, &req)
+                    .await
+                    .map_err(|e| self.outside_hint(e))?;
                 tracing::info!(
                     reach = id,
                     ok = result.ok,
@@ -214,6 +247,34 @@ impl Daemon {
                 );
                 Ok(Reply::Reach(result))
             }
+        }
+    }
+
+    /// A refusal by the working ranges with the arm already outside them names the way
+    /// back: no move of the plain gate starts out there.
+    fn outside_hint(&self, e: DaemonError) -> DaemonError {
+        let outside = self
+            .robot
+            .live()
+            .is_some_and(|l| !self.gate.working.contains(&l.q));
+        let hint = |s: crate::safety::SafetyError| crate::safety::SafetyError {
+            detail: format!(
+                "{}; the arm is outside the working ranges: `hpctl home --from-outside` \
+                 brings it back, slowly and in gated steps",
+                s.detail
+            ),
+            ..s
+        };
+        match e {
+            DaemonError::Safety(s) if outside && s.rule == crate::safety::Rule::WorkingRange => {
+                DaemonError::Safety(hint(s))
+            }
+            DaemonError::Aborted(crate::error::Abort::Refused(s))
+                if outside && s.rule == crate::safety::Rule::WorkingRange =>
+            {
+                DaemonError::Aborted(crate::error::Abort::Refused(hint(s)))
+            }
+            other => other,
         }
     }
 
@@ -307,6 +368,7 @@ impl Daemon {
             Some(Activity::Reach(id)) => format!("reach {id}"),
             Some(Activity::Motion(m)) => format!("moving ({m})"),
             Some(Activity::Capture) => "capturing".to_string(),
+            Some(Activity::Recovery) => "recovering".to_string(),
         };
         StatusReport {
             robot_connected: state_age.is_some_and(|a| a <= self.gate.max_state_age),

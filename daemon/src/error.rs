@@ -89,6 +89,8 @@ pub enum Activity {
     Motion(&'static str),
     /// A camera capture.
     Capture,
+    /// `recover`: reading and restoring the controller's state.
+    Recovery,
 }
 
 impl std::fmt::Display for Activity {
@@ -97,6 +99,7 @@ impl std::fmt::Display for Activity {
             Activity::Reach(id) => write!(f, "reach {id}"),
             Activity::Motion(m) => write!(f, "a {m} motion"),
             Activity::Capture => f.write_str("a capture"),
+            Activity::Recovery => f.write_str("a recovery"),
         }
     }
 }

@@ -15,6 +15,8 @@
 //! - [`journal`]: the append-only, fsynced reach journal.
 //! - [`shutdown`], [`notify`]: one shutdown path (stop the arm first), systemd notify.
 //! - [`startup`]: the dashboard start-up sequence (power on, brake release).
+//! - [`recovery`]: the way back after a stop (`hpctl recover`), and the gated home from
+//!   outside the working ranges (`hpctl home --from-outside`).
 //! - [`camera::Camera`]: the frame link; it also serves `capture` for `hpctl calib --live`.
 #![deny(missing_docs)]
 
@@ -28,6 +30,7 @@ pub mod journal;
 pub mod notify;
 pub mod protocol;
 pub mod reach;
+pub mod recovery;
 pub mod robot;
 pub mod safety;
 pub mod server;

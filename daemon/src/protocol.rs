@@ -9,6 +9,8 @@
 //! {"cmd":"move_joints","q_deg":[q1,q2,q3,q4,q5,q6]}
 //! {"cmd":"reach","target_mm":[x,y,z],"resolution_deg":1.0,"threshold_mm":2.9,"blind":false}
 //! {"cmd":"capture"}
+//! {"cmd":"recover","unlock_protective_stop":true,"power_on":false}
+//! {"cmd":"recovery_home"}
 //! ```
 //! Replies are lines with an `"event"`: `progress` (zero or more, during a reach), then
 //! exactly one of `done` or `error` (`{"event":"error","code":"busy","message":"…"}`), or
@@ -66,6 +68,18 @@ pub enum Request {
     },
     /// One still frame of the camera with the flange pose it was taken at (calibration).
     Capture,
+    /// Read the controller's state, say what is wrong, restore what hpd may (see
+    /// [`crate::recovery`]), and report whether hpd is ready.
+    Recover {
+        /// Unlock a protective stop through the dashboard.
+        #[serde(default)]
+        unlock_protective_stop: bool,
+        /// Power on and release the brakes through the dashboard.
+        #[serde(default)]
+        power_on: bool,
+    },
+    /// Home from outside the working ranges: slowly, in small gated steps.
+    RecoveryHome,
 }
 
 /// Where a reach's fine-loop steps come from.
@@ -140,6 +154,10 @@ pub enum Command {
     Reach(ReachRequest),
     /// See [`Request::Capture`].
     Capture,
+    /// See [`Request::Recover`].
+    Recover(crate::recovery::RecoverOptions),
+    /// See [`Request::RecoveryHome`].
+    RecoveryHome,
 }
 
 /// Why a request line is refused before anything sees its numbers.
@@ -214,6 +232,14 @@ impl Request {
             Request::Stop => Ok(Command::Stop),
             Request::Home => Ok(Command::Home),
             Request::Capture => Ok(Command::Capture),
+            Request::Recover {
+                unlock_protective_stop,
+                power_on,
+            } => Ok(Command::Recover(crate::recovery::RecoverOptions {
+                unlock_protective_stop,
+                power_on,
+            })),
+            Request::RecoveryHome => Ok(Command::RecoveryHome),
             Request::MoveJoints { q_deg } => {
                 let q: [f64; 6] =
                     q_deg
@@ -416,6 +442,15 @@ pub enum Reply {
     Status(StatusReport),
     /// A captured frame; its pixels follow the line.
     Frame(FrameHeader),
+    /// What `recover` found, did and left.
+    Recovery(crate::recovery::RecoveryReport),
+    /// A home from outside the working ranges ended at home.
+    RecoveryHome {
+        /// Every gated step, in order.
+        steps: Vec<crate::recovery::RecoveryStep>,
+        /// Final joint positions (°).
+        q_deg: [f64; 6],
+    },
 }
 
 /// What a `capture` sends before the pixels.

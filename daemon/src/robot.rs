@@ -40,6 +40,16 @@ pub enum RobotError {
         #[source]
         source: std::sync::Arc<hp_rtde::Error>,
     },
+    /// The controller refused a program of hpd's or stopped it with an error (a stop, not
+    /// in remote control, a runtime exception).
+    #[error("the controller refused or aborted {program}: {source}; `hpctl recover` says what is wrong and brings hpd back")]
+    ProgramFailed {
+        /// The program's name, e.g. `hp_move_12`.
+        program: String,
+        /// What the controller said.
+        #[source]
+        source: std::sync::Arc<hp_rtde::Error>,
+    },
     /// No RTDE state is arriving (never connected, or the stream dropped).
     #[error("no robot state: the RTDE stream is not connected")]
     NoState,
@@ -50,7 +60,7 @@ pub enum RobotError {
         during: &'static str,
     },
     /// The controller left safety mode NORMAL during a motion (protective stop, e-stop …).
-    #[error("safety mode changed to {mode} during the motion; clear it on the pendant (or `hpctl dashboard 'unlock protective stop'`) and try again")]
+    #[error("the controller stopped the arm during the motion, safety mode {mode} ({}); `hpctl recover` says what to do and brings hpd back", .mode.describe())]
     SafetyModeChanged {
         /// The mode it changed to.
         mode: SafetyMode,
@@ -116,6 +126,12 @@ pub trait Robot: Send + Sync {
 
     /// Stops any motion at once (stopj).
     fn stop(&self) -> BoxFut<'_, Result<(), DaemonError>>;
+
+    /// Runs a program that does not move the arm and waits for its end: proof that the
+    /// controller accepts hpd's programs again (after a stop, an unlock, a power-on).
+    fn check_programs(&self) -> BoxFut<'_, Result<(), DaemonError>> {
+        Box::pin(async { Ok(()) })
+    }
 
     /// The flange pose as the controller computes it (its own calibrated kinematics), when
     /// the robot reports one: hand-eye calibration wants it rather than the nominal model.

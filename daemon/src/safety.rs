@@ -187,6 +187,43 @@ impl SafetyGate {
         }
     }
 
+    /// The gate of one step of a recovery home with the arm at `q`, possibly outside the
+    /// working ranges (a raw script or the pendant put it there): the same gate and the
+    /// same rules, with each working range widened just enough to hold `q` (so a step may
+    /// start out there and move in, never further out than the arm already is), the step
+    /// limit cut to `max_step_rad` and the speed and acceleration limits to the ones given.
+    /// Derived anew before every step, it narrows as the arm comes in and is the plain gate
+    /// (slower) once the arm is inside. Outside the hardware limits there is no recovery
+    /// by program: that is refused, nothing moves.
+    pub fn for_recovery_from(
+        &self,
+        q: &Joints,
+        max_step_rad: f64,
+        max_speed_rad_s: f64,
+        max_acceleration_rad_s2: f64,
+    ) -> Result<SafetyGate, SafetyError> {
+        self.hardware.check(q).map_err(|e| {
+            refuse(
+                Rule::HardwareLimits,
+                format!(
+                    "the arm is outside the hardware limits ({e}); no program may move it: \
+                     move it back by hand (free drive on the pendant)"
+                ),
+            )
+        })?;
+        let lower: Joints = std::array::from_fn(|i| self.working.lower()[i].min(q[i]));
+        let upper: Joints = std::array::from_fn(|i| self.working.upper()[i].max(q[i]));
+        let working = JointLimits::new(lower, upper)
+            .map_err(|e| refuse(Rule::WorkingRange, format!("recovery ranges: {e}")))?;
+        Ok(SafetyGate {
+            working,
+            max_step_rad: self.max_step_rad.min(max_step_rad),
+            max_speed_rad_s: self.max_speed_rad_s.min(max_speed_rad_s),
+            max_acceleration_rad_s2: self.max_acceleration_rad_s2.min(max_acceleration_rad_s2),
+            ..self.clone()
+        })
+    }
+
     /// The largest per-joint move a step planner may propose (rad): the step limit less the
     /// arrival tolerance, since the gate measures the move from the joints read back.
     pub fn step_room_rad(&self) -> f64 {
@@ -282,9 +319,10 @@ impl SafetyGate {
             return Err(refuse(
                 Rule::RobotRunning,
                 format!(
-                    "robot mode is {} ({}), not 7 (RUNNING)",
+                    "robot mode is {} ({}: {}), not 7 (RUNNING); `hpctl recover` says what to do",
                     live.robot_mode.value(),
-                    live.robot_mode.word().unwrap_or("unknown")
+                    live.robot_mode.word().unwrap_or("unknown"),
+                    live.robot_mode.describe()
                 ),
             ));
         }
@@ -292,9 +330,10 @@ impl SafetyGate {
             return Err(refuse(
                 Rule::SafetyNormal,
                 format!(
-                    "safety mode is {} ({}), not 1 (NORMAL)",
+                    "safety mode is {} ({}: {}), not 1 (NORMAL); `hpctl recover` says what to do",
                     live.safety_mode.value(),
-                    live.safety_mode.word().unwrap_or("unknown")
+                    live.safety_mode.word().unwrap_or("unknown"),
+                    live.safety_mode.describe()
                 ),
             ));
         }
@@ -518,6 +557,67 @@ mod tests {
         let e = check(Some(&l), t).unwrap_err();
         assert_eq!(e.rule, Rule::WorkingRange);
         assert!(e.detail.contains("base"), "{e}");
+    }
+
+    #[test]
+    fn a_recovery_gate_lets_the_arm_in_from_outside_and_never_further_out() {
+        let g = gate();
+        // Base at -110° (working range [-90, 0]°), wrist 3 at 200° ([90, 180]°).
+        let out = [-110.0, -135.0, -45.0, -90.0, 90.0, 200.0];
+        let l = live(out);
+        let slow = 10f64.to_radians();
+        let r = g
+            .for_recovery_from(&l.q, 5f64.to_radians(), slow, slow)
+            .unwrap();
+        let step = |t: Joints| r.check(Some(&l), &joints_from_deg(&t), slow, slow, Instant::now());
+        // The plain gate refuses a step inward that still ends outside; the recovery one lets it.
+        let mut inward = out;
+        inward[0] += 5.0;
+        inward[5] -= 5.0;
+        assert_eq!(rule(check(Some(&l), inward)), Rule::WorkingRange);
+        step(inward).expect("a step inward passes");
+        // Further out: refused by name.
+        let mut outward = out;
+        outward[0] -= 1.0;
+        assert_eq!(rule(step(outward)), Rule::WorkingRange);
+        // Slowly and in small steps only.
+        let mut big = out;
+        big[0] += 6.0;
+        assert_eq!(rule(step(big)), Rule::StepLimit);
+        assert_eq!(
+            rule(r.check(
+                Some(&l),
+                &joints_from_deg(&inward),
+                2.0 * slow,
+                slow,
+                Instant::now()
+            )),
+            Rule::SpeedLimit
+        );
+        // Every other rule still holds: the robot's state.
+        let mut stopped = l;
+        stopped.safety_mode = SafetyMode::ProtectiveStop;
+        assert_eq!(
+            rule(r.check(
+                Some(&stopped),
+                &joints_from_deg(&inward),
+                slow,
+                slow,
+                Instant::now()
+            )),
+            Rule::SafetyNormal
+        );
+        // Inside the working ranges it is the plain gate.
+        let inside = g
+            .for_recovery_from(&joints_from_deg(&HOME), 5f64.to_radians(), slow, slow)
+            .unwrap();
+        assert_eq!(inside.working, g.working);
+        // Outside the hardware limits no program may move the arm.
+        let mut beyond = joints_from_deg(&out);
+        beyond[5] = 370f64.to_radians();
+        let e = g.for_recovery_from(&beyond, 0.1, slow, slow).unwrap_err();
+        assert_eq!(e.rule, Rule::HardwareLimits);
+        assert!(e.detail.contains("by hand"), "{e}");
     }
 
     #[test]

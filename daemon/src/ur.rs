@@ -3,6 +3,7 @@
 //! message and the RTDE state), `stopj` on a connection of its own so that a stop never
 //! waits behind a motion.
 
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, RwLock};
 use std::time::{Duration, Instant};
 
@@ -125,6 +126,8 @@ pub struct UrRobot {
     motion: Mutex<Option<PrimaryClient>>,
     stopper: Mutex<Option<PrimaryClient>>,
     client: Mutex<Option<RtdeClient>>,
+    /// Numbers hpd's programs (`hp_move_17`), so that an answer names the run it answers.
+    programs: AtomicU64,
 }
 
 impl std::fmt::Debug for UrRobot {
@@ -149,6 +152,7 @@ impl UrRobot {
             motion: Mutex::new(None),
             stopper: Mutex::new(None),
             client: Mutex::new(None),
+            programs: AtomicU64::new(1),
         })
     }
 
@@ -220,6 +224,13 @@ impl UrRobot {
         fields.decode(&s)
     }
 
+    /// A program named `hp_<what>_<n>`, `n` new for every program sent.
+    fn program(&self, what: &str) -> Result<Program, RobotError> {
+        let n = self.programs.fetch_add(1, Ordering::Relaxed);
+        Program::def(&format!("hp_{what}_{n}"))
+            .map_err(|e| RobotError::protocol("name a program", e))
+    }
+
     async fn send_program(
         &self,
         slot: &Mutex<Option<PrimaryClient>>,
@@ -246,7 +257,12 @@ impl UrRobot {
             };
             let r = match until {
                 Some(w) => client.run_program(&text, w, timeout).await.map(|_| ()),
-                None => client.send_script(&text.text).await,
+                // Nothing waits for the answer: drop what came meanwhile, so that the
+                // connection's buffer never fills (and a dead one shows before the send).
+                None => match client.drain_received().await {
+                    Ok(_) => client.send_script(&text.text).await,
+                    Err(e) => Err(e),
+                },
             };
             match r {
                 Ok(()) => return Ok(()),
@@ -256,6 +272,16 @@ impl UrRobot {
                         retried = true;
                         continue;
                     }
+                    if matches!(
+                        e.kind(),
+                        hp_rtde::Error::ControllerError { .. }
+                            | hp_rtde::Error::RuntimeException { .. }
+                    ) {
+                        return Err(RobotError::ProgramFailed {
+                            program: text.name.clone(),
+                            source: Arc::new(e),
+                        });
+                    }
                     return Err(RobotError::protocol("send a script", e));
                 }
             }
@@ -263,7 +289,7 @@ impl UrRobot {
     }
 
     async fn stop_now(&self) -> Result<(), DaemonError> {
-        let mut p = Program::def("hp_stop").map_err(|e| RobotError::protocol("write stopj", e))?;
+        let mut p = self.program("stop")?;
         p.stopj(3.0)
             .map_err(|e| RobotError::protocol("write stopj", e))?;
         Ok(self
@@ -370,8 +396,7 @@ impl Robot for SharedUr {
                     .and_then(|m| if r > 0.0 { m.r(r) } else { Ok(m) })
                     .map_err(|e| RobotError::protocol("write movej", e))
             };
-            let mut p =
-                Program::def("hp_move").map_err(|e| RobotError::protocol("write movej", e))?;
+            let mut p = robot.program("move")?;
             for (q, r) in mv.via().iter().zip(mv.blend_radii_m()) {
                 p.movej(movej(q, *r)?);
             }
@@ -395,6 +420,23 @@ impl Robot for SharedUr {
 
     fn stop(&self) -> BoxFut<'_, Result<(), DaemonError>> {
         Box::pin(self.0.stop_now())
+    }
+
+    fn check_programs(&self) -> BoxFut<'_, Result<(), DaemonError>> {
+        Box::pin(async move {
+            let robot = &self.0;
+            let mut p = robot.program("check")?;
+            p.sync();
+            robot
+                .send_program(
+                    &robot.motion,
+                    &p,
+                    Some(WaitFor::Ended),
+                    Duration::from_secs(5),
+                )
+                .await?;
+            Ok(())
+        })
     }
 }
 

@@ -33,7 +33,10 @@ fn stop_program(name: &str) -> ScriptText {
 async fn wait_for_safety(mock: &MockUr3, mode: SafetyMode) {
     let start = Instant::now();
     while mock.snapshot().safety_mode != mode {
-        assert!(start.elapsed() < DEADLINE, "safety mode never became {mode}");
+        assert!(
+            start.elapsed() < DEADLINE,
+            "safety mode never became {mode}"
+        );
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
 }
@@ -62,7 +65,8 @@ async fn the_first_program_after_an_unlocked_protective_stop_runs() {
         matches!(refused.kind(), Error::ControllerError { code: 211, text, .. } if text.contains("hp_stop_1")),
         "{refused}"
     );
-    mock.with_controller(|c| c.unlock_protective_stop()).unwrap();
+    mock.with_controller(|c| c.unlock_protective_stop())
+        .unwrap();
     wait_for_safety(&mock, SafetyMode::Normal).await;
     // The motion connection still holds the refusal of hp_stop_1; its next program runs.
     let goal = [-40.0, -135.0, -45.0, -90.0, 90.0, 135.0];
@@ -72,7 +76,10 @@ async fn the_first_program_after_an_unlocked_protective_stop_runs() {
         .unwrap_or_else(|e| panic!("the first program after the unlock: {e}"));
     assert!(report.started && report.ended, "{report:?}");
     let res = mock.with_controller(|c| c.resolution());
-    assert_eq!(mock.snapshot().actual_q, res.quantize(&joints_from_deg(&goal)));
+    assert_eq!(
+        mock.snapshot().actual_q,
+        res.quantize(&joints_from_deg(&goal))
+    );
     // A refusal of this program itself is still its answer.
     mock.with_controller(|c| c.protective_stop("a second collision"));
     let err = motion

@@ -1,4 +1,5 @@
-//! `hpctl reach | status | stop | home | move-joints`: clients of hpd's control socket.
+//! `hpctl reach | status | stop | home | move-joints | recover`: clients of hpd's control
+//! socket.
 //!
 //! Numbers are checked here first (finite, right count), then hpd checks them again and
 //! runs the safety gate. Closing hpctl during a motion (Ctrl-C) closes the connection,
@@ -53,6 +54,32 @@ pub struct ReachArgs {
     /// (position-based visual servoing with the model Jacobian, the classical peer).
     #[arg(long)]
     pub controller: Option<Controller>,
+    #[command(flatten)]
+    pub socket: SocketArgs,
+}
+
+/// `hpctl home`.
+#[derive(Debug, Clone, Args)]
+pub struct HomeArgs {
+    /// Start from outside the working ranges (after a raw script or the pendant moved the
+    /// arm there): slowly, in steps of at most 5°, each through the safety gate with the
+    /// working ranges widened only to where the arm is, so no step goes further out.
+    #[arg(long)]
+    pub from_outside: bool,
+    #[command(flatten)]
+    pub socket: SocketArgs,
+}
+
+/// `hpctl recover`.
+#[derive(Debug, Clone, Args)]
+pub struct RecoverArgs {
+    /// Unlock a protective stop through the dashboard (inspect its cause first).
+    #[arg(long)]
+    pub unlock: bool,
+    /// Power the arm on and release its brakes through the dashboard when it is off (after
+    /// an emergency stop was released); the arm may jolt slightly as the brakes release.
+    #[arg(long)]
+    pub power_on: bool,
     #[command(flatten)]
     pub socket: SocketArgs,
 }
@@ -193,7 +220,13 @@ pub fn reach(args: ReachArgs) -> Result<ExitCode> {
 }
 
 fn one_shot(socket: &SocketArgs, req: Request) -> Result<ExitCode> {
-    let moves = matches!(req, Request::Home | Request::MoveJoints { .. });
+    let moves = matches!(
+        req,
+        Request::Home
+            | Request::MoveJoints { .. }
+            | Request::RecoveryHome
+            | Request::Recover { power_on: true, .. }
+    );
     let mut c = Connection::open(&socket.socket)?;
     c.send(&req)?;
     loop {
@@ -272,9 +305,62 @@ fn one_shot(socket: &SocketArgs, req: Request) -> Result<ExitCode> {
                 }
                 return Ok(ExitCode::SUCCESS);
             }
+            Reply::Recovery(r) => {
+                if socket.json {
+                    println!("{}", serde_json::to_string(&r).context("encode report")?);
+                } else {
+                    println!("before: {}", r.before.words);
+                    for a in &r.actions {
+                        println!("did: {a}");
+                    }
+                    println!("now: {}", r.after.words);
+                    if r.ready {
+                        println!("ready: hpd moves the arm again");
+                    }
+                }
+                if let Some(t) = &r.to_do {
+                    eprintln!("hpctl: not ready: {t}");
+                }
+                return Ok(ExitCode::from(if r.ready { 0 } else { 1 }));
+            }
+            Reply::RecoveryHome { steps, q_deg } => {
+                if socket.json {
+                    println!(
+                        "{}",
+                        serde_json::json!({"ok": true, "done": "recovery_home", "steps": steps, "q_deg": q_deg})
+                    );
+                } else {
+                    let inside = steps.iter().position(|s| s.inside_working_ranges);
+                    println!(
+                        "home from outside the working ranges: {} gated steps{}, q = [{}] deg",
+                        steps.len(),
+                        inside.map_or(String::new(), |i| format!(
+                            ", inside the working ranges from step {}",
+                            i + 1
+                        )),
+                        q_deg
+                            .iter()
+                            .map(|v| format!("{v:.3}"))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    );
+                }
+                return Ok(ExitCode::SUCCESS);
+            }
             other => bail!("unexpected reply from hpd: {other:?}"),
         }
     }
+}
+
+/// `hpctl recover`.
+pub fn recover(args: RecoverArgs) -> Result<ExitCode> {
+    one_shot(
+        &args.socket,
+        Request::Recover {
+            unlock_protective_stop: args.unlock,
+            power_on: args.power_on,
+        },
+    )
 }
 
 /// `hpctl status`.
@@ -287,9 +373,14 @@ pub fn stop(socket: SocketArgs) -> Result<ExitCode> {
     one_shot(&socket, Request::Stop)
 }
 
-/// `hpctl home`.
-pub fn home(socket: SocketArgs) -> Result<ExitCode> {
-    one_shot(&socket, Request::Home)
+/// `hpctl home` (`--from-outside`: the gated recovery home).
+pub fn home(args: HomeArgs) -> Result<ExitCode> {
+    let req = if args.from_outside {
+        Request::RecoveryHome
+    } else {
+        Request::Home
+    };
+    one_shot(&args.socket, req)
 }
 
 /// `hpctl move-joints`.

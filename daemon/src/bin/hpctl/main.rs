@@ -42,10 +42,15 @@ enum Command {
     Status(control::SocketArgs),
     /// Stop any motion or reach at once (stopj).
     Stop(control::SocketArgs),
-    /// Move to hpd's configured home position (gated, in steps of at most 10°).
-    Home(control::SocketArgs),
+    /// Move to hpd's configured home position (gated, in steps of at most 10°);
+    /// `--from-outside` when the arm is outside the working ranges.
+    Home(control::HomeArgs),
     /// Move to six joint positions (degrees), gated.
     MoveJoints(control::MoveJointsArgs),
+    /// After a stop: the controller's state in words, what hpd did about it (unlock with
+    /// --unlock, power on with --power-on), and whether hpd is ready; exit 1 when a person
+    /// must act, and what they must do.
+    Recover(control::RecoverArgs),
     /// Talk RTDE (30004) or send URScript (30001) directly to a controller.
     #[command(subcommand)]
     Rtde(rtde::RtdeCommand),
@@ -61,6 +66,7 @@ fn main() -> ExitCode {
         Command::Status(args) => control::status(args),
         Command::Stop(args) => control::stop(args),
         Command::Home(args) => control::home(args),
+        Command::Recover(args) => control::recover(args),
         Command::MoveJoints(args) => control::move_joints(args),
         Command::Rtde(cmd) => rtde::run(cmd),
         Command::Dashboard(args) => dashboard::run(args),
