@@ -274,6 +274,16 @@ fn one_shot(socket: &SocketArgs, req: Request) -> Result<ExitCode> {
                         ),
                         None => println!("robot: not connected"),
                     }
+                    let robot = s.robot_mode.map(hp_rtde::RobotMode::from_value);
+                    let safety = s.safety_mode.map(hp_rtde::SafetyMode::from_value);
+                    if let Some(m) = safety.filter(|m| *m != hp_rtde::SafetyMode::Normal) {
+                        println!("STOPPED: {}; `hpctl recover` says what to do", m.describe());
+                    } else if let Some(m) = robot.filter(|m| *m != hp_rtde::RobotMode::Running) {
+                        println!(
+                            "NOT RUNNING: {}; `hpctl recover` says what to do",
+                            m.describe()
+                        );
+                    }
                     println!("learner: {}", s.learner);
                     println!(
                         "resolution {}°, default threshold {:.3} mm, {} mode by default, {} reaches",
