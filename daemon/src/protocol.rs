@@ -580,6 +580,27 @@ mod tests {
     }
 
     #[test]
+    fn recover_and_the_recovery_home_parse_with_what_the_operator_allowed() {
+        let c = |line: &str| Request::parse(line).unwrap().validate().unwrap();
+        assert_eq!(
+            c(r#"{"cmd":"recover"}"#),
+            Command::Recover(crate::recovery::RecoverOptions::default())
+        );
+        assert_eq!(
+            c(r#"{"cmd":"recover","unlock_protective_stop":true}"#),
+            Command::Recover(crate::recovery::RecoverOptions {
+                unlock_protective_stop: true,
+                power_on: false,
+            })
+        );
+        assert_eq!(c(r#"{"cmd":"recovery_home"}"#), Command::RecoveryHome);
+        assert_eq!(
+            err(r#"{"cmd":"recover","unlock":true}"#).code(),
+            "bad_request"
+        );
+    }
+
+    #[test]
     fn garbage_is_a_bad_request() {
         for line in [
             "",
