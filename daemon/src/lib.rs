@@ -16,6 +16,8 @@
 //!   (`hpctl journal`), and the reach ids (times, unique across restarts).
 //! - [`shutdown`], [`notify`]: one shutdown path (stop the arm first), systemd notify.
 //! - [`startup`]: the dashboard start-up sequence (power on, brake release).
+//! - [`recovery`]: the way back after a stop (`hpctl recover`), and the gated home from
+//!   outside the working ranges (`hpctl home --from-outside`).
 //! - [`camera::Camera`]: the frame link; it also serves `capture` for `hpctl calib --live`.
 #![deny(missing_docs)]
 
@@ -29,6 +31,7 @@ pub mod journal;
 pub mod notify;
 pub mod protocol;
 pub mod reach;
+pub mod recovery;
 pub mod robot;
 pub mod safety;
 pub mod server;
