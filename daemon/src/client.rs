@@ -123,9 +123,15 @@ impl Connection {
     /// Sends `req` and returns the final reply (progress lines skipped); an error reply
     /// becomes [`ClientError::Refused`] with hpd's message.
     pub fn call(&mut self, req: &Request) -> Result<Reply, ClientError> {
-        self.send(req)?;
+        // A refused connection (too many open) may be closed before the request is sent;
+        // the reason is still there to read.
+        let unsent = self.send(req).err();
         loop {
-            match self.next_reply()? {
+            let reply = match self.next_reply() {
+                Ok(r) => r,
+                Err(e) => return Err(unsent.unwrap_or(e)),
+            };
+            match reply {
                 Reply::Progress(_) => continue,
                 Reply::Error { code, message, .. } => {
                     return Err(ClientError::Refused { code, message })
@@ -134,6 +140,24 @@ impl Connection {
             }
         }
     }
+}
+
+/// Stops the arm through hpd's stop socket next to the control socket `control`
+/// ([`crate::protocol::stop_socket_path`]): connecting is the request, the one line back is
+/// the reply. It works however many connections other clients hold on the control socket.
+pub fn stop(control: &Path, timeout: std::time::Duration) -> Result<Reply, ClientError> {
+    let path = crate::protocol::stop_socket_path(control);
+    let stream = UnixStream::connect(&path).map_err(|source| ClientError::Connect {
+        path: path.clone(),
+        source,
+    })?;
+    stream
+        .set_read_timeout(Some(timeout))
+        .map_err(ClientError::Read)?;
+    Connection {
+        reader: BufReader::new(stream),
+    }
+    .next_reply()
 }
 
 #[cfg(test)]

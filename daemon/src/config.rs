@@ -114,7 +114,7 @@ impl Config {
         self.motion.validate()?;
         self.reach.validate()?;
         self.ipc.validate()?;
-        absolute("control.socket", &self.control.socket)?;
+        self.control.validate()?;
         absolute("journal.path", &self.journal.path)?;
         self.camera.validate()
     }
@@ -349,15 +349,50 @@ impl IpcConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ControlConfig {
-    /// Path of the Unix socket hpctl connects to (absolute).
+    /// Path of the Unix socket hpctl connects to (absolute). Its stop socket lies next to
+    /// it ([`crate::protocol::stop_socket_path`]).
     pub socket: PathBuf,
+    /// Connections open at once on the control socket; more are refused. Far below the
+    /// unit's `LimitNOFILE`, so that hpd keeps descriptors for the robot, the camera, the
+    /// journal and the stop socket whatever clients do.
+    pub max_connections: u32,
+    /// Connections one user (uid, by `SO_PEERCRED`) may hold open at once: one account
+    /// cannot take every connection from the others.
+    pub max_connections_per_uid: u32,
+    /// A connection that sends no request for this long while no command of it runs is
+    /// closed (s), and so is one whose replies are not read for this long.
+    pub idle_timeout_s: f64,
 }
 
 impl Default for ControlConfig {
     fn default() -> Self {
         ControlConfig {
             socket: DEFAULT_SOCKET.into(),
+            max_connections: 256,
+            max_connections_per_uid: 32,
+            idle_timeout_s: 120.0,
         }
+    }
+}
+
+impl ControlConfig {
+    /// The most connections [`ControlConfig::max_connections`] may allow: a quarter of the
+    /// unit's `LimitNOFILE=4096`.
+    pub const MAX_CONNECTIONS: u32 = 1024;
+
+    fn validate(&self) -> Result<(), DaemonError> {
+        absolute("control.socket", &self.socket)?;
+        within(
+            "control.max_connections",
+            self.max_connections,
+            1..=Self::MAX_CONNECTIONS,
+        )?;
+        within(
+            "control.max_connections_per_uid",
+            self.max_connections_per_uid,
+            1..=self.max_connections,
+        )?;
+        Unit::Si.up_to("control.idle_timeout_s", self.idle_timeout_s, 86_400.0)
     }
 }
 
@@ -588,12 +623,11 @@ impl Unit {
     /// Back to the file's unit, to 12 significant digits: the conversions' last-bit noise
     /// would show 30° as 29.999999999999996.
     fn as_written(self, v: f64) -> f64 {
-        let v = match self {
+        significant(match self {
             Unit::Si => v,
             Unit::Deg => v.to_degrees(),
             Unit::Mm => v * 1e3,
-        };
-        format!("{v:.11e}").parse().unwrap_or(v)
+        })
     }
 
     /// Checks that the SI value `v` of `key` is finite, positive and at most `max`; the
@@ -609,6 +643,12 @@ impl Unit {
         }
         Ok(())
     }
+}
+
+/// `v` to 12 significant digits, as a person wrote it: unit conversions' last-bit noise
+/// would show 1.5° as 1.5000000000000002.
+pub(crate) fn significant(v: f64) -> f64 {
+    format!("{v:.11e}").parse().unwrap_or(v)
 }
 
 /// A field value a [`Unit`] converts: one number, or the six joints of a pose.

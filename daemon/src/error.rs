@@ -78,6 +78,20 @@ pub enum Busy {
     /// The same connection sent a second command before its first one ended.
     #[error("this connection's command is still running")]
     ThisConnection,
+    /// This user holds as many control connections as one user may.
+    #[error("uid {uid} already holds {limit} connections to hpd (control.max_connections_per_uid); close some hpctl sessions and try again (`hpctl stop` works regardless)")]
+    ConnectionsOfUser {
+        /// The peer's uid (SO_PEERCRED).
+        uid: u32,
+        /// The limit.
+        limit: u32,
+    },
+    /// hpd holds as many control connections as it serves at once.
+    #[error("hpd already serves {limit} connections (control.max_connections); try again when some close (`hpctl stop` works regardless)")]
+    Connections {
+        /// The limit.
+        limit: u32,
+    },
 }
 
 /// What holds the arm.

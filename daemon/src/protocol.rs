@@ -26,8 +26,19 @@ use crate::reach::timing::PhaseTimes;
 use crate::robot::{Measurement, Mode};
 use crate::DaemonError;
 
-/// The longest request line accepted (bytes).
+/// The longest request line accepted (bytes); a longer one is answered and the connection
+/// closed, so a client never makes hpd hold more than this of its input.
 pub const MAX_LINE: usize = 16 * 1024;
+
+/// The stop socket next to the control socket `control`: `hpd.sock` → `hpd.stop.sock`.
+///
+/// Connecting to it is the request: hpd stops the arm, answers one [`Reply`] line and
+/// closes. It reads nothing, so no client can hold it, and it is served apart from the
+/// control socket's connection limits: `hpctl stop` works however many connections other
+/// clients hold open.
+pub fn stop_socket_path(control: &std::path::Path) -> std::path::PathBuf {
+    control.with_extension("stop.sock")
+}
 
 /// A request as it arrives (not yet validated: see [`Request::validate`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -182,10 +193,20 @@ pub enum BadRequest {
     #[error("resolution_deg: {0}")]
     Resolution(hp_arm::ArmError),
     /// A line longer than the limit.
-    #[error("request line longer than {limit} bytes")]
+    #[error("request line longer than {limit} bytes; hpd closes the connection")]
     TooLong {
         /// The limit (bytes).
         limit: usize,
+    },
+    /// The requested resolution is not one the cell runs: the controller executes the
+    /// configured grid, and a step that is not a whole multiple of it aims between the
+    /// controller's grid points, where no motion ends.
+    #[error("resolution_deg {requested_deg} is not a whole multiple of the cell's motion.resolution_deg {cell_deg}: ask for {cell_deg}° or a multiple of it, or reconfigure hpd for the controller's grid")]
+    ResolutionOffCellGrid {
+        /// The requested step (°).
+        requested_deg: f64,
+        /// The configured step (°).
+        cell_deg: f64,
     },
 }
 

@@ -61,6 +61,18 @@ pub enum RobotError {
         /// The timeout (s).
         timeout_s: f64,
     },
+    /// The controller ended the motion with the arm standing still away from the commanded
+    /// point: the controller runs another joint grid than `motion.resolution_deg`, or a
+    /// joint is held back.
+    #[error("the motion ended off its target: joint {} stands at {:.4}° for the commanded {:.4}° ({:+.4}°); the controller executes another joint grid than motion.resolution_deg, or something holds the joint back: check the robot's resolution and the arm, then `hpctl home`", .joint + 1, .actual_rad.to_degrees(), .commanded_rad.to_degrees(), (.actual_rad - .commanded_rad).to_degrees())]
+    EndedOffTarget {
+        /// The joint farthest off, from 0 (base).
+        joint: usize,
+        /// Its commanded position (rad).
+        commanded_rad: f64,
+        /// Where it stands (rad).
+        actual_rad: f64,
+    },
     /// The arm moved while a still frame was taken (someone at the pendant).
     #[error("the arm moved {:.3}° during the capture; hold it still", .moved_rad.to_degrees())]
     MovedDuringCapture {
@@ -91,6 +103,21 @@ pub enum RobotError {
 }
 
 impl RobotError {
+    /// [`RobotError::EndedOffTarget`] for the joint of `actual` farthest from `commanded`.
+    pub fn ended_off_target(commanded: &Joints, actual: &Joints) -> Self {
+        let joint = (0..6)
+            .max_by(|&a, &b| {
+                let off = |i: usize| (actual[i] - commanded[i]).abs();
+                off(a).total_cmp(&off(b))
+            })
+            .unwrap_or(0);
+        RobotError::EndedOffTarget {
+            joint,
+            commanded_rad: commanded[joint],
+            actual_rad: actual[joint],
+        }
+    }
+
     /// A protocol error while doing `what`.
     pub fn protocol(what: &'static str, source: hp_rtde::Error) -> Self {
         RobotError::Protocol {

@@ -55,7 +55,9 @@ async fn run_reach(
     tempfile::TempDir,
 ) {
     let dir = tempfile::tempdir().unwrap();
-    let config = Config::default();
+    // The cell runs the grid the reach asks for.
+    let mut config = Config::default();
+    config.motion.resolution = hp_arm::Resolution::from_deg(res_deg).unwrap();
     let gate = SafetyGate::from_config(&config.motion);
     let journal = tokio::sync::Mutex::new(Journal::open(&dir.path().join("j.jsonl")).unwrap());
     let camera = TrueCamera(robot);
@@ -176,6 +178,14 @@ fn rig(move_time: Duration) -> Rig {
 }
 
 fn rig_with_camera(move_time: Duration, camera: Option<Arc<crate::camera::Camera>>) -> Rig {
+    rig_with(move_time, camera, Config::default())
+}
+
+fn rig_with(
+    move_time: Duration,
+    camera: Option<Arc<crate::camera::Camera>>,
+    config: Config,
+) -> Rig {
     let dir = tempfile::tempdir().unwrap();
     let mut robot = SimRobot::new();
     robot.move_time = move_time;
@@ -183,7 +193,7 @@ fn rig_with_camera(move_time: Duration, camera: Option<Arc<crate::camera::Camera
     let learner = Arc::new(JacobianLearner::new());
     let shutdown = crate::shutdown::Shutdown::new();
     let daemon = Daemon::new(
-        Config::default(),
+        config,
         robot.clone(),
         learner.clone() as Arc<dyn StepSource>,
         None,
@@ -511,6 +521,7 @@ async fn scripted_reach(
     let dir = tempfile::tempdir().unwrap();
     let mut config = Config::default();
     config.reach.polish_steps = polish_steps;
+    config.motion.resolution = hp_arm::Resolution::from_deg(0.1).unwrap();
     let gate = SafetyGate::from_config(&config.motion);
     let journal = tokio::sync::Mutex::new(Journal::open(&dir.path().join("j.jsonl")).unwrap());
     let camera = ScriptedCamera {
@@ -660,3 +671,7 @@ async fn a_polish_that_measures_worse_goes_back_to_the_best_pose_on_the_grid() {
         hp_arm::joints_to_deg(&q)
     );
 }
+
+/// Inputs that must not break hpd: misbehaving socket clients, a resolution the cell
+/// does not run.
+mod inputs;

@@ -138,6 +138,11 @@ impl std::fmt::Debug for UrRobot {
 /// Joint speeds count as steady below this (rad/s).
 pub const STEADY_SPEED_RAD_S: f64 = 1e-3;
 
+/// How long the arm may stand steady off its target after the program ended before the
+/// motion counts as ended there (s): at [`STEADY_SPEED_RAD_S`] it creeps at most 1 mrad in
+/// that time, ten times the arrival tolerance, so a joint still settling is not cut short.
+pub const ENDED_OFF_TARGET_AFTER_S: f64 = 1.0;
+
 impl UrRobot {
     /// A robot that is not connected yet; [`UrRobot::connect_rtde`] starts the stream.
     pub fn new(config: RobotConfig) -> Arc<Self> {
@@ -278,6 +283,7 @@ impl UrRobot {
         timeout: Duration,
     ) -> Result<Joints, RobotError> {
         let mut rx = self.subscribe().ok_or(RobotError::NoState)?;
+        let mut steady_off_since: Option<Instant> = None;
         loop {
             let s = self
                 .state()
@@ -286,6 +292,15 @@ impl UrRobot {
             let steady = s.qd.iter().all(|v| v.abs() < STEADY_SPEED_RAD_S);
             if arrived && steady {
                 return Ok(s.live.q);
+            }
+            // The program has ended: an arm that stands still elsewhere will not arrive.
+            if steady {
+                let since = *steady_off_since.get_or_insert_with(Instant::now);
+                if since.elapsed().as_secs_f64() >= ENDED_OFF_TARGET_AFTER_S {
+                    return Err(RobotError::ended_off_target(target, &s.live.q));
+                }
+            } else {
+                steady_off_since = None;
             }
             if s.live.safety_mode != SafetyMode::Normal {
                 return Err(RobotError::SafetyModeChanged {

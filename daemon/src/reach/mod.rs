@@ -31,7 +31,9 @@ use tokio_util::sync::CancellationToken;
 use crate::config::{MotionConfig, ReachConfig};
 use crate::error::{Abort, Stopped, Unreachable};
 use crate::journal::Journal;
-use crate::protocol::{Controller, IterationReport, ReachRequest, ReachResult, Reply};
+use crate::protocol::{
+    BadRequest, Controller, IterationReport, ReachRequest, ReachResult, Reply,
+};
 use crate::robot::{Measure, Measurement, Mode, Robot, StepSource};
 use crate::safety::SafetyGate;
 use crate::DaemonError;
@@ -124,6 +126,14 @@ pub enum Recovery {
     LookAgain,
 }
 
+/// Whether the grid of `requested` lies on the cell's grid `cell`: a whole multiple of it
+/// (to the last digits of a step written in decimal degrees). Every point of a coarser
+/// multiple is a point the controller executes; any other step aims between them.
+pub fn on_cell_grid(requested: Resolution, cell: Resolution) -> bool {
+    let k = requested.step_rad() / cell.step_rad();
+    k.round() >= 1.0 && (k - k.round()).abs() <= 1e-6 * k.round()
+}
+
 /// One reach in progress.
 pub struct Reach<'a> {
     ctx: &'a ReachContext<'a>,
@@ -171,6 +181,13 @@ impl<'a> Reach<'a> {
     ) -> Result<Self, DaemonError> {
         let planning = Instant::now();
         let resolution = req.resolution.unwrap_or(ctx.motion.resolution);
+        if !on_cell_grid(resolution, ctx.motion.resolution) {
+            return Err(BadRequest::ResolutionOffCellGrid {
+                requested_deg: crate::config::significant(resolution.step_deg()),
+                cell_deg: crate::config::significant(ctx.motion.resolution.step_deg()),
+            }
+            .into());
+        }
         let threshold_m = req
             .threshold_m
             .unwrap_or_else(|| resolution.min_displacement_m(ctx.reach.lever_m));

@@ -115,20 +115,26 @@ pub fn reach(args: ReachArgs) -> Result<ExitCode> {
         finite("--threshold-mm", &[t])?;
     }
     let mut c = Connection::open(&args.socket.socket)?;
-    c.send(&Request::Reach {
+    // A refused connection (too many open) may be closed before the request is sent; the
+    // reason is still there to read.
+    let unsent = c.send(&Request::Reach {
         target_mm: vec![args.x_mm, args.y_mm, args.z_mm],
         resolution_deg: args.resolution,
         threshold_mm: args.threshold_mm,
         blind: args.blind.then_some(true),
         max_iterations: args.max_iterations,
         controller: args.controller,
-    })?;
+    })
+    .err();
     let json = args.socket.json;
     let live = !json && std::io::stderr().is_terminal();
     loop {
         let reply = match c.next_reply() {
             Ok(r) => r,
-            Err(e) => return Ok(lost_during_motion(e, json)),
+            Err(e) => match unsent {
+                Some(unsent) => return Err(unsent.into()),
+                None => return Ok(lost_during_motion(e, json)),
+            },
         };
         match reply {
             Reply::Progress(p) => {
@@ -195,12 +201,17 @@ pub fn reach(args: ReachArgs) -> Result<ExitCode> {
 fn one_shot(socket: &SocketArgs, req: Request) -> Result<ExitCode> {
     let moves = matches!(req, Request::Home | Request::MoveJoints { .. });
     let mut c = Connection::open(&socket.socket)?;
-    c.send(&req)?;
+    // A refused connection (too many open) may be closed before the request is sent; the
+    // reason is still there to read.
+    let unsent = c.send(&req).err();
     loop {
         let reply = match c.next_reply() {
             Ok(r) => r,
-            Err(e) if moves => return Ok(lost_during_motion(e, socket.json)),
-            Err(e) => return Err(e.into()),
+            Err(e) => match unsent {
+                Some(unsent) => return Err(unsent.into()),
+                None if moves => return Ok(lost_during_motion(e, socket.json)),
+                None => return Err(e.into()),
+            },
         };
         match reply {
             Reply::Progress(_) => continue,
@@ -252,29 +263,32 @@ fn one_shot(socket: &SocketArgs, req: Request) -> Result<ExitCode> {
                 }
                 return Ok(ExitCode::SUCCESS);
             }
-            Reply::Done { what, q_deg } => {
-                if socket.json {
-                    println!(
-                        "{}",
-                        serde_json::json!({"ok": true, "done": what, "q_deg": q_deg})
-                    );
-                } else {
-                    match q_deg {
-                        Some(q) => println!(
-                            "{what}: done, q = [{}] deg",
-                            q.iter()
-                                .map(|v| format!("{v:.3}"))
-                                .collect::<Vec<_>>()
-                                .join(", ")
-                        ),
-                        None => println!("{what}: done"),
-                    }
-                }
-                return Ok(ExitCode::SUCCESS);
-            }
+            Reply::Done { what, q_deg } => return Ok(print_done(&what, q_deg, socket.json)),
             other => bail!("unexpected reply from hpd: {other:?}"),
         }
     }
+}
+
+/// A `done` reply: what was done and where the arm is.
+fn print_done(what: &str, q_deg: Option<[f64; 6]>, json: bool) -> ExitCode {
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({"ok": true, "done": what, "q_deg": q_deg})
+        );
+    } else {
+        match q_deg {
+            Some(q) => println!(
+                "{what}: done, q = [{}] deg",
+                q.iter()
+                    .map(|v| format!("{v:.3}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            None => println!("{what}: done"),
+        }
+    }
+    ExitCode::SUCCESS
 }
 
 /// `hpctl status`.
@@ -282,9 +296,19 @@ pub fn status(socket: SocketArgs) -> Result<ExitCode> {
     one_shot(&socket, Request::Status)
 }
 
-/// `hpctl stop`.
+/// `hpctl stop`: through hpd's stop socket, which no number of open control connections
+/// can block.
 pub fn stop(socket: SocketArgs) -> Result<ExitCode> {
-    one_shot(&socket, Request::Stop)
+    let reply = hp_daemon::client::stop(&socket.socket, std::time::Duration::from_secs(10))?;
+    match reply {
+        Reply::Error {
+            code,
+            message,
+            refused,
+        } => Ok(report_error(&code, &message, refused, socket.json)),
+        Reply::Done { what, q_deg } => Ok(print_done(&what, q_deg, socket.json)),
+        other => bail!("unexpected reply from hpd's stop socket: {other:?}"),
+    }
 }
 
 /// `hpctl home`.

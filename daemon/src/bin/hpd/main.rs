@@ -196,7 +196,12 @@ async fn serve(config: Config) -> Result<()> {
         hp_ipc::AsyncStepClient::spawn_with_wait(&domain, wait).context("open reach/step")?;
     let state_pub = hp_ipc::StatePublisher::new(&domain).context("open robot/state")?;
     let journal = Journal::open(&config.journal.path).context("reach journal")?;
+    let files = server::ensure_file_limit(config.control.max_connections)
+        .context("control socket")?;
+    tracing::debug!(file_limit = files, "file limit");
     let listener = server::bind(&config.control.socket).context("control socket")?;
+    let stop_socket = hp_daemon::protocol::stop_socket_path(&config.control.socket);
+    let stop_listener = server::bind(&stop_socket).context("stop socket")?;
 
     let ur = UrRobot::new(config.robot.clone());
     let connect = {
@@ -282,7 +287,12 @@ async fn serve(config: Config) -> Result<()> {
     tokio::spawn(publish_state(Arc::clone(&ur), state_pub, shutdown.guard()));
     tokio::spawn(watchdog(Arc::clone(&daemon), shutdown.guard()));
     let server_task = tokio::spawn(server::run(listener, Arc::clone(&daemon), shutdown.guard()));
-    tracing::info!(socket = %config.control.socket.display(), prefix = %config.ipc.prefix, "hpd ready");
+    let stop_task = tokio::spawn(server::run_stop(
+        stop_listener,
+        Arc::clone(&daemon),
+        shutdown.guard(),
+    ));
+    tracing::info!(socket = %config.control.socket.display(), stop_socket = %stop_socket.display(), prefix = %config.ipc.prefix, "hpd ready");
     notify::ready("ready");
 
     let why = hp_daemon::shutdown::signal()
@@ -296,10 +306,12 @@ async fn serve(config: Config) -> Result<()> {
     }
     shutdown.trigger();
     let _ = tokio::time::timeout(Duration::from_secs(5), server_task).await;
+    let _ = tokio::time::timeout(Duration::from_secs(5), stop_task).await;
     let _ = connect.await;
     drop(daemon);
     let _ = tokio::time::timeout(Duration::from_secs(5), shutdown.complete()).await;
     let _ = std::fs::remove_file(&config.control.socket);
+    let _ = std::fs::remove_file(&stop_socket);
     tracing::info!("hpd stopped");
     Ok(())
 }
