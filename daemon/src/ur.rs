@@ -497,4 +497,77 @@ mod tests {
         assert!((got.translation.vector - flange.translation.vector).norm() < 1e-12);
         assert!(got.rotation.angle_to(&flange.rotation) < 1e-12);
     }
+
+    /// A controller that runs a coarser grid than hpd is told: the motion ends on the
+    /// controller's grid point, and the error says which joint, commanded and actual, at
+    /// once rather than after the motion timeout.
+    #[tokio::test]
+    async fn a_motion_that_ends_off_its_target_names_the_joint_commanded_and_actual() {
+        let mut mock = hp_mock_robot::MockConfig::for_tests(hp_arm::RobotModel::Ur3);
+        mock.sim.resolution = hp_arm::Resolution::from_deg(1.0).unwrap();
+        let mock = hp_mock_robot::MockUr3::start(mock).await.unwrap();
+        let ports = mock.ports();
+        let ur = UrRobot::new(RobotConfig {
+            rtde_port: ports.rtde,
+            script_port: ports.primary,
+            dashboard_port: ports.dashboard,
+            ..RobotConfig::default()
+        });
+        let cancel = tokio_util::sync::CancellationToken::new();
+        tokio::spawn({
+            let (ur, cancel) = (Arc::clone(&ur), cancel.clone());
+            async move { ur.connect_rtde(cancel).await }
+        });
+        let robot = SharedUr(Arc::clone(&ur));
+        let live = tokio::time::timeout(Duration::from_secs(10), async {
+            loop {
+                if let Some(l) = robot.live() {
+                    break l;
+                }
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+        })
+        .await
+        .expect("RTDE state from the mock");
+        let motion = crate::config::MotionConfig {
+            resolution: hp_arm::Resolution::from_deg(0.5).unwrap(),
+            ..Default::default()
+        };
+        let gate = crate::safety::SafetyGate::from_config(&motion);
+        // Half a degree off the controller's 1° grid on the last joint.
+        let mut target = hp_arm::Resolution::from_deg(1.0).unwrap().quantize(&live.q);
+        target[5] += 0.5f64.to_radians();
+        let mv = gate
+            .check(
+                Some(&live),
+                &target,
+                motion.speed_rad_s,
+                motion.acceleration_rad_s2,
+                Instant::now(),
+            )
+            .unwrap();
+        let err = robot
+            .move_joints(mv, Duration::from_secs(30))
+            .await
+            .unwrap_err();
+        let DaemonError::Robot(RobotError::EndedOffTarget {
+            joint,
+            commanded_rad,
+            actual_rad,
+        }) = &err
+        else {
+            panic!("{err}")
+        };
+        assert_eq!(*joint, 5, "{err}");
+        assert_eq!(*commanded_rad, target[5]);
+        let off_deg = (actual_rad - commanded_rad).to_degrees().abs();
+        assert!((off_deg - 0.5).abs() < 0.01, "{err}");
+        let message = err.to_string();
+        assert!(
+            message.contains("joint 6 stands at") && message.contains("motion.resolution_deg"),
+            "{message}"
+        );
+        cancel.cancel();
+        mock.shutdown().await;
+    }
 }
