@@ -23,6 +23,9 @@ pub enum MockError {
         /// What is wrong.
         message: String,
     },
+    /// An accept policy that cannot serve (a cap of 0, a per-peer cap above the total).
+    #[error("accept policy: {0}")]
+    Accept(String),
     /// A port that cannot be bound.
     #[error("cannot listen on {addr} for {service}: {source}")]
     Bind {

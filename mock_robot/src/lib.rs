@@ -14,6 +14,9 @@
 //!   (30004), primary (30001) and secondary (30002), dashboard (29999), all on the rtde
 //!   crate's codec, the mock-only control port, and the camera's frame server, which renders
 //!   the true scene (true flange pose, needle, blocks, board) whenever a frame is asked for.
+//!   Every port admits clients under one [`AcceptPolicy`]: a cap per port and per peer
+//!   address and an idle timeout, so a client that floods or holds connections keeps the
+//!   others served.
 //!
 //! # The control port (JSON lines, loopback)
 //! One JSON object per line in, one per line out (`"ok": true|false`, `"error"` on failure):
@@ -54,6 +57,7 @@
 //! ```
 #![deny(missing_docs)]
 
+mod accept;
 pub mod camera;
 mod camera_link;
 mod control;
@@ -67,6 +71,7 @@ mod server;
 pub mod sim;
 pub mod world;
 
+pub use accept::AcceptPolicy;
 pub use camera_link::scene as world_scene;
 pub use dashboard::{polyscope_version, SERIAL_NUMBER};
 pub use error::MockError;

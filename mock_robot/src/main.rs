@@ -77,6 +77,15 @@ struct RunArgs {
     /// Start out of remote control (programs refused with C210).
     #[arg(long)]
     local_control: bool,
+    /// Connections each port serves at once; more are closed at once.
+    #[arg(long, default_value_t = hp_mock_robot::AcceptPolicy::DEFAULT_MAX_CONNECTIONS)]
+    max_connections: usize,
+    /// Connections one peer address may hold on each port.
+    #[arg(long, default_value_t = hp_mock_robot::AcceptPolicy::DEFAULT_MAX_PER_PEER)]
+    max_connections_per_peer: usize,
+    /// Seconds without data either way after which a connection is closed.
+    #[arg(long, default_value_t = hp_mock_robot::AcceptPolicy::DEFAULT_IDLE_TIMEOUT_S)]
+    idle_timeout_s: f64,
 }
 
 #[derive(Debug, Subcommand)]
@@ -109,7 +118,23 @@ fn config(args: &RunArgs) -> Result<MockConfig> {
         Some(path) => World::from_file(path).context("reading --world")?,
         None => World::default_world(),
     };
+    if !(args.idle_timeout_s.is_finite() && args.idle_timeout_s > 0.0 && args.idle_timeout_s <= 1e6)
+    {
+        bail!(
+            "--idle-timeout-s {} must be a positive number of seconds (at most 1e6)",
+            args.idle_timeout_s
+        );
+    }
+    let accept = hp_mock_robot::AcceptPolicy {
+        max_connections: args.max_connections,
+        max_per_peer: args.max_connections_per_peer,
+        idle_timeout: std::time::Duration::from_secs_f64(args.idle_timeout_s),
+    };
+    accept
+        .validate()
+        .map_err(|e| anyhow::anyhow!("--max-connections / --max-connections-per-peer: {e}"))?;
     let mut config = MockConfig::for_tests(model);
+    config.accept = accept;
     config.world = world;
     config.sim.resolution = resolution;
     config.sim.seed = args.seed;

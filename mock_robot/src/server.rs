@@ -16,8 +16,9 @@ use std::time::{Duration, Instant};
 use hp_arm::RobotModel;
 use hp_rtde::rtde::UrControlVersion;
 use tokio::net::{TcpListener, TcpStream};
-use tokio::sync::{broadcast, mpsc, watch, Semaphore};
+use tokio::sync::{broadcast, mpsc, watch};
 
+use crate::accept::AcceptPolicy;
 use crate::sim::{Controller, Event, SimConfig, Snapshot};
 use crate::world::World;
 use crate::MockError;
@@ -37,9 +38,6 @@ pub const DEFAULT_CONTROL_PORT: u16 = 30020;
 /// The camera frame server's default number (mock-only).
 pub const DEFAULT_CAMERA_PORT: u16 = 30030;
 
-/// Connections per service at most; more are accepted and closed at once.
-pub const MAX_CONNECTIONS_PER_SERVICE: usize = 128;
-
 /// Everything [`MockUr3::start`] needs.
 #[derive(Debug, Clone)]
 pub struct MockConfig {
@@ -54,6 +52,8 @@ pub struct MockConfig {
     /// Run the controller clock thread with real-time priority (SCHED_FIFO) when the OS
     /// allows it, as a controller does; off for tests.
     pub realtime_clock: bool,
+    /// How every port admits and keeps clients (caps, idle timeout).
+    pub accept: AcceptPolicy,
 }
 
 impl MockConfig {
@@ -69,6 +69,7 @@ impl MockConfig {
             listen: IpAddr::V4(Ipv4Addr::LOCALHOST),
             ports: PortMode::Auto,
             realtime_clock: false,
+            accept: AcceptPolicy::default(),
         }
     }
 }
@@ -226,6 +227,7 @@ async fn bind(addr: IpAddr, port: u16, service: &'static str) -> Result<TcpListe
 impl MockUr3 {
     /// Binds every port, starts the clock and the servers. Needs a tokio runtime.
     pub async fn start(config: MockConfig) -> Result<MockUr3, MockError> {
+        config.accept.validate().map_err(MockError::Accept)?;
         let mut sim = config.sim.clone();
         sim.tool = hp_arm::Tool::needle(config.world.tool.needle_length_mm * 1e-3);
         let controller = Controller::new(&sim)?;
@@ -292,9 +294,11 @@ impl MockUr3 {
             signal: stop_rx,
             _done: done_tx,
         };
+        let policy = config.accept;
         spawn_listener(
             rtde_l,
             "rtde",
+            policy,
             shared.clone(),
             shutdown.clone(),
             |s, sh, sd| Box::pin(crate::rtde_server::serve(s, sh, sd)),
@@ -302,6 +306,7 @@ impl MockUr3 {
         spawn_listener(
             primary_l,
             "primary",
+            policy,
             shared.clone(),
             shutdown.clone(),
             |s, sh, sd| {
@@ -316,6 +321,7 @@ impl MockUr3 {
         spawn_listener(
             secondary_l,
             "secondary",
+            policy,
             shared.clone(),
             shutdown.clone(),
             |s, sh, sd| {
@@ -330,6 +336,7 @@ impl MockUr3 {
         spawn_listener(
             dashboard_l,
             "dashboard",
+            policy,
             shared.clone(),
             shutdown.clone(),
             |s, sh, sd| Box::pin(crate::dashboard::serve(s, sh, sd)),
@@ -337,11 +344,12 @@ impl MockUr3 {
         spawn_listener(
             control_l,
             "control",
+            policy,
             shared.clone(),
             shutdown.clone(),
             |s, sh, sd| Box::pin(crate::control::serve(s, sh, sd)),
         );
-        spawn_camera(camera_l, shared.clone(), shutdown.clone());
+        spawn_camera(camera_l, policy, shared.clone(), shutdown.clone());
         let extra = Vec::new();
         drop(shutdown);
         tracing::info!(?ports, %model, "mock-ur3 ready");
@@ -418,7 +426,12 @@ impl Drop for MockUr3 {
 }
 
 /// The camera frame server renders the true scene of the moment it is asked for a frame.
-fn spawn_camera(listener: TcpListener, shared: Arc<Shared>, mut shutdown: Shutdown) {
+fn spawn_camera(
+    listener: TcpListener,
+    policy: AcceptPolicy,
+    shared: Arc<Shared>,
+    mut shutdown: Shutdown,
+) {
     let scene = move || {
         let (flange, tick) = {
             let c = shared.controller();
@@ -428,7 +441,7 @@ fn spawn_camera(listener: TcpListener, shared: Arc<Shared>, mut shutdown: Shutdo
     };
     tokio::spawn(async move {
         let stop = async move { shutdown.requested().await };
-        if let Err(e) = crate::camera::serve(listener, scene, stop).await {
+        if let Err(e) = crate::camera::serve_with(listener, scene, stop, policy).await {
             tracing::error!(error = %e, "camera server stopped");
         }
     });
@@ -439,44 +452,19 @@ type ConnFuture = std::pin::Pin<Box<dyn std::future::Future<Output = ()> + Send>
 fn spawn_listener(
     listener: TcpListener,
     service: &'static str,
+    policy: AcceptPolicy,
     shared: Arc<Shared>,
-    mut shutdown: Shutdown,
+    shutdown: Shutdown,
     handler: fn(TcpStream, Arc<Shared>, Shutdown) -> ConnFuture,
 ) {
-    tokio::spawn(async move {
-        let limit = Arc::new(Semaphore::new(MAX_CONNECTIONS_PER_SERVICE));
-        let mut backoff = Duration::from_millis(10);
-        loop {
-            let accepted = tokio::select! {
-                _ = shutdown.requested() => break,
-                r = listener.accept() => r,
-            };
-            match accepted {
-                Ok((stream, peer)) => {
-                    backoff = Duration::from_millis(10);
-                    let Ok(permit) = limit.clone().try_acquire_owned() else {
-                        tracing::warn!(service, %peer, "too many connections; closing this one");
-                        drop(stream);
-                        continue;
-                    };
-                    let _ = stream.set_nodelay(true);
-                    tracing::debug!(service, %peer, "client connected");
-                    let fut = handler(stream, shared.clone(), shutdown.clone());
-                    tokio::spawn(async move {
-                        fut.await;
-                        drop(permit);
-                        tracing::debug!(service, %peer, "client gone");
-                    });
-                }
-                Err(e) => {
-                    // Out of file descriptors and the like: back off, keep serving.
-                    tracing::warn!(service, error = %e, "accept failed");
-                    tokio::time::sleep(backoff).await;
-                    backoff = (backoff * 2).min(Duration::from_secs(1));
-                }
-            }
-        }
-    });
+    let mut stop = shutdown.clone();
+    tokio::spawn(crate::accept::serve(
+        listener,
+        service,
+        policy,
+        async move { stop.requested().await },
+        move |stream| handler(stream, shared.clone(), shutdown.clone()),
+    ));
 }
 
 /// The controller clock: steps at the controller rate on absolute deadlines.

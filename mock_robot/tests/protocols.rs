@@ -670,16 +670,15 @@ async fn bad_input_on_every_port_leaves_the_mock_serving() {
             drop(s);
         }
     }
-    // A flood of connections that open and sit idle.
+    // A flood of connections that open and sit idle, from another host (another loopback
+    // address): past its per-peer cap the mock closes them, and it serves the other hosts.
     let mut flood = Vec::new();
     for _ in 0..60 {
         for port in all {
-            if let Ok(Ok(s)) = timeout(
-                Duration::from_secs(2),
-                TcpStream::connect(("127.0.0.1", port)),
-            )
-            .await
-            {
+            let socket = tokio::net::TcpSocket::new_v4().unwrap();
+            socket.bind("127.0.0.2:0".parse().unwrap()).unwrap();
+            let to = std::net::SocketAddr::from(([127, 0, 0, 1], port));
+            if let Ok(Ok(s)) = timeout(Duration::from_secs(2), socket.connect(to)).await {
                 flood.push(s);
             }
         }

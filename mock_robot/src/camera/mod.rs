@@ -33,7 +33,7 @@ pub use scene::{
     default_hand_eye, Checkerboard, Needle, Optics, Scene, TargetBlock, DEFAULT_NEEDLE_RADIUS_M,
     DEFAULT_NEEDLE_TIP_LENGTH_M,
 };
-pub use server::{serve, RenderCache};
+pub use server::{serve, serve_with, RenderCache};
 pub use views::{hand_eye_scenes, look_at, reach_scene, stereo_calibration_scenes};
 
 #[cfg(test)]

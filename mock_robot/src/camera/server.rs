@@ -10,7 +10,8 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};
-use tokio::task::JoinSet;
+
+use crate::accept::AcceptPolicy;
 
 use hp_stereo::wire::{FrameReply, GrabRequest, WireFrame};
 use hp_stereo::{PixelFormat, StereoRig};
@@ -44,8 +45,23 @@ impl RenderCache {
 
 /// Serves frames until `shutdown` completes. `scene` is called once per request and
 /// returns what the camera sees at that instant (true flange pose × true hand-eye …).
-/// Frames go out as 8-bit grey side-by-side unless the client asks for YUYV.
+/// Frames go out as 8-bit grey side-by-side unless the client asks for YUYV. Clients are
+/// admitted under the default [`AcceptPolicy`].
 pub async fn serve<F, S>(listener: TcpListener, scene: F, shutdown: S) -> std::io::Result<()>
+where
+    F: Fn() -> Scene + Send + Sync + 'static,
+    S: Future,
+{
+    serve_with(listener, scene, shutdown, AcceptPolicy::default()).await
+}
+
+/// [`serve`] under `policy`: the mock gives every port the same one.
+pub async fn serve_with<F, S>(
+    listener: TcpListener,
+    scene: F,
+    shutdown: S,
+    policy: AcceptPolicy,
+) -> std::io::Result<()>
 where
     F: Fn() -> Scene + Send + Sync + 'static,
     S: Future,
@@ -53,31 +69,15 @@ where
     let scene = Arc::new(scene);
     let cache = RenderCache::default();
     let counter = Arc::new(AtomicU64::new(0));
-    let mut tasks = JoinSet::new();
-    tokio::pin!(shutdown);
-    loop {
-        tokio::select! {
-            _ = &mut shutdown => break,
-            accepted = listener.accept() => {
-                let (stream, peer) = match accepted {
-                    Ok(x) => x,
-                    Err(e) => {
-                        tracing::warn!(error = %e, "camera server: accept failed");
-                        continue;
-                    }
-                };
-                tracing::debug!(%peer, "camera client connected");
-                let (scene, cache, counter) = (scene.clone(), cache.clone(), counter.clone());
-                tasks.spawn(async move {
-                    if let Err(e) = handle(stream, scene, cache, counter).await {
-                        tracing::debug!(%peer, error = %e, "camera client gone");
-                    }
-                });
+    crate::accept::serve(listener, "camera", policy, shutdown, |stream| {
+        let (scene, cache, counter) = (scene.clone(), cache.clone(), counter.clone());
+        async move {
+            if let Err(e) = handle(stream, scene, cache, counter).await {
+                tracing::debug!(error = %e, "camera client gone");
             }
-            Some(_) = tasks.join_next(), if !tasks.is_empty() => {}
         }
-    }
-    tasks.shutdown().await;
+    })
+    .await;
     Ok(())
 }
 
@@ -90,7 +90,6 @@ async fn handle<F>(
 where
     F: Fn() -> Scene + Send + Sync + 'static,
 {
-    stream.set_nodelay(true)?;
     let mut buf = Vec::with_capacity(64);
     let mut chunk = [0u8; 256];
     let mut out = Vec::new();
