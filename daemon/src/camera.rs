@@ -108,12 +108,23 @@ impl Camera {
             .link
             .lock()
             .map_err(|_| DaemonError::Internal("the camera lock is poisoned".into()))?;
-        let mut source = match link.source.take() {
+        let grab_all = |source: &mut Box<dyn FrameSource>| -> Result<Vec<_>, StereoError> {
+            (0..discard + n).map(|_| source.grab()).collect()
+        };
+        let kept = link.source.take();
+        let reused = kept.is_some();
+        let mut source = match kept {
             Some(s) => s,
             None => self.connect(link.size)?,
         };
-        let grabbed: Result<Vec<_>, StereoError> =
-            (0..discard + n).map(|_| source.grab()).collect();
+        let mut grabbed = grab_all(&mut source);
+        if let (Err(e), true) = (&grabbed, reused) {
+            // A link kept from an earlier grab may have gone stale meanwhile (a frame
+            // server closes idle connections): one fresh connection before failing.
+            tracing::debug!("camera link went stale ({e}); reconnecting once");
+            source = self.connect(link.size)?;
+            grabbed = grab_all(&mut source);
+        }
         // A broken link is dropped here and reconnected at the next grab.
         let mut frames = grabbed.map_err(camera_error)?;
         link.source = Some(source);
@@ -433,6 +444,39 @@ mod tests {
                 assert!(msg.contains("not seen"), "{msg}")
             }
             other => panic!("expected a camera error, got {other:?}"),
+        }
+    }
+
+    /// A frame server that closes idle connections (as the mock does after its idle
+    /// timeout) costs the next grab one reconnection, not a failed measurement.
+    #[tokio::test]
+    async fn a_link_the_frame_server_closed_while_idle_is_reconnected_once() {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let (_stop, rx) = tokio::sync::oneshot::channel::<()>();
+        // Longer than a render takes, so only the wait between grabs is idle.
+        let policy = hp_mock_robot::AcceptPolicy {
+            idle_timeout: Duration::from_secs(2),
+            ..Default::default()
+        };
+        tokio::spawn(hp_mock_robot::camera::serve_with(
+            listener,
+            Scene::camera_only,
+            rx,
+            policy,
+        ));
+        let mut config = crate::Config::default().camera;
+        config.source = Some(CameraSource::Mock(addr.to_string()));
+        let camera = Arc::new(Camera::new(&config, DEFAULT_EYE_SIZE));
+        for _ in 0..2 {
+            let c = Arc::clone(&camera);
+            let frames = tokio::task::spawn_blocking(move || c.grab(0, 1))
+                .await
+                .unwrap()
+                .unwrap();
+            assert_eq!(frames.len(), 1);
+            // Long enough for the server to close the link it keeps.
+            tokio::time::sleep(Duration::from_secs(4)).await;
         }
     }
 

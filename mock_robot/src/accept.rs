@@ -24,7 +24,8 @@ pub struct AcceptPolicy {
     pub max_connections: usize,
     /// Connections one peer address may hold on one port.
     pub max_per_peer: usize,
-    /// A connection with no data in either direction for this long is closed.
+    /// A connection with no data in either direction for this long is closed: longer than
+    /// the slowest answer (a camera frame's render), which carries no data while it runs.
     pub idle_timeout: Duration,
 }
 
