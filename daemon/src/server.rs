@@ -353,7 +353,9 @@ async fn connection(
         let line = match line {
             Line::End => return Ok(()),
             Line::TooLong => {
-                tracing::warn!("a control client sent a line longer than {MAX_LINE} bytes; closing it");
+                tracing::warn!(
+                    "a control client sent a line longer than {MAX_LINE} bytes; closing it"
+                );
                 return send(&mut write, too_long().to_line().as_bytes(), idle).await;
             }
             Line::Text(l) => l,

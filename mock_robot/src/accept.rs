@@ -147,7 +147,8 @@ pub(crate) async fn serve<H, F>(
     let open = Arc::new(Mutex::new(Open::default()));
     let mut tasks = JoinSet::new();
     let mut backoff = Duration::from_millis(10);
-    let check_every = (policy.idle_timeout / 4).clamp(Duration::from_millis(10), Duration::from_secs(1));
+    let check_every =
+        (policy.idle_timeout / 4).clamp(Duration::from_millis(10), Duration::from_secs(1));
     tokio::pin!(shutdown);
     loop {
         let accepted = tokio::select! {

@@ -8,8 +8,8 @@ use std::time::Duration;
 
 use hp_arm::RobotModel;
 use hp_mock_robot::{AcceptPolicy, MockConfig, MockUr3, Ports};
-use hp_rtde::rtde::{self, ClientPackage, ControllerPackage, ProtocolVersion};
 use hp_rtde::rtde::RequestProtocolVersion;
+use hp_rtde::rtde::{self, ClientPackage, ControllerPackage, ProtocolVersion};
 use hp_stereo::wire::{FrameReply, GrabRequest};
 use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
 use tokio::net::{TcpSocket, TcpStream};
@@ -80,7 +80,10 @@ async fn served(name: &str, port: u16) {
                 if let Ok((frame, _)) = rtde::parse(&buf) {
                     break ControllerPackage::decode(frame, ProtocolVersion::V2).unwrap();
                 }
-                let n = timeout(DEADLINE, s.read(&mut chunk)).await.unwrap().unwrap();
+                let n = timeout(DEADLINE, s.read(&mut chunk))
+                    .await
+                    .unwrap()
+                    .unwrap();
                 assert!(n > 0, "rtde: closed");
                 buf.extend_from_slice(&chunk[..n]);
             };
@@ -92,24 +95,39 @@ async fn served(name: &str, port: u16) {
         "primary" | "secondary" => {
             // Both interfaces greet with a version message.
             let mut chunk = [0u8; 64];
-            let n = timeout(DEADLINE, s.read(&mut chunk)).await.unwrap().unwrap();
+            let n = timeout(DEADLINE, s.read(&mut chunk))
+                .await
+                .unwrap()
+                .unwrap();
             assert!(n > 0, "{name}: closed");
         }
         "dashboard" => {
             let mut r = BufReader::new(s);
             let mut line = String::new();
-            timeout(DEADLINE, r.read_line(&mut line)).await.unwrap().unwrap();
+            timeout(DEADLINE, r.read_line(&mut line))
+                .await
+                .unwrap()
+                .unwrap();
             assert!(line.starts_with("Connected"), "{line:?}");
             r.get_mut().write_all(b"robotmode\n").await.unwrap();
             line.clear();
-            timeout(DEADLINE, r.read_line(&mut line)).await.unwrap().unwrap();
+            timeout(DEADLINE, r.read_line(&mut line))
+                .await
+                .unwrap()
+                .unwrap();
             assert!(line.starts_with("Robotmode: "), "{line:?}");
         }
         "control" => {
             let mut r = BufReader::new(s);
-            r.get_mut().write_all(b"{\"cmd\":\"truth\"}\n").await.unwrap();
+            r.get_mut()
+                .write_all(b"{\"cmd\":\"truth\"}\n")
+                .await
+                .unwrap();
             let mut line = String::new();
-            timeout(DEADLINE, r.read_line(&mut line)).await.unwrap().unwrap();
+            timeout(DEADLINE, r.read_line(&mut line))
+                .await
+                .unwrap()
+                .unwrap();
             let v: serde_json::Value = serde_json::from_str(&line).unwrap();
             assert_eq!(v["ok"], true, "{line}");
         }
@@ -158,7 +176,10 @@ async fn a_client_that_holds_its_most_connections_keeps_other_clients_served_on_
         }
         // Accepted in order: the first four are kept, the other six closed at once.
         for (i, c) in conns.iter_mut().enumerate().skip(policy.max_per_peer) {
-            assert!(closed(c).await, "{name}: connection {i} past the cap is closed");
+            assert!(
+                closed(c).await,
+                "{name}: connection {i} past the cap is closed"
+            );
         }
         held.extend(conns.drain(..policy.max_per_peer));
         // While the flooder holds its four, another address is served.
@@ -188,9 +209,15 @@ async fn a_port_full_of_peers_refuses_more_and_serves_again_when_one_leaves() {
     assert!(closed(&mut third).await, "a fifth connection is closed");
     // The held ones are still served.
     let mut r = BufReader::new(held.pop().unwrap());
-    r.get_mut().write_all(b"{\"cmd\":\"truth\"}\n").await.unwrap();
+    r.get_mut()
+        .write_all(b"{\"cmd\":\"truth\"}\n")
+        .await
+        .unwrap();
     let mut line = String::new();
-    timeout(DEADLINE, r.read_line(&mut line)).await.unwrap().unwrap();
+    timeout(DEADLINE, r.read_line(&mut line))
+        .await
+        .unwrap()
+        .unwrap();
     assert!(line.contains("\"ok\":true"), "{line}");
     drop(r);
     // One left: the next client is served (its place is freed once the mock sees the close).
@@ -199,7 +226,10 @@ async fn a_port_full_of_peers_refuses_more_and_serves_again_when_one_leaves() {
         let mut s = BufReader::new(connect_from(Ipv4Addr::LOCALHOST, port).await);
         let _ = s.get_mut().write_all(b"{\"cmd\":\"truth\"}\n").await;
         let mut line = String::new();
-        if timeout(DEADLINE, s.read_line(&mut line)).await.is_ok_and(|r| r.is_ok_and(|n| n > 0)) {
+        if timeout(DEADLINE, s.read_line(&mut line))
+            .await
+            .is_ok_and(|r| r.is_ok_and(|n| n > 0))
+        {
             ok = true;
             break;
         }
@@ -226,7 +256,10 @@ async fn a_silent_connection_is_closed_after_the_idle_timeout_and_a_streaming_on
         ("rtde", ports.rtde),
     ] {
         let mut s = connect_from(Ipv4Addr::LOCALHOST, port).await;
-        assert!(closed(&mut s).await, "{name}: a silent connection is closed");
+        assert!(
+            closed(&mut s).await,
+            "{name}: a silent connection is closed"
+        );
     }
     // Well past the timeout the stream still flows.
     let mut chunk = [0u8; 4096];

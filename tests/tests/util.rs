@@ -94,6 +94,8 @@ pub struct Cell {
     pub socket: PathBuf,
     pub journal: PathBuf,
     startup_sequence: bool,
+    /// TOML appended to hpd's configuration, after its `[motion]` section's first key.
+    hpd_extra: String,
     mock: Option<Child>,
     pub learner: Option<Child>,
     hpd: Option<Child>,
@@ -158,7 +160,17 @@ impl Cell {
         Cell::start_with(resolution_deg, Start::Stereo)
     }
 
+    /// [`Cell::start`] with `toml` appended to hpd's configuration: keys of `[motion]`
+    /// first, then whole sections (`"speed_deg_s = 5\n[control]\nidle_timeout_s = 9\n"`).
+    pub fn start_with_hpd_config(resolution_deg: f64, toml: &str) -> Cell {
+        Cell::start_with_extra(resolution_deg, Start::Blind, toml)
+    }
+
     fn start_with(resolution_deg: f64, how: Start) -> Cell {
+        Cell::start_with_extra(resolution_deg, how, "")
+    }
+
+    fn start_with_extra(resolution_deg: f64, how: Start, hpd_extra: &str) -> Cell {
         let powered_off = how == Start::PoweredOff;
         let dir = tempfile::tempdir().expect("temp dir");
         let prefix = format!(
@@ -184,6 +196,7 @@ impl Cell {
             prefix,
             ports,
             startup_sequence: powered_off,
+            hpd_extra: hpd_extra.to_string(),
             mock: Some(mock),
             learner: None,
             hpd: None,
@@ -263,8 +276,8 @@ impl Cell {
         std::fs::write(
             &config,
             format!(
-                "[motion]\nresolution_deg = {resolution_deg}\n[robot]\nstartup_sequence = {}\n",
-                self.startup_sequence
+                "[robot]\nstartup_sequence = {}\n[motion]\nresolution_deg = {resolution_deg}\n{}",
+                self.startup_sequence, self.hpd_extra
             ),
         )
         .expect("write config");
@@ -311,6 +324,11 @@ impl Cell {
                         .unwrap_or(false)
             },
         );
+    }
+
+    /// hpd's process id.
+    pub fn hpd_pid(&self) -> u32 {
+        self.hpd.as_ref().expect("hpd running").id()
     }
 
     /// Runs hpctl against this cell's hpd.

@@ -31,9 +31,7 @@ use tokio_util::sync::CancellationToken;
 use crate::config::{MotionConfig, ReachConfig};
 use crate::error::{Abort, Stopped, Unreachable};
 use crate::journal::Journal;
-use crate::protocol::{
-    BadRequest, Controller, IterationReport, ReachRequest, ReachResult, Reply,
-};
+use crate::protocol::{BadRequest, Controller, IterationReport, ReachRequest, ReachResult, Reply};
 use crate::robot::{Measure, Measurement, Mode, Robot, StepSource};
 use crate::safety::SafetyGate;
 use crate::DaemonError;

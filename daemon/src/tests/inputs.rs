@@ -62,7 +62,10 @@ async fn a_line_that_starts_with_a_nul_byte_is_malformed_not_too_long() {
     };
     assert_eq!(code, "bad_request");
     assert!(!message.contains("longer than"), "{message}");
-    assert!(message.contains("line 1 column 1"), "serde's words: {message}");
+    assert!(
+        message.contains("line 1 column 1"),
+        "serde's words: {message}"
+    );
     // The connection stays open.
     assert!(matches!(
         send(&mut c, r#"{"cmd":"status"}"#).await,
@@ -144,13 +147,15 @@ async fn connections_beyond_the_limit_are_refused_and_the_stop_socket_still_stop
     // The control socket is full; the stop socket is not subject to its limits.
     busy_refusal(&rig).await;
     let socket = rig.socket.clone();
-    let r = tokio::task::spawn_blocking(move || {
-        crate::client::stop(&socket, Duration::from_secs(10))
-    })
-    .await
-    .unwrap()
-    .unwrap();
-    assert!(matches!(&r, Reply::Done { what, .. } if what == "stop"), "{r:?}");
+    let r =
+        tokio::task::spawn_blocking(move || crate::client::stop(&socket, Duration::from_secs(10)))
+            .await
+            .unwrap()
+            .unwrap();
+    assert!(
+        matches!(&r, Reply::Done { what, .. } if what == "stop"),
+        "{r:?}"
+    );
     let r = next(a).await;
     assert!(
         matches!(&r, Reply::Error { code, .. } if code == "stopped"),
@@ -167,7 +172,10 @@ async fn an_idle_connection_is_closed_and_a_running_command_is_not_idle() {
     // A motion longer than the idle timeout runs to its end.
     let mut c = BufReader::new(UnixStream::connect(&rig.socket).await.unwrap());
     let r = send(&mut c, r#"{"cmd":"home"}"#).await;
-    assert!(matches!(&r, Reply::Done { what, .. } if what == "home"), "{r:?}");
+    assert!(
+        matches!(&r, Reply::Done { what, .. } if what == "home"),
+        "{r:?}"
+    );
 }
 
 #[tokio::test]

@@ -117,15 +117,16 @@ pub fn reach(args: ReachArgs) -> Result<ExitCode> {
     let mut c = Connection::open(&args.socket.socket)?;
     // A refused connection (too many open) may be closed before the request is sent; the
     // reason is still there to read.
-    let unsent = c.send(&Request::Reach {
-        target_mm: vec![args.x_mm, args.y_mm, args.z_mm],
-        resolution_deg: args.resolution,
-        threshold_mm: args.threshold_mm,
-        blind: args.blind.then_some(true),
-        max_iterations: args.max_iterations,
-        controller: args.controller,
-    })
-    .err();
+    let unsent = c
+        .send(&Request::Reach {
+            target_mm: vec![args.x_mm, args.y_mm, args.z_mm],
+            resolution_deg: args.resolution,
+            threshold_mm: args.threshold_mm,
+            blind: args.blind.then_some(true),
+            max_iterations: args.max_iterations,
+            controller: args.controller,
+        })
+        .err();
     let json = args.socket.json;
     let live = !json && std::io::stderr().is_terminal();
     loop {

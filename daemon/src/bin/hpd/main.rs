@@ -196,8 +196,8 @@ async fn serve(config: Config) -> Result<()> {
         hp_ipc::AsyncStepClient::spawn_with_wait(&domain, wait).context("open reach/step")?;
     let state_pub = hp_ipc::StatePublisher::new(&domain).context("open robot/state")?;
     let journal = Journal::open(&config.journal.path).context("reach journal")?;
-    let files = server::ensure_file_limit(config.control.max_connections)
-        .context("control socket")?;
+    let files =
+        server::ensure_file_limit(config.control.max_connections).context("control socket")?;
     tracing::debug!(file_limit = files, "file limit");
     let listener = server::bind(&config.control.socket).context("control socket")?;
     let stop_socket = hp_daemon::protocol::stop_socket_path(&config.control.socket);
