@@ -117,7 +117,9 @@ pub fn ensure_file_limit(max_connections: u32) -> Result<u64, DaemonError> {
             std::io::Error::last_os_error(),
         ));
     }
-    let (soft, hard) = (lim.rlim_cur as u64, lim.rlim_max as u64);
+    // rlim_t is u64 here but not on every target.
+    #[allow(clippy::useless_conversion)]
+    let (soft, hard) = (u64::from(lim.rlim_cur), u64::from(lim.rlim_max));
     if soft >= need {
         return Ok(soft);
     }
@@ -131,7 +133,7 @@ pub fn ensure_file_limit(max_connections: u32) -> Result<u64, DaemonError> {
             ),
         });
     }
-    lim.rlim_cur = need as libc::rlim_t;
+    lim.rlim_cur = libc::rlim_t::try_from(need).unwrap_or(lim.rlim_max);
     // SAFETY: setrlimit reads the rlimit we own; the soft limit stays within the hard one.
     if unsafe { libc::setrlimit(libc::RLIMIT_NOFILE, &lim) } != 0 {
         return Err(DaemonError::io(

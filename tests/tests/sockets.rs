@@ -2,7 +2,7 @@
 //! end, connections held until hpd refuses more, a socket path that is not a socket, a
 //! resolution the cell does not run.
 
-#[allow(dead_code)]
+#[allow(dead_code)] // the helpers of other test binaries
 mod util;
 
 use std::io::{BufRead, BufReader, Write};

@@ -162,6 +162,7 @@ impl Cell {
 
     /// [`Cell::start`] with `toml` appended to hpd's configuration: keys of `[motion]`
     /// first, then whole sections (`"speed_deg_s = 5\n[control]\nidle_timeout_s = 9\n"`).
+    #[allow(dead_code)] // not every test binary uses it
     pub fn start_with_hpd_config(resolution_deg: f64, toml: &str) -> Cell {
         Cell::start_with_extra(resolution_deg, Start::Blind, toml)
     }
@@ -327,6 +328,7 @@ impl Cell {
     }
 
     /// hpd's process id.
+    #[allow(dead_code)] // not every test binary uses it
     pub fn hpd_pid(&self) -> u32 {
         self.hpd.as_ref().expect("hpd running").id()
     }

@@ -245,3 +245,44 @@ async fn a_resolution_that_is_no_multiple_of_the_cells_is_refused_naming_both() 
     assert!(on(0.3) && on(0.1) && on(1.0) && on(10.0));
     assert!(!on(0.05) && !on(0.25) && !on(0.15000001));
 }
+
+#[test]
+fn the_connection_limits_are_config_keys_checked_at_start() {
+    let key = |toml: &str| match Config::from_toml(toml) {
+        Err(DaemonError::Config { key, .. }) => key,
+        other => panic!("{toml}: {other:?}"),
+    };
+    assert_eq!(
+        key("[control]\nmax_connections = 0\n"),
+        "control.max_connections"
+    );
+    assert_eq!(
+        key("[control]\nmax_connections = 100000\n"),
+        "control.max_connections"
+    );
+    assert_eq!(
+        key("[control]\nmax_connections = 8\nmax_connections_per_uid = 9\n"),
+        "control.max_connections_per_uid"
+    );
+    assert_eq!(
+        key("[control]\nidle_timeout_s = 0\n"),
+        "control.idle_timeout_s"
+    );
+    let c = Config::from_toml(
+        "[control]\nmax_connections = 8\nmax_connections_per_uid = 2\nidle_timeout_s = 5\n",
+    )
+    .unwrap();
+    assert_eq!(
+        (
+            c.control.max_connections,
+            c.control.max_connections_per_uid,
+            c.control.idle_timeout_s
+        ),
+        (8, 2, 5.0)
+    );
+    // What hpd needs of the file limit at the defaults is there (raised to the hard limit
+    // if need be).
+    let defaults = Config::default().control;
+    let limit = crate::server::ensure_file_limit(defaults.max_connections).unwrap();
+    assert!(limit >= u64::from(defaults.max_connections) + crate::server::RESERVED_DESCRIPTORS);
+}
