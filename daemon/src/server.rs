@@ -219,6 +219,8 @@ pub async fn run(listener: UnixListener, daemon: Arc<Daemon>, shutdown: Shutdown
     let control = &daemon.config().control;
     let registry = Registry::new(control);
     let idle = Duration::from_secs_f64(control.idle_timeout_s);
+    // Refusals are logged once per run of them, not once per connection of a flood.
+    let mut refusing = false;
     loop {
         let accepted = tokio::select! {
             a = listener.accept() => a,
@@ -236,11 +238,15 @@ pub async fn run(listener: UnixListener, daemon: Arc<Daemon>, shutdown: Shutdown
                 let admitted = match registry.admit(uid) {
                     Ok(a) => a,
                     Err(busy) => {
-                        tracing::warn!("control connection refused: {busy}");
+                        if !refusing {
+                            tracing::warn!("control connections refused: {busy}");
+                        }
+                        refusing = true;
                         answer_and_close(stream, &Reply::error(&DaemonError::Busy(busy)));
                         continue;
                     }
                 };
+                refusing = false;
                 let daemon = Arc::clone(&daemon);
                 let guard = shutdown.clone();
                 tokio::spawn(async move {
