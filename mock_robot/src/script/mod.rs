@@ -3,21 +3,40 @@
 //!
 //! # The subset
 //! - Programs: `def name():` / `sec name():` … `end`, or bare statements (run as one program).
+//! - Functions (`def f(a, b=1):` … `return x` … `end`) and threads (`thread t():` … `end`),
+//!   defined anywhere in the program; `h = run t()`, `join h`, `kill h`,
+//!   `enter_critical` / `exit_critical`. Every thread runs one step per controller tick, the
+//!   main thread first, each until it waits (a motion, `sleep`, `sync()`), so a section that
+//!   does not wait is atomic. Variables at the program's top level are global; in a function
+//!   or thread a plain assignment reaches an existing local, else an existing global, else
+//!   makes a local (`global` / `local` say which).
 //! - Statements: assignment (`x = e`, `global x = e`, `local x = e`, `q[i] = e`), `if` /
-//!   `elif` / `else`, `while`, `break`, `continue`, `halt`, `pass`, calls.
+//!   `elif` / `else`, `while`, `break`, `continue`, `halt`, `pass`, `return`, calls.
 //! - Values: int, float, bool, string, lists, poses `p[…]`; arithmetic `+ - * / %`,
 //!   comparisons, `and` / `or` / `not`, indexing.
-//! - Built-ins: `movej(q, a=1.4, v=1.05, t=0, r=0)` (joint list), `stopj(a)`, `sleep(t)`,
-//!   `sync()`, `textmsg(a, b="")`, `set_tcp(pose)`, `get_actual_joint_positions()`,
-//!   `get_target_joint_positions()`, `get_actual_tcp_pose()`,
-//!   `read_input_{boolean,integer,float}_register(i)`,
+//! - Motion: `movej(q, a, v, t, r)` (joints or a pose), `movel(pose, a, v, t, r)` (a pose or
+//!   joints), `speedj(qd, a, t)`, `servoj(q, a, v, t, lookahead_time, gain)`, `stopj(a)`,
+//!   `stopl(a)`, `protective_stop()`; every motion ends on the joint grid.
+//! - Kinematics and poses: `get_inverse_kin(x, qnear, …)`, `get_inverse_kin_has_solution`,
+//!   `get_forward_kin(q, tcp)`, `pose_trans`, `pose_inv`, `pose_add`, `pose_sub`,
+//!   `pose_dist`, `get_actual_tcp_pose()`, `get_target_tcp_pose()`, `get_tcp_offset()`,
+//!   `get_actual_tool_flange_pose()`, `get_actual_joint_positions()`,
+//!   `get_target_joint_positions()`, `set_tcp(pose)`.
+//! - Registers: `read_input_{boolean,integer,float}_register(i)`,
 //!   `read_output_{boolean,integer,float}_register(i)`,
-//!   `write_output_{boolean,integer,float}_register(i, v)`, and the math helpers `d2r`, `r2d`,
-//!   `sqrt`, `sin`, `cos`, `tan`, `fabs`, `floor`, `ceil`, `norm`, `to_str`.
+//!   `write_output_{boolean,integer,float}_register(i, v)` (0–47 and the bits 0–127), and
+//!   `rtde_set_watchdog(name, min_frequency, action)`.
+//! - Other: `sleep(t)`, `sync()`, `textmsg(a, b="")`, `set_payload`, `set_target_payload`,
+//!   `get_target_payload`, `get_target_payload_cog`, `get_steptime`, `is_steady`,
+//!   `force_mode_set_gain_scaling`, `force_mode_set_damping`, and the math helpers `d2r`,
+//!   `r2d`, `sqrt`, `sin`, `cos`, `tan`, `fabs`, `floor`, `ceil`, `norm`, `to_str`.
+//! - URScript functions the mock does not simulate (force mode, speedl, servoc, freedrive,
+//!   tool contact, …) compile and fail with a RUNTIME_EXCEPTION where they are called.
 //!
 //! Errors are what a controller reports as RUNTIME_EXCEPTION: a syntax error, a name that is
-//! not a built-in (found before the program starts, as a controller's compiler does), or a
-//! runtime type or value error, each with its line and column (1-based).
+//! not a built-in or a function of the program (found before the program starts, as a
+//! controller's compiler does), or a runtime type or value error, each with its line and
+//! column (1-based).
 
 mod builtins;
 mod interp;

@@ -211,3 +211,19 @@ def test_the_watchdog_stops_the_script_when_kicks_stop(mock):
         wait_for("the script to run again", lambda: c.isProgramRunning())
     finally:
         c.disconnect()
+
+
+def test_the_upper_register_range_drives_the_same_script(mock):
+    host, ports = mock
+    flags = rtde_control.RTDEControlInterface.FLAG_UPPER_RANGE_REGISTERS | rtde_control.RTDEControlInterface.FLAG_UPLOAD_SCRIPT
+    c = rtde_control.RTDEControlInterface(host, 500.0, flags)
+    try:
+        assert c.isProgramRunning()
+        q = [math.radians(v) for v in truth(host, ports)["q_deg"]]
+        q[0] += 0.1
+        assert c.moveJ(q)
+        t = truth(host, ports)
+        assert abs(math.radians(t["q_deg"][0]) - q[0]) < math.radians(RESOLUTION_DEG)
+    finally:
+        c.stopScript()
+        c.disconnect()
