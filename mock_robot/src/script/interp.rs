@@ -1487,4 +1487,18 @@ mod tests {
         assert_eq!(run(src, &mut host, 5), StepOutcome::Finished);
         assert_eq!(host.messages, vec!["True", "True", "4.0"]);
     }
+
+    #[test]
+    fn runaway_recursion_is_an_error_not_a_stack_overflow() {
+        let mut host = TestHost::default();
+        for src in [
+            "def p():\n  def f(n):\n    return f(n + 1) + 1\n  end\n  x = f(0)\nend\n",
+            "def p():\n  def f(n):\n    f(n + 1)\n  end\n  f(0)\nend\n",
+        ] {
+            let StepOutcome::Error(e) = run(src, &mut host, 50) else {
+                panic!("no error for {src}")
+            };
+            assert!(e.message.contains("too deep"), "{}", e.message);
+        }
+    }
 }
