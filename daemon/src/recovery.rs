@@ -264,6 +264,10 @@ async fn read_modes(d: &mut DashboardClient) -> Result<Modes, DaemonError> {
 /// one refuses within 5 s of the stop), then waits until the stop is released.
 async fn unlock(d: &mut DashboardClient) -> Result<(), DaemonError> {
     let deadline = Instant::now() + UNLOCK_TIMEOUT;
+    // The pendant shows the stop in a popup; the unlock does not need it open.
+    if let Err(e) = d.close_safety_popup().await {
+        tracing::info!("recover: close safety popup: {e}");
+    }
     loop {
         let reply = d
             .request(DashboardCommand::UnlockProtectiveStop)
