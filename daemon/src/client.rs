@@ -207,18 +207,12 @@ impl Connection {
 /// ([`crate::protocol::stop_socket_path`]): connecting is the request, the one line back is
 /// the reply. It works however many connections other clients hold on the control socket.
 pub fn stop(control: &Path, timeout: std::time::Duration) -> Result<Reply, ClientError> {
-    let path = crate::protocol::stop_socket_path(control);
-    let stream = UnixStream::connect(&path).map_err(|source| ClientError::Connect {
-        path: path.clone(),
-        source,
-    })?;
-    stream
+    let mut c = Connection::open(&crate::protocol::stop_socket_path(control))?;
+    c.reader
+        .get_ref()
         .set_read_timeout(Some(timeout))
         .map_err(ClientError::Read)?;
-    Connection {
-        reader: BufReader::new(stream),
-    }
-    .next_reply()
+    c.next_reply()
 }
 
 #[cfg(test)]
