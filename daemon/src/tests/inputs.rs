@@ -225,7 +225,7 @@ async fn a_resolution_that_is_no_multiple_of_the_cells_is_refused_naming_both() 
         controller: Default::default(),
     };
     for deg in [0.5, 0.3, 1.5, 0.999] {
-        let err = reach::Reach::plan(&ctx, 1, &at(deg)).unwrap_err();
+        let err = reach::Reach::plan(&ctx, 1.into(), &at(deg)).unwrap_err();
         assert!(err.is_refusal(), "{err}");
         assert!(matches!(err, DaemonError::BadRequest(_)), "{err}");
         let message = err.to_string();
@@ -238,7 +238,10 @@ async fn a_resolution_that_is_no_multiple_of_the_cells_is_refused_naming_both() 
     assert_eq!(robot.moves.load(Ordering::SeqCst), 0, "nothing moved");
     // Multiples of the cell's grid are its grid points too.
     for deg in [1.0, 2.0, 3.0] {
-        assert!(reach::Reach::plan(&ctx, 1, &at(deg)).is_ok(), "{deg}°");
+        assert!(
+            reach::Reach::plan(&ctx, 1.into(), &at(deg)).is_ok(),
+            "{deg}°"
+        );
     }
     let cell = hp_arm::Resolution::from_deg(0.1).unwrap();
     let on = |deg: f64| reach::on_cell_grid(hp_arm::Resolution::from_deg(deg).unwrap(), cell);
