@@ -21,9 +21,22 @@ pub fn run<C: Parser>(name: &str, run: impl FnOnce(C) -> anyhow::Result<ExitCode
         Ok(code) => code,
         Err(err) => {
             let chain: Vec<String> = err.chain().map(|c| c.to_string()).collect();
-            eprintln!("{name}: {}", chain.join(": "));
+            let message = chain.join(": ");
+            eprintln!("{name}: {message}");
+            json_failure(&message, "refused");
             ExitCode::from(EXIT_REFUSED)
         }
+    }
+}
+
+/// A script that asked for `--json` gets a JSON object on stdout on failure too, beside the
+/// line on stderr: `{"ok": false, "error": …, "code": …}`.
+fn json_failure(message: &str, code: &str) {
+    if std::env::args_os().any(|a| a == "--json") {
+        println!(
+            "{}",
+            serde_json::json!({"ok": false, "error": message, "code": code})
+        );
     }
 }
 
@@ -47,7 +60,9 @@ fn report_parse_error(name: &str, err: clap::Error) -> ExitCode {
             // mean" or "to pass '-inf' as a value" tip and the usage line.
             let text = err.to_string();
             let text = text.trim();
-            eprintln!("{name}: {}", text.strip_prefix("error: ").unwrap_or(text));
+            let text = text.strip_prefix("error: ").unwrap_or(text);
+            eprintln!("{name}: {text}");
+            json_failure(text, "usage");
             ExitCode::from(EXIT_REFUSED)
         }
     }
