@@ -50,6 +50,8 @@ pub struct Config {
     pub journal: JournalConfig,
     /// The stereo camera (stereo mode needs a source and a calibration).
     pub camera: CameraConfig,
+    /// Where the tool may go: safety planes, keep-in and keep-out boxes.
+    pub limits: LimitsConfig,
 }
 
 impl Config {
@@ -116,7 +118,8 @@ impl Config {
         self.ipc.validate()?;
         absolute("control.socket", &self.control.socket)?;
         absolute("journal.path", &self.journal.path)?;
-        self.camera.validate()
+        self.camera.validate()?;
+        self.limits.validate()
     }
 
     /// The iceoryx2 domain of this configuration.
@@ -308,6 +311,198 @@ impl ReachConfig {
         Si.up_to("reach.step_time_budget_s", budget, max_budget)?;
         within("reach.polish_steps", self.polish_steps, 0..=20)?;
         Si.up_to("reach.polish_min_gain", self.polish_min_gain, 1.0)
+    }
+}
+
+/// `[limits]`: where the tool may go, in the robot base frame, checked by the safety gate
+/// for every motion along its whole joint path (see [`crate::limits`]).
+///
+/// The tool is modelled as points and spheres fixed to the flange: the needle tip, points
+/// along the needle every [`Self::needle_step_m`] back to the flange, and
+/// [`Self::spheres`] (the flange and the camera). Every one stays on the allowed side of
+/// every safety plane and outside every keep-out box; the tip also stays inside the
+/// keep-in box. Between the samples the gate checks, a point may cross a limit by at most
+/// [`Self::margin_m`]: put the planes and boxes that much inside what must not be touched.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LimitsConfig {
+    /// The most a point of the tool may cross a limit between the gate's samples (m).
+    #[serde(rename = "margin_mm", with = "mm")]
+    pub margin_m: f64,
+    /// Safety planes: every point and sphere of the tool stays where normal · p ≥ offset.
+    pub planes: Vec<PlaneSpec>,
+    /// A box the needle tip stays inside; `None`: no keep-in box.
+    pub keep_in: Option<BoxSpec>,
+    /// Boxes no part of the tool enters (the blocks on the table), but for the needle at
+    /// the reach target (see [`Self::target_radius_m`]).
+    pub keep_out: Vec<BoxSpec>,
+    /// Spheres fixed to the flange (flange frame) that bound the flange and the camera.
+    pub spheres: Vec<SphereSpec>,
+    /// Spacing of the points checked along the needle, from the tip back to the flange (m).
+    #[serde(rename = "needle_step_mm", with = "mm")]
+    pub needle_step_m: f64,
+    /// How far above the target, back along the needle, a coarse approach that must come
+    /// down onto a face stops before it descends (m).
+    #[serde(rename = "approach_mm", with = "mm")]
+    pub approach_m: f64,
+    /// The needle may enter a keep-out box only within this distance of the reach target
+    /// (m), and only when the target is this close to the box: the mark is on its face.
+    #[serde(rename = "target_radius_mm", with = "mm")]
+    pub target_radius_m: f64,
+    /// ... and no deeper than this below the box's surface (m).
+    #[serde(rename = "face_depth_mm", with = "mm")]
+    pub face_depth_m: f64,
+}
+
+impl Default for LimitsConfig {
+    fn default() -> Self {
+        let mm = |v: f64| Unit::Mm.to_si(v);
+        // The nominal ZED Mini mount of hp_stereo::default_hand_eye: the camera body
+        // (124.5 × 30.5 × 26.5 mm) centred 54.3 mm off the needle, 8.8 mm below the flange,
+        // in three spheres of 29 mm along its width.
+        let camera = |name: &str, x_mm: f64| SphereSpec {
+            name: name.into(),
+            center_m: [mm(x_mm), mm(-54.3), mm(8.8)],
+            radius_m: mm(29.0),
+        };
+        LimitsConfig {
+            margin_m: mm(1.0),
+            planes: vec![PlaneSpec {
+                name: "table".into(),
+                normal: [0.0, 0.0, 1.0],
+                offset_m: 0.0,
+            }],
+            keep_in: None,
+            keep_out: Vec::new(),
+            spheres: vec![
+                SphereSpec {
+                    name: "flange".into(),
+                    center_m: [0.0, 0.0, 0.0],
+                    radius_m: mm(40.0),
+                },
+                camera("camera-left", -41.5),
+                camera("camera-middle", 0.0),
+                camera("camera-right", 41.5),
+            ],
+            needle_step_m: mm(20.0),
+            approach_m: mm(30.0),
+            target_radius_m: mm(10.0),
+            face_depth_m: mm(3.0),
+        }
+    }
+}
+
+impl LimitsConfig {
+    fn validate(&self) -> Result<(), DaemonError> {
+        use Unit::Mm;
+        Mm.up_to("limits.margin_mm", self.margin_m, Mm.to_si(10.0))?;
+        Mm.up_to("limits.needle_step_mm", self.needle_step_m, Mm.to_si(100.0))?;
+        Mm.up_to("limits.approach_mm", self.approach_m, Mm.to_si(200.0))?;
+        Mm.up_to(
+            "limits.target_radius_mm",
+            self.target_radius_m,
+            Mm.to_si(50.0),
+        )?;
+        Mm.up_to("limits.face_depth_mm", self.face_depth_m, Mm.to_si(20.0))?;
+        for p in &self.planes {
+            p.validate("limits.planes")?;
+        }
+        if let Some(b) = &self.keep_in {
+            b.validate("limits.keep_in")?;
+        }
+        for b in &self.keep_out {
+            b.validate("limits.keep_out")?;
+        }
+        for s in &self.spheres {
+            s.validate("limits.spheres")?;
+        }
+        Ok(())
+    }
+}
+
+/// A safety plane: the allowed side is where `normal · p ≥ offset` (base frame).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlaneSpec {
+    /// Its name, in refusals.
+    pub name: String,
+    /// The normal toward the allowed side (any length but zero; it is normalised).
+    pub normal: [f64; 3],
+    /// The plane's offset along the unit normal (m).
+    #[serde(rename = "offset_mm", with = "mm", default)]
+    pub offset_m: f64,
+}
+
+impl PlaneSpec {
+    fn validate(&self, key: &str) -> Result<(), DaemonError> {
+        let n = self.normal;
+        let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        if !(len.is_finite() && len > 1e-9) {
+            return Err(bad(
+                &format!("{key}.normal"),
+                format!("{n:?}"),
+                "must be a finite, non-zero vector",
+            ));
+        }
+        finite_values(&format!("{key}.offset_mm"), &[self.offset_m])
+    }
+}
+
+/// A box, base frame: its centre, its size along its own axes, turned about the base z axis.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoxSpec {
+    /// Its name, in refusals.
+    pub name: String,
+    /// Centre (m).
+    #[serde(rename = "center_mm", with = "mm")]
+    pub center_m: [f64; 3],
+    /// Extent along its x, y, z (m), all positive.
+    #[serde(rename = "size_mm", with = "mm")]
+    pub size_m: [f64; 3],
+    /// Rotation about the base z axis (rad).
+    #[serde(rename = "yaw_deg", with = "deg", default)]
+    pub yaw_rad: f64,
+}
+
+impl BoxSpec {
+    fn validate(&self, key: &str) -> Result<(), DaemonError> {
+        let key = format!("{key}.{}", self.name);
+        finite_values(&format!("{key}.center_mm"), &self.center_m)?;
+        finite_values(&format!("{key}.yaw_deg"), &[self.yaw_rad])?;
+        for s in self.size_m {
+            Unit::Mm.up_to(&format!("{key}.size_mm"), s, Unit::Mm.to_si(10_000.0))?;
+        }
+        Ok(())
+    }
+}
+
+/// A sphere fixed to the flange (flange frame): a part of the tool that must stay clear.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SphereSpec {
+    /// Its name, in refusals.
+    pub name: String,
+    /// Centre in the flange frame (m).
+    #[serde(rename = "center_mm", with = "mm")]
+    pub center_m: [f64; 3],
+    /// Radius (m).
+    #[serde(rename = "radius_mm", with = "mm")]
+    pub radius_m: f64,
+}
+
+impl SphereSpec {
+    fn validate(&self, key: &str) -> Result<(), DaemonError> {
+        let key = format!("{key}.{}", self.name);
+        finite_values(&format!("{key}.center_mm"), &self.center_m)?;
+        Unit::Mm.up_to(&format!("{key}.radius_mm"), self.radius_m, Unit::Mm.to_si(500.0))
+    }
+}
+
+fn finite_values(key: &str, values: &[f64]) -> Result<(), DaemonError> {
+    match values.iter().find(|v| !v.is_finite()) {
+        Some(v) => Err(bad(key, v, "must be a finite number")),
+        None => Ok(()),
     }
 }
 
@@ -619,6 +814,12 @@ trait Scaled: Sized + Serialize + for<'de> Deserialize<'de> {
 impl Scaled for f64 {
     fn scaled(&self, f: impl Fn(f64) -> f64) -> Self {
         f(*self)
+    }
+}
+
+impl Scaled for [f64; 3] {
+    fn scaled(&self, f: impl Fn(f64) -> f64) -> Self {
+        self.map(f)
     }
 }
 
@@ -1070,6 +1271,9 @@ mod tests {
             (Value::Number(x), Value::Number(y)) => x.as_f64() == y.as_f64(),
             (Value::Array(x), Value::Array(y)) => {
                 x.len() == y.len() && x.iter().zip(y).all(|(x, y)| same(x, y))
+            }
+            (Value::Object(x), Value::Object(y)) => {
+                x.len() == y.len() && x.iter().all(|(k, v)| y.get(k).is_some_and(|w| same(v, w)))
             }
             _ => a == b,
         }

@@ -14,6 +14,7 @@ use crate::journal::Journal;
 use crate::protocol::{Command, Controller, FrameHeader, Reply, StatusReport};
 use crate::reach::{self, ReachContext};
 use crate::robot::{Measure, Robot, RobotError, StepSource};
+use crate::limits::CartesianLimits;
 use crate::safety::SafetyGate;
 use crate::DaemonError;
 
@@ -66,8 +67,9 @@ impl Daemon {
         journal: Journal,
         shutdown: CancellationToken,
     ) -> Self {
-        let gate = SafetyGate::from_config(&config.motion);
         let arm = Arm::new(config.robot.model.nominal_dh(), hp_arm::Tool::default());
+        let gate = SafetyGate::from_config(&config.motion)
+            .with_limits(CartesianLimits::new(&config.limits, arm));
         Daemon {
             config,
             gate,
@@ -93,9 +95,13 @@ impl Daemon {
     }
 
     /// The same daemon with another model of the arm (the calibrated needle instead of the
-    /// nominal one): the coarse approach, blind mode and the carry checks use it.
+    /// nominal one): the coarse approach, blind mode, the carry checks and the gate's
+    /// Cartesian limits use it.
     pub fn with_arm(mut self, arm: Arm) -> Self {
         self.arm = arm;
+        if let Some(c) = &self.gate.cartesian {
+            self.gate = self.gate.with_limits(c.with_arm(arm));
+        }
         self.blind = crate::robot::BlindMeasure { arm };
         self.pbvs = crate::reach::pbvs::PbvsSteps::new(arm);
         self
@@ -187,6 +193,11 @@ impl Daemon {
                 })
             }
             Command::Capture => self.capture().await.map(Reply::Frame),
+            Command::Reach(req) if req.dry_run => {
+                // Nothing moves: no slot, no reach number, no journal.
+                let ctx = self.context(progress, self.shutdown.child_token());
+                Ok(Reply::Plan(reach::dry_run(&ctx, &req)?))
+            }
             Command::Reach(req) => {
                 let id = self.next_reach.fetch_add(1, Ordering::Relaxed);
                 let (_slot, cancel) = self.claim(Activity::Reach(id))?;

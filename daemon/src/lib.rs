@@ -2,7 +2,9 @@
 //!
 //! # Layout
 //! - [`Config`]: the TOML configuration, validated with errors that name the key.
-//! - [`safety`]: the safety gate; the robot executes only an [`safety::ApprovedMove`].
+//! - [`safety`]: the safety gate; the robot executes only an [`safety::ApprovedMove`];
+//!   [`limits`]: its Cartesian half (safety planes, keep-in and keep-out boxes, checked
+//!   along every path).
 //! - [`reach`]: one reach as a state machine (plan, coarse approach, measure, recover,
 //!   judge, propose, step, finish) over the [`robot`] seams: [`robot::Robot`],
 //!   [`robot::StepSource`] (hp-learner over iceoryx2), [`robot::Measure`] (stereo or
@@ -25,6 +27,7 @@ mod config;
 mod daemon;
 pub mod error;
 pub mod journal;
+pub mod limits;
 pub mod notify;
 pub mod protocol;
 pub mod reach;
@@ -41,7 +44,7 @@ pub mod ur;
 
 pub use config::{
     parse_camera_address, parse_camera_device, CameraConfig, CameraSource, Config, ControlConfig,
-    IpcConfig, JournalConfig, MotionConfig, ReachConfig, RobotConfig, DEFAULT_CONFIG_PATH,
+    BoxSpec, IpcConfig, JournalConfig, LimitsConfig, MotionConfig, PlaneSpec, ReachConfig, RobotConfig, SphereSpec, DEFAULT_CONFIG_PATH,
     DEFAULT_JOURNAL, DEFAULT_SOCKET,
 };
 pub use daemon::Daemon;

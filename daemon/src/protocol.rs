@@ -63,6 +63,13 @@ pub enum Request {
         /// Where the fine loop's steps come from; default: the learner.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         controller: Option<Controller>,
+        /// Plan only: answer with the coarse path and the checks it passes; nothing moves.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        dry_run: Option<bool>,
+        /// Keep-out boxes for this reach only, on top of the configured ones (a block just
+        /// put on the table): they can only add limits, never lift one.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        keep_out: Option<Vec<crate::config::BoxSpec>>,
     },
     /// One still frame of the camera with the flange pose it was taken at (calibration).
     Capture,
@@ -109,7 +116,7 @@ impl std::fmt::Display for Controller {
 }
 
 /// A validated reach request, SI units.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ReachRequest {
     /// Target in the base frame (m).
     pub target_m: [f64; 3],
@@ -123,6 +130,10 @@ pub struct ReachRequest {
     pub max_iterations: Option<u32>,
     /// Where the steps come from.
     pub controller: Controller,
+    /// Plan only, move nothing.
+    pub dry_run: bool,
+    /// Keep-out boxes of this reach only (validated), on top of the configured ones.
+    pub keep_out: Vec<crate::config::BoxSpec>,
 }
 
 /// A validated request.
@@ -235,6 +246,8 @@ impl Request {
                 blind,
                 max_iterations,
                 controller,
+                dry_run,
+                keep_out,
             } => {
                 let t: [f64; 3] =
                     target_mm
@@ -283,6 +296,19 @@ impl Request {
                         .into());
                     }
                 }
+                let keep_out = keep_out.unwrap_or_default();
+                for b in &keep_out {
+                    finite("keep_out", &b.center_m)?;
+                    finite("keep_out", &[b.yaw_rad])?;
+                    if let Some(&value) = b.size_m.iter().find(|v| !(**v > 0.0 && **v <= 10.0)) {
+                        return Err(BadRequest::OutOfRange {
+                            field: "keep_out size_mm",
+                            value: value * 1e3,
+                            allowed: "(0, 10000]",
+                        }
+                        .into());
+                    }
+                }
                 Ok(Command::Reach(ReachRequest {
                     target_m,
                     resolution,
@@ -290,6 +316,8 @@ impl Request {
                     blind,
                     max_iterations,
                     controller: controller.unwrap_or_default(),
+                    dry_run: dry_run.unwrap_or(false),
+                    keep_out,
                 }))
             }
         }
@@ -387,6 +415,40 @@ pub struct ReachResult {
     pub per_iteration: Vec<IterationReport>,
 }
 
+/// One waypoint of a planned coarse path.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlanWaypoint {
+    /// Joint positions (°).
+    pub q_deg: [f64; 6],
+    /// The needle tip there, by the model (mm).
+    pub tip_mm: [f64; 3],
+    /// Blend radius through it (mm); 0: the arm stops there.
+    pub blend_mm: f64,
+}
+
+/// The answer to a dry-run reach: what the coarse approach would do, and why it may.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlanReport {
+    /// The target (mm).
+    pub target_mm: [f64; 3],
+    /// `direct`, or `above-then-down` (it stops above the target, then comes down along
+    /// the needle).
+    pub approach: String,
+    /// The keep-out box whose face the target lies on, if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub face_of: Option<String>,
+    /// The path: the arm's joints now, then every waypoint to the goal.
+    pub waypoints: Vec<PlanWaypoint>,
+    /// The gate's rules the path passed, by name, in order.
+    pub checks: Vec<String>,
+    /// How close the path came to each Cartesian limit.
+    pub clearance: Vec<crate::limits::LimitClearance>,
+    /// Configurations the Cartesian check evaluated along the path.
+    pub samples: usize,
+    /// The most a point may cross a limit between samples (mm).
+    pub margin_mm: f64,
+}
+
 /// A reply line.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "event", rename_all = "snake_case")]
@@ -395,6 +457,8 @@ pub enum Reply {
     Progress(IterationReport),
     /// A reach ended (met the threshold or not).
     Reach(ReachResult),
+    /// A dry-run reach: the planned coarse path and the checks it passed; nothing moved.
+    Plan(PlanReport),
     /// A motion command ended.
     Done {
         /// What was done.
@@ -669,6 +733,8 @@ mod properties {
                 blind: None,
                 max_iterations,
                 controller: None,
+                dry_run: None,
+                keep_out: None,
             };
             // Through the wire too: JSON has no NaN, so serde writes null and the parse refuses.
             let line = serde_json::to_string(&request).unwrap_or_default();

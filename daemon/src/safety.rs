@@ -9,6 +9,8 @@ use std::time::{Duration, Instant};
 use hp_arm::{Joint, JointLimits, Joints, Resolution};
 use hp_rtde::{RobotMode, RuntimeState, SafetyMode};
 
+use crate::limits::{CartesianLimits, PathClearance};
+
 /// A move has arrived when every joint reads back within this of its target (rad): far
 /// below the finest grid step. The robot waits for it; the gate allows for it, since it
 /// measures a move from the joints read back, which sit this far off the grid.
@@ -39,9 +41,35 @@ pub enum Rule {
     AccelerationLimit,
     /// The target lies on the resolution grid.
     OnGrid,
+    /// Every part of the tool stays on the allowed side of every safety plane (the table),
+    /// along the whole path.
+    SafetyPlane,
+    /// The needle tip stays inside the keep-in box, along the whole path.
+    KeepIn,
+    /// No part of the tool enters a keep-out box (the needle only at the target's face),
+    /// along the whole path.
+    KeepOut,
 }
 
 impl Rule {
+    /// Every rule, in the order they are checked.
+    pub const ALL: [Rule; 14] = [
+        Rule::FreshState,
+        Rule::RobotRunning,
+        Rule::SafetyNormal,
+        Rule::ProgramStateKnown,
+        Rule::FiniteTarget,
+        Rule::HardwareLimits,
+        Rule::WorkingRange,
+        Rule::StepLimit,
+        Rule::SpeedLimit,
+        Rule::AccelerationLimit,
+        Rule::OnGrid,
+        Rule::SafetyPlane,
+        Rule::KeepIn,
+        Rule::KeepOut,
+    ];
+
     /// A stable name, for logs, the journal and hpctl.
     pub fn name(self) -> &'static str {
         match self {
@@ -56,6 +84,9 @@ impl Rule {
             Rule::SpeedLimit => "speed-limit",
             Rule::AccelerationLimit => "acceleration-limit",
             Rule::OnGrid => "on-grid",
+            Rule::SafetyPlane => "safety-plane",
+            Rule::KeepIn => "keep-in",
+            Rule::KeepOut => "keep-out",
         }
     }
 }
@@ -106,9 +137,15 @@ pub struct ApprovedMove {
     blend_radii_m: Vec<f64>,
     speed_rad_s: f64,
     acceleration_rad_s2: f64,
+    clearance: Option<PathClearance>,
 }
 
 impl ApprovedMove {
+    /// How close the path came to each Cartesian limit, when the gate has them.
+    pub fn clearance(&self) -> Option<&PathClearance> {
+        self.clearance.as_ref()
+    }
+
     /// The waypoints before the target, each passed with the blend radius of
     /// [`ApprovedMove::blend_radii_m`] at the same index (empty for a single move).
     pub fn via(&self) -> &[Joints] {
@@ -158,6 +195,9 @@ pub struct SafetyGate {
     pub resolution: Resolution,
     /// How old a state may be.
     pub max_state_age: Duration,
+    /// Where the tool may go (safety planes, keep-in and keep-out boxes), checked along
+    /// every path; `None`: joint rules only.
+    pub cartesian: Option<CartesianLimits>,
 }
 
 impl SafetyGate {
@@ -176,6 +216,15 @@ impl SafetyGate {
             max_acceleration_rad_s2: m.max_acceleration_rad_s2,
             resolution: m.resolution,
             max_state_age: Duration::from_millis(500),
+            cartesian: None,
+        }
+    }
+
+    /// The same gate with Cartesian limits.
+    pub fn with_limits(&self, limits: CartesianLimits) -> Self {
+        SafetyGate {
+            cartesian: Some(limits),
+            ..self.clone()
         }
     }
 
@@ -208,7 +257,9 @@ impl SafetyGate {
     /// Checks one motion through `waypoints` from the live state, blended at each inner
     /// waypoint with the radius `blend_radii_m[k]` (m, tool space, as a movej's `r`; missing
     /// radii are 0, a stop). Every waypoint passes every rule, the step limit measured from
-    /// the waypoint before it, so a blended path is no longer a move than its legs.
+    /// the waypoint before it, so a blended path is no longer a move than its legs; with
+    /// [`SafetyGate::cartesian`] limits, every leg and blend is proven clear of them along
+    /// its whole length ([`CartesianLimits::check_path`]).
     pub fn check_path(
         &self,
         live: Option<&LiveState>,
@@ -252,9 +303,14 @@ impl SafetyGate {
                 format!("blend radius {r} m is outside [0, {MAX_BLEND_RADIUS_M}] m"),
             ));
         }
-        let blend_radii_m = (0..inner)
+        let blend_radii_m: Vec<f64> = (0..inner)
             .map(|k| blend_radii_m.get(k).copied().unwrap_or(0.0))
             .collect();
+        let clearance = self
+            .cartesian
+            .as_ref()
+            .map(|c| c.check_path(&live.q, waypoints, &blend_radii_m))
+            .transpose()?;
         Ok(ApprovedMove {
             from: live.q,
             target: *last,
@@ -262,6 +318,7 @@ impl SafetyGate {
             blend_radii_m,
             speed_rad_s,
             acceleration_rad_s2,
+            clearance,
         })
     }
 

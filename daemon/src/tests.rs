@@ -77,6 +77,8 @@ async fn run_reach(
         blind: Some(blind),
         max_iterations: None,
         controller: Default::default(),
+        dry_run: false,
+        keep_out: Vec::new(),
     };
     (reach::reach(&ctx, 1, &req).await, dir)
 }
@@ -153,6 +155,8 @@ async fn an_unreachable_target_is_refused_before_motion() {
         blind: None,
         max_iterations: None,
         controller: Default::default(),
+        dry_run: false,
+        keep_out: Vec::new(),
     };
     let r = reach::reach(&ctx, 1, &req).await;
     assert!(matches!(r, Err(DaemonError::Unreachable(_))), "{r:?}");
@@ -526,6 +530,8 @@ async fn scripted_reach(
         blind: Some(false),
         max_iterations: None,
         controller: Default::default(),
+        dry_run: false,
+        keep_out: Vec::new(),
     };
     let r = reach::reach(&ctx, 1, &req).await;
     let records = read_records(&dir.path().join("j.jsonl")).unwrap();

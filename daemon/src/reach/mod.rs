@@ -31,9 +31,11 @@ use tokio_util::sync::CancellationToken;
 use crate::config::{MotionConfig, ReachConfig};
 use crate::error::{Abort, Stopped, Unreachable};
 use crate::journal::Journal;
-use crate::protocol::{Controller, IterationReport, ReachRequest, ReachResult, Reply};
+use crate::protocol::{
+    Controller, IterationReport, PlanReport, PlanWaypoint, ReachRequest, ReachResult, Reply,
+};
 use crate::robot::{Measure, Measurement, Mode, Robot, StepSource};
-use crate::safety::SafetyGate;
+use crate::safety::{ApprovedMove, Rule, SafetyError, SafetyGate};
 use crate::DaemonError;
 use motion::{GatedMotion, Travel};
 use timing::{Phase, PhaseClock};
@@ -102,6 +104,12 @@ pub async fn reach(
     reach.finish(outcome, start).await
 }
 
+/// Plans a reach as [`reach`] would and answers with its coarse path and the checks it
+/// passed; nothing moves and nothing is journaled.
+pub fn dry_run(ctx: &ReachContext<'_>, req: &ReachRequest) -> Result<PlanReport, DaemonError> {
+    Ok(Reach::plan(ctx, 0, req)?.report())
+}
+
 /// What the judge decided after a measurement.
 pub enum Verdict {
     /// The reach ends here with this residual (m).
@@ -136,6 +144,12 @@ pub struct Reach<'a> {
     gate: SafetyGate,
     /// The coarse approach's goal, on the grid.
     goal: Joints,
+    /// Where the coarse approach stops: the goal, or above it and then the goal.
+    stops: Vec<Joints>,
+    /// The coarse approach as the gate approved it when planned.
+    approach: Option<ApprovedMove>,
+    /// The keep-out box whose face the target lies on.
+    face_of: Option<String>,
     /// Where the arm is (read back after the last move).
     q: Joints,
     /// The best pose measured below the threshold (on the grid) and its residual (m).
@@ -163,7 +177,8 @@ impl std::fmt::Debug for Reach<'_> {
 impl<'a> Reach<'a> {
     /// Checks everything that can refuse the reach before the arm moves: a live step
     /// source, a configuration that puts the tip on the target, and every leg of the
-    /// coarse approach through the gate.
+    /// coarse approach through the gate, the Cartesian limits along the whole path
+    /// included ([`Reach::plan_approach`]).
     pub fn plan(
         ctx: &'a ReachContext<'a>,
         id: u64,
@@ -174,8 +189,17 @@ impl<'a> Reach<'a> {
         let threshold_m = req
             .threshold_m
             .unwrap_or_else(|| resolution.min_displacement_m(ctx.reach.lever_m));
-        let gate = ctx.gate.with_resolution(resolution);
         let target = Vector3::from(req.target_m);
+        let mut gate = ctx.gate.with_resolution(resolution);
+        if let Some(c) = &gate.cartesian {
+            // The request's own boxes add limits; the target's face may be touched.
+            gate = gate.with_limits(c.with_keep_out(&req.keep_out).with_target(target));
+        }
+        let face_of = gate
+            .cartesian
+            .as_ref()
+            .and_then(|c| c.target_on_a_face(&target))
+            .map(str::to_string);
         if !ctx.learner.alive()? {
             return Err(DaemonError::NoLearner);
         }
@@ -207,6 +231,9 @@ impl<'a> Reach<'a> {
             controller: req.controller,
             gate,
             goal,
+            stops: vec![goal],
+            approach: None,
+            face_of,
             q: live.unwrap_or(goal),
             best: None,
             last: None,
@@ -219,9 +246,139 @@ impl<'a> Reach<'a> {
             clock,
         };
         let checking = Instant::now();
-        reach.motion().check_travel(&goal)?;
+        let (stops, approach) = reach.plan_approach()?;
+        reach.stops = stops;
+        reach.approach = Some(approach);
         reach.clock.charge(Phase::Waiting, checking);
         Ok(reach)
+    }
+
+    /// The coarse approach's stops and its approved path. On a keep-out box's face, or when
+    /// the direct path would cross a Cartesian limit, it stops above the target (back
+    /// along the goal's needle by `limits.approach_mm`) and comes down along the needle; a
+    /// path that passes neither way is refused with the rule, the point and the limit.
+    fn plan_approach(&self) -> Result<(Vec<Joints>, ApprovedMove), SafetyError> {
+        let motion = self.motion();
+        let direct = motion.plan_through(&[self.goal]);
+        let cartesian = |e: &SafetyError| {
+            matches!(e.rule, Rule::SafetyPlane | Rule::KeepIn | Rule::KeepOut)
+        };
+        match &direct {
+            Ok(_) if self.face_of.is_none() => {
+                return direct.map(|mv| (vec![self.goal], mv));
+            }
+            Err(e) if !cartesian(e) => return Err(e.clone()),
+            _ => {}
+        }
+        let split = match self.above_goal() {
+            Some(above) => motion
+                .plan_through(&[above, self.goal])
+                .map(|mv| (vec![above, self.goal], mv)),
+            None => Err(SafetyError {
+                rule: direct.as_ref().err().map_or(Rule::KeepOut, |e| e.rule),
+                detail: "no configuration above the target along the needle".into(),
+            }),
+        };
+        match (split, direct) {
+            (Ok(p), _) => Ok(p),
+            // Down onto a face was not possible, but the direct path is proven clear.
+            (Err(_), Ok(mv)) => Ok((vec![self.goal], mv)),
+            (Err(e), Err(d)) => Err(SafetyError {
+                rule: d.rule,
+                detail: format!(
+                    "{}; from above the target instead: {}",
+                    d.detail, e.detail
+                ),
+            }),
+        }
+    }
+
+    /// The configuration with the tip `limits.approach_mm` back along the goal's needle and
+    /// the needle pointing the same way, on the grid.
+    fn above_goal(&self) -> Option<Joints> {
+        let c = self.gate.cartesian.as_ref()?;
+        let arm = &self.ctx.arm;
+        let axis = arm.tip_axis(&self.goal);
+        let above = arm.tip_position(&self.goal) - axis * c.approach_m();
+        let tip = TipTarget::at(above).pointing(hp_arm::Unit::new_normalize(axis));
+        let q = arm
+            .inverse_tip(&tip, &[self.goal], &self.gate.working)
+            .ok()?
+            .q;
+        Some(self.resolution.quantize_within(&q, &self.gate.working))
+    }
+
+    /// The plan as a dry run reports it.
+    pub fn report(&self) -> PlanReport {
+        let arm = &self.ctx.arm;
+        let from = self.q;
+        let mut waypoints = Vec::new();
+        let mut clearance = Default::default();
+        if let Some(mv) = &self.approach {
+            (waypoints, clearance) = Self::path_of(arm, mv);
+        } else {
+            let p = arm.tip_position(&from) * 1e3;
+            waypoints.push(PlanWaypoint {
+                q_deg: joints_to_deg(&from),
+                tip_mm: [p.x, p.y, p.z],
+                blend_mm: 0.0,
+            });
+        }
+        let clearance: crate::limits::PathClearance = clearance;
+        let checks = Rule::ALL
+            .iter()
+            .filter(|r| match r {
+                Rule::SafetyPlane | Rule::KeepIn | Rule::KeepOut => {
+                    clearance.limits.iter().any(|l| l.rule == r.name())
+                }
+                _ => true,
+            })
+            .map(|r| r.name().to_string())
+            .collect();
+        PlanReport {
+            target_mm: [self.target.x, self.target.y, self.target.z].map(|v| v * 1e3),
+            approach: if self.stops.len() > 1 {
+                "above-then-down".into()
+            } else {
+                "direct".into()
+            },
+            face_of: self.face_of.clone(),
+            waypoints,
+            checks,
+            samples: clearance.samples,
+            clearance: clearance.limits,
+            margin_mm: self
+                .gate
+                .cartesian
+                .as_ref()
+                .map_or(0.0, |c| c.margin_m() * 1e3),
+        }
+    }
+
+    /// The waypoints of an approved path (from where it starts) and its clearances.
+    fn path_of(arm: &Arm, mv: &ApprovedMove) -> (Vec<PlanWaypoint>, crate::limits::PathClearance) {
+        let tip_mm = |q: &Joints| {
+            let p = arm.tip_position(q) * 1e3;
+            [p.x, p.y, p.z]
+        };
+        let mut waypoints = vec![PlanWaypoint {
+            q_deg: joints_to_deg(mv.from()),
+            tip_mm: tip_mm(mv.from()),
+            blend_mm: 0.0,
+        }];
+        for (q, r) in mv.via().iter().zip(mv.blend_radii_m()) {
+            waypoints.push(PlanWaypoint {
+                q_deg: joints_to_deg(q),
+                tip_mm: tip_mm(q),
+                blend_mm: r * 1e3,
+            });
+        }
+        waypoints.push(PlanWaypoint {
+            q_deg: joints_to_deg(mv.target()),
+            tip_mm: tip_mm(mv.target()),
+            blend_mm: 0.0,
+        });
+        (waypoints, mv.clearance().cloned().unwrap_or_default())
     }
 
     /// The coarse approach, then the fine loop: the final residual (m).
@@ -272,10 +429,10 @@ impl<'a> Reach<'a> {
         Err(DaemonError::Stopped(Stopped::Reach(self.id)))
     }
 
-    /// Gated segments to the planned goal.
+    /// Gated segments to the planned goal, through the planned stops.
     pub async fn coarse_approach(&mut self) -> Result<(), DaemonError> {
-        let goal = self.goal;
-        let travel = self.motion().travel(&goal).await?;
+        let stops = self.stops.clone();
+        let travel = self.motion().travel_through(&stops).await?;
         self.arrived(travel);
         Ok(())
     }

@@ -96,16 +96,48 @@ impl<'a> GatedMotion<'a> {
 
     /// Whether [`GatedMotion::travel`] to `target` would pass, every leg; nothing moves.
     pub fn check_travel(&self, target: &Joints) -> Result<(), SafetyError> {
-        self.approve_travel(target).map(|_| ())
+        self.approve_travel(&[*target]).map(|_| ())
     }
 
-    /// The path of [`GatedMotion::travel`] from the live joints to `target`, approved leg by
-    /// leg, and its number of legs. Without a robot state the gate refuses it (fresh-state).
-    fn approve_travel(&self, target: &Joints) -> Result<(ApprovedMove, usize), SafetyError> {
+    /// The path of [`GatedMotion::travel_through`] `stops`, as the gate approves it (every
+    /// leg, with the blend radii it would be sent with); nothing moves.
+    pub fn plan_through(&self, stops: &[Joints]) -> Result<ApprovedMove, SafetyError> {
+        self.approve_travel(stops).map(|(mv, _)| mv)
+    }
+
+    /// The path of [`GatedMotion::travel_through`] from the live joints through `stops`,
+    /// approved leg by leg, and its number of legs. It stops at each of `stops` and blends
+    /// through the grid segments between them, except where a blend would not clear the
+    /// Cartesian limits (there it stops too). Without a robot state the gate refuses it
+    /// (fresh-state).
+    fn approve_travel(&self, stops: &[Joints]) -> Result<(ApprovedMove, usize), SafetyError> {
         let live = self.robot.live();
-        let start = live.map(|l| l.q).unwrap_or(*target);
-        let legs = self.gate.segments(&start, target);
-        let radii = self.blend_radii_m(&start, &legs);
+        let Some(last) = stops.last() else {
+            return Err(SafetyError {
+                rule: crate::safety::Rule::FiniteTarget,
+                detail: "a motion without a target".into(),
+            });
+        };
+        let start = live.map(|l| l.q).unwrap_or(*last);
+        let mut legs = Vec::new();
+        let mut at_stop = Vec::new();
+        let mut from = start;
+        for stop in stops {
+            legs.extend(self.gate.segments(&from, stop));
+            at_stop.push(legs.len() - 1);
+            from = *stop;
+        }
+        let mut radii = self.blend_radii_m(&start, &legs);
+        for (k, r) in radii.iter_mut().enumerate() {
+            let blocked = self
+                .gate
+                .cartesian
+                .as_ref()
+                .is_some_and(|c| *r > 0.0 && !c.blend_clear(&start, &legs, k));
+            if at_stop.contains(&k) || blocked {
+                *r = 0.0;
+            }
+        }
         let mv = self.gate.check_path(
             live.as_ref(),
             &legs,
@@ -166,8 +198,17 @@ impl<'a> GatedMotion<'a> {
         if self.cancel.is_cancelled() {
             return Err(DaemonError::Stopped(self.stopped.clone()));
         }
+        self.travel_through(&[*target]).await
+    }
+
+    /// [`GatedMotion::travel`] that stops at each of `stops` in turn (a coarse approach that
+    /// halts above the target before it comes down along the needle), as one gated path.
+    pub async fn travel_through(&self, stops: &[Joints]) -> Result<Travel, DaemonError> {
+        if self.cancel.is_cancelled() {
+            return Err(DaemonError::Stopped(self.stopped.clone()));
+        }
         let checked = Instant::now();
-        let (mv, legs) = self.approve_travel(target)?;
+        let (mv, legs) = self.approve_travel(stops)?;
         let gate_s = checked.elapsed().as_secs_f64();
         self.execute(mv, gate_s, self.timeout * legs as u32).await
     }

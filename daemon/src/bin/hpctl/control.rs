@@ -11,7 +11,7 @@ use std::process::ExitCode;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use hp_daemon::client::{ClientError, Connection};
-use hp_daemon::protocol::{Controller, Reply, Request};
+use hp_daemon::protocol::{Controller, PlanReport, Reply, Request};
 use hp_daemon::robot::Mode;
 
 /// Where hpctl finds hpd.
@@ -53,6 +53,10 @@ pub struct ReachArgs {
     /// (position-based visual servoing with the model Jacobian, the classical peer).
     #[arg(long)]
     pub controller: Option<Controller>,
+    /// Plan only: print the coarse path (joints and tip at every waypoint) and the gate's
+    /// checks it passes; nothing moves.
+    #[arg(long)]
+    pub dry_run: bool,
     #[command(flatten)]
     pub socket: SocketArgs,
 }
@@ -122,6 +126,8 @@ pub fn reach(args: ReachArgs) -> Result<ExitCode> {
         blind: args.blind.then_some(true),
         max_iterations: args.max_iterations,
         controller: args.controller,
+        dry_run: args.dry_run.then_some(true),
+        keep_out: None,
     })?;
     let json = args.socket.json;
     let live = !json && std::io::stderr().is_terminal();
@@ -177,6 +183,14 @@ pub fn reach(args: ReachArgs) -> Result<ExitCode> {
                 }
                 return Ok(ExitCode::from(if r.ok { 0 } else { 1 }));
             }
+            Reply::Plan(p) => {
+                if json {
+                    println!("{}", serde_json::to_string(&p).context("encode plan")?);
+                } else {
+                    print!("{}", plan_table(&p));
+                }
+                return Ok(ExitCode::SUCCESS);
+            }
             Reply::Error {
                 code,
                 message,
@@ -190,6 +204,65 @@ pub fn reach(args: ReachArgs) -> Result<ExitCode> {
             other => bail!("unexpected reply from hpd: {other:?}"),
         }
     }
+}
+
+/// A dry run's plan for people: one row per waypoint (joints in °, tip in mm, blend in
+/// mm), then the checks passed and how close the path came to each limit.
+fn plan_table(p: &PlanReport) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let t = p.target_mm;
+    let face = p
+        .face_of
+        .as_ref()
+        .map(|f| format!(", on the face of keep-out box '{f}'"))
+        .unwrap_or_default();
+    let _ = writeln!(
+        out,
+        "dry run: nothing moved. Coarse approach to ({:.1}, {:.1}, {:.1}) mm: {}{face}",
+        t[0], t[1], t[2], p.approach
+    );
+    let _ = writeln!(
+        out,
+        "{:>4} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>7}",
+        "#", "q1°", "q2°", "q3°", "q4°", "q5°", "q6°", "tip x mm", "tip y mm", "tip z mm", "blend"
+    );
+    for (k, w) in p.waypoints.iter().enumerate() {
+        let label = if k == 0 {
+            "now".to_string()
+        } else {
+            k.to_string()
+        };
+        let q = w.q_deg;
+        let blend = if k == 0 || k + 1 == p.waypoints.len() {
+            "—".to_string()
+        } else if w.blend_mm > 0.0 {
+            format!("{:.1}", w.blend_mm)
+        } else {
+            "stop".to_string()
+        };
+        let _ = writeln!(
+            out,
+            "{label:>4} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>9.1} {:>9.1} {:>9.1} {blend:>7}",
+            q[0], q[1], q[2], q[3], q[4], q[5], w.tip_mm[0], w.tip_mm[1], w.tip_mm[2]
+        );
+    }
+    let _ = writeln!(out, "checks passed: {}", p.checks.join(", "));
+    for c in &p.clearance {
+        let _ = writeln!(
+            out,
+            "  {} '{}': closest {:.1} mm ({})",
+            c.rule, c.limit, c.closest_mm, c.part
+        );
+    }
+    if p.samples > 0 {
+        let _ = writeln!(
+            out,
+            "  along the path: {} configurations checked, no point crosses a limit by more than {:.1} mm between them",
+            p.samples, p.margin_mm
+        );
+    }
+    out
 }
 
 fn one_shot(socket: &SocketArgs, req: Request) -> Result<ExitCode> {
@@ -338,6 +411,7 @@ mod tests {
             blind: false,
             max_iterations: None,
             controller: None,
+            dry_run: false,
             socket,
         };
         assert_eq!(code(reach(args).unwrap()), code(ExitCode::from(1)));
