@@ -8,10 +8,11 @@
 //! {"cmd":"home"}
 //! {"cmd":"move_joints","q_deg":[q1,q2,q3,q4,q5,q6]}
 //! {"cmd":"reach","target_mm":[x,y,z],"resolution_deg":1.0,"threshold_mm":2.9,"blind":false}
+//! {"cmd":"reach","target_mm":[x,y,z],"dry_run":true,"keep_out":[{"name":"b","center_mm":[x,y,z],"size_mm":[40,40,100],"yaw_deg":0}]}
 //! {"cmd":"capture"}
 //! ```
 //! Replies are lines with an `"event"`: `progress` (zero or more, during a reach), then
-//! exactly one of `done` or `error` (`{"event":"error","code":"busy","message":"…"}`), or
+//! exactly one of `done`, `reach`, `plan` (a dry run: [`PlanReport`]) or `error` (`{"event":"error","code":"busy","message":"…"}`), or
 //! `status`. A malformed line gets an `error` with code `bad_request`; the connection stays
 //! open. Both sides share these types, so the format exists once.
 //!
