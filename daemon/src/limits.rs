@@ -401,8 +401,11 @@ impl CartesianLimits {
                 format!("waypoint {} of {n}", k + 1)
             }
         };
-        for (k, q) in waypoints.iter().enumerate() {
-            let w = self.evaluate(q, &allow, &mut stats);
+        // The target first: a target that crosses a limit is named as such, whatever the
+        // way to it would meet first.
+        let order = n.checked_sub(1).into_iter().chain(0..n.saturating_sub(1));
+        for k in order {
+            let w = self.evaluate(&waypoints[k], &allow, &mut stats);
             if w.clearance_m < 0.0 {
                 return Err(self.refusal(&at(k), &w));
             }
@@ -425,6 +428,17 @@ impl CartesianLimits {
                 .map_err(|e| self.named(e, &format!("the blend at {}", at(k))))?;
         }
         Ok(stats.report(self))
+    }
+
+    /// Whether the tool at `q` (a reach's goal) is clear of every limit, with the arm at
+    /// `from` now; the refusal names the part, the point and the limit.
+    pub fn check_target(&self, from: &Joints, q: &Joints) -> Result<(), SafetyError> {
+        let allow = self.allowances(from);
+        let w = self.evaluate(q, &allow, &mut Stats::new(self));
+        if w.clearance_m < 0.0 {
+            return Err(self.refusal("the target", &w));
+        }
+        Ok(())
     }
 
     /// Whether the blend at inner waypoint `k` of a path from `from` stays clear (a planner

@@ -206,9 +206,15 @@ fn spawn_cell(args: &BenchReachArgs) -> Result<(Spawned, u16, PathBuf)> {
     first_line(&mut learner, "hp-learner serve")?;
     spawned.children.push(learner);
     let config = root.join("hpd.toml");
+    // The table under the bench's block; the block itself moves with each target, so each
+    // reach request carries it (see `block_at`).
     std::fs::write(
         &config,
-        format!("[motion]\nresolution_deg = {}\n", args.resolution),
+        format!(
+            "[motion]\nresolution_deg = {}\n[limits]\n\
+             planes = [{{ name = \"table\", normal = [0.0, 0.0, 1.0], offset_mm = 0.0 }}]\n",
+            args.resolution
+        ),
     )
     .context("write config")?;
     let socket = root.join("hpd.sock");
@@ -593,6 +599,18 @@ struct Bench<'a> {
     min_disp_mm: f64,
 }
 
+/// The bench world's block with its mark at `truth_mm` (the mock moves it there with the
+/// target): 40 mm square, standing on the table. Sent with each reach as a keep-out box.
+fn block_at(truth_mm: &[f64; 3]) -> hp_daemon::BoxSpec {
+    let h = truth_mm[2].max(1.0) * 1e-3;
+    hp_daemon::BoxSpec {
+        name: "block-a".into(),
+        center_m: [truth_mm[0] * 1e-3, truth_mm[1] * 1e-3, truth_mm[2] * 1e-3 - h / 2.0],
+        size_m: [0.04, 0.04, h],
+        yaw_rad: 0.0,
+    }
+}
+
 /// A target: where hpd is told it is, and where the mock put it.
 struct BenchTarget<'a> {
     estimate: &'a [f64],
@@ -624,6 +642,8 @@ fn reach_one(
             blind: args.blind.then_some(true),
             max_iterations: None,
             controller: Some(controller),
+            dry_run: None,
+            keep_out: Some(vec![block_at(truth_mm)]),
         },
     )?;
     let took = t0.elapsed().as_secs_f64();

@@ -94,6 +94,8 @@ pub struct Cell {
     pub socket: PathBuf,
     pub journal: PathBuf,
     startup_sequence: bool,
+    /// More of hpd's configuration, appended to what the cell writes (e.g. `[limits]`).
+    extra_config: String,
     mock: Option<Child>,
     pub learner: Option<Child>,
     hpd: Option<Child>,
@@ -136,29 +138,35 @@ fn model() -> PathBuf {
 impl Cell {
     /// Starts mock-ur3 (grid `resolution_deg`, `--ports auto`), hp-learner serve and hpd.
     pub fn start(resolution_deg: f64) -> Cell {
-        Cell::start_with(resolution_deg, Start::Blind)
+        Cell::start_with(resolution_deg, Start::Blind, "")
+    }
+
+    /// [`Cell::start`] with `extra` appended to hpd's configuration (whole sections, such as
+    /// `[limits]` with the mock world's blocks).
+    pub fn start_with_config(resolution_deg: f64, extra: &str) -> Cell {
+        Cell::start_with(resolution_deg, Start::Blind, extra)
     }
 
     /// [`Cell::start`] with the mock powered off and hpd configured to run the dashboard
     /// start-up sequence.
     pub fn start_powered_off(resolution_deg: f64) -> Cell {
-        Cell::start_with(resolution_deg, Start::PoweredOff)
+        Cell::start_with(resolution_deg, Start::PoweredOff, "")
     }
 
     /// [`Cell::start`] with hpd on the mock's camera but without a calibration (what
     /// `hpctl calib --live` starts from).
     pub fn start_uncalibrated(resolution_deg: f64) -> Cell {
-        Cell::start_with(resolution_deg, Start::Uncalibrated)
+        Cell::start_with(resolution_deg, Start::Uncalibrated, "")
     }
 
     /// [`Cell::start`] with hpd in stereo mode: the mock's camera, and a calibration made
     /// in the cell's temp dir by `hpctl calib --live` through an uncalibrated hpd, which
     /// is then restarted with it.
     pub fn start_stereo(resolution_deg: f64) -> Cell {
-        Cell::start_with(resolution_deg, Start::Stereo)
+        Cell::start_with(resolution_deg, Start::Stereo, "")
     }
 
-    fn start_with(resolution_deg: f64, how: Start) -> Cell {
+    fn start_with(resolution_deg: f64, how: Start, extra: &str) -> Cell {
         let powered_off = how == Start::PoweredOff;
         let dir = tempfile::tempdir().expect("temp dir");
         let prefix = format!(
@@ -184,6 +192,7 @@ impl Cell {
             prefix,
             ports,
             startup_sequence: powered_off,
+            extra_config: extra.to_string(),
             mock: Some(mock),
             learner: None,
             hpd: None,
@@ -263,8 +272,8 @@ impl Cell {
         std::fs::write(
             &config,
             format!(
-                "[motion]\nresolution_deg = {resolution_deg}\n[robot]\nstartup_sequence = {}\n",
-                self.startup_sequence
+                "[motion]\nresolution_deg = {resolution_deg}\n[robot]\nstartup_sequence = {}\n{}",
+                self.startup_sequence, self.extra_config
             ),
         )
         .expect("write config");

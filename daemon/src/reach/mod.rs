@@ -259,6 +259,10 @@ impl<'a> Reach<'a> {
     /// path that passes neither way is refused with the rule, the point and the limit.
     fn plan_approach(&self) -> Result<(Vec<Joints>, ApprovedMove), SafetyError> {
         let motion = self.motion();
+        if let (Some(c), Some(live)) = (&self.gate.cartesian, self.ctx.robot.live()) {
+            // No way to a goal that is itself beyond a limit: say so, not what the way meets.
+            c.check_target(&live.q, &self.goal)?;
+        }
         let direct = motion.plan_through(&[self.goal]);
         let cartesian = |e: &SafetyError| {
             matches!(e.rule, Rule::SafetyPlane | Rule::KeepIn | Rule::KeepOut)
