@@ -495,7 +495,11 @@ impl SphereSpec {
     fn validate(&self, key: &str) -> Result<(), DaemonError> {
         let key = format!("{key}.{}", self.name);
         finite_values(&format!("{key}.center_mm"), &self.center_m)?;
-        Unit::Mm.up_to(&format!("{key}.radius_mm"), self.radius_m, Unit::Mm.to_si(500.0))
+        Unit::Mm.up_to(
+            &format!("{key}.radius_mm"),
+            self.radius_m,
+            Unit::Mm.to_si(500.0),
+        )
     }
 }
 

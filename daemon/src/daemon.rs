@@ -11,10 +11,10 @@ use crate::camera::{Camera, CameraError};
 use crate::config::Config;
 use crate::error::{Activity, Busy, Stopped, Unreachable};
 use crate::journal::Journal;
+use crate::limits::CartesianLimits;
 use crate::protocol::{Command, Controller, FrameHeader, Reply, StatusReport};
 use crate::reach::{self, ReachContext};
 use crate::robot::{Measure, Robot, RobotError, StepSource};
-use crate::limits::CartesianLimits;
 use crate::safety::SafetyGate;
 use crate::DaemonError;
 

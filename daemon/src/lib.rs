@@ -43,9 +43,9 @@ mod testutil;
 pub mod ur;
 
 pub use config::{
-    parse_camera_address, parse_camera_device, CameraConfig, CameraSource, Config, ControlConfig,
-    BoxSpec, IpcConfig, JournalConfig, LimitsConfig, MotionConfig, PlaneSpec, ReachConfig, RobotConfig, SphereSpec, DEFAULT_CONFIG_PATH,
-    DEFAULT_JOURNAL, DEFAULT_SOCKET,
+    parse_camera_address, parse_camera_device, BoxSpec, CameraConfig, CameraSource, Config,
+    ControlConfig, IpcConfig, JournalConfig, LimitsConfig, MotionConfig, PlaneSpec, ReachConfig,
+    RobotConfig, SphereSpec, DEFAULT_CONFIG_PATH, DEFAULT_JOURNAL, DEFAULT_SOCKET,
 };
 pub use daemon::Daemon;
 pub use error::DaemonError;

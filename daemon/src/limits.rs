@@ -290,9 +290,7 @@ impl CartesianLimits {
             .iter()
             .map(|p| p.at_flange.norm())
             .fold(0.0, f64::max);
-        std::array::from_fn(|i| {
-            (i..6).map(|k| dh.a[k].hypot(dh.d[k])).sum::<f64>() + reach
-        })
+        std::array::from_fn(|i| (i..6).map(|k| dh.a[k].hypot(dh.d[k])).sum::<f64>() + reach)
     }
 
     /// Whether the target lies on (or within the allowance of) a keep-out box's face:

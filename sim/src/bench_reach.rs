@@ -158,6 +158,10 @@ cross_arm_mm = 8.0
 line_width_mm = 1.0
 "#;
 
+/// The lowest a bench target may be (mm above the table): the top of a block that a mark
+/// stands on, with the needle's camera and flange clear of the table above it.
+const MIN_TARGET_HEIGHT_MM: f64 = 30.0;
+
 fn spawn_cell(args: &BenchReachArgs) -> Result<(Spawned, u16, PathBuf)> {
     let model = args
         .model
@@ -405,15 +409,19 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
     if !(args.tilt_deg.is_finite() && args.tilt_deg >= 0.0) {
         bail!("--tilt-deg must be a finite number >= 0");
     }
-    // A configuration whose needle is at most --tilt-deg from straight down.
+    // A configuration whose needle is at most --tilt-deg from straight down, over the table.
     let down = -nalgebra::Vector3::z();
     let tilt =
         |q: &hp_arm::Joints| (arm.tip_pose(q).rotation * nalgebra::Vector3::z()).angle(&down);
     let max_tilt = args.tilt_deg.to_radians();
+    // The mark stands on a block on the table: a tip below it is no target (hpd refuses it).
+    let on_a_block = |q: &hp_arm::Joints| {
+        tilt(q) <= max_tilt && arm.tip_position(q).z * 1e3 >= MIN_TARGET_HEIGHT_MM
+    };
     let sample = |rng: &mut ChaCha8Rng| -> Result<hp_arm::Joints> {
         for _ in 0..100_000 {
             let mut q = sample_configuration(rng, &inner);
-            if tilt(&q) <= max_tilt {
+            if on_a_block(&q) {
                 return Ok(q);
             }
             // Most samples point elsewhere: wrists 1 and 2 turn the needle down
@@ -421,12 +429,13 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
             let t = args.tilt_deg.min(30.0);
             q[3] = (-270f64 + rng.gen_range(-t..=t)).to_radians() - q[1] - q[2];
             q[4] = (90f64 + rng.gen_range(-t..=t)).to_radians();
-            if inner.contains(&q) && tilt(&q) <= max_tilt {
+            if inner.contains(&q) && on_a_block(&q) {
                 return Ok(q);
             }
         }
         bail!(
-            "no configuration with the needle within {}° of straight down",
+            "no configuration with the needle within {}° of straight down and the tip at \
+             least {MIN_TARGET_HEIGHT_MM} mm above the table",
             args.tilt_deg
         )
     };
@@ -441,10 +450,29 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
         control,
         min_disp_mm,
     };
+    let mut skipped = 0usize;
     for k in 0..args.targets {
-        let q = sample(&mut rng)?;
-        let p = arm.tip_position(&q) * 1e3;
-        let truth_mm = [p.x, p.y, p.z];
+        // A target whose block stands where hpd finds no way onto its face that clears the
+        // cell's limits (a tall block against the arm) is drawn again, and counted.
+        let truth_mm = loop {
+            let q = sample(&mut rng)?;
+            let p = arm.tip_position(&q) * 1e3;
+            let truth_mm = [p.x, p.y, p.z];
+            make_room(&socket, &arm, &truth_mm)?;
+            if has_a_way(&socket, &truth_mm)? {
+                break truth_mm;
+            }
+            skipped += 1;
+            if skipped > 10 * args.targets {
+                bail!("no way onto the face of {skipped} targets' blocks: is the cell blocked?");
+            }
+            if !args.json {
+                eprintln!(
+                    "target {:>3}: no safe way onto this block's face; drawn again",
+                    k + 1
+                );
+            }
+        };
         mock(
             control,
             json!({"cmd": "place_target", "id": "a1", "position_mm": truth_mm}),
@@ -482,6 +510,8 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
         .map(|(c, t)| (*c, t.report(&args, min_disp_mm)))
         .collect();
     let mut result = reports[0].1.clone();
+    // Targets drawn again because hpd found no way onto their block's face.
+    result["skipped_targets"] = skipped.into();
     if reports.len() > 1 {
         result["controllers"] = reports
             .iter()
@@ -576,6 +606,58 @@ fn start_pose(socket: &Path, resolution_deg: f64) -> Result<Vec<f64>> {
         .collect())
 }
 
+/// Sends the arm home (a gated move) when the block about to be put under `truth_mm` would
+/// stand where a part of the tool is now: the mock moves blocks through arms, a cell
+/// does not.
+fn make_room(socket: &Path, arm: &Arm, truth_mm: &[f64; 3]) -> Result<()> {
+    let replies = request(socket, &Request::Status)?;
+    let Some(Reply::Status(s)) = replies.last() else {
+        bail!("hpd answered status with {:?}", replies.last());
+    };
+    let q = hp_arm::joints_from_deg(&s.q_deg.context("hpd has no robot state")?);
+    let config = hp_daemon::LimitsConfig {
+        keep_out: vec![block_at(truth_mm)],
+        ..Default::default()
+    };
+    let limits = hp_daemon::limits::CartesianLimits::new(&config, *arm);
+    if limits.check_target(&q, &q).is_ok() {
+        return Ok(());
+    }
+    match request(socket, &Request::Home)?.last() {
+        Some(Reply::Done { .. }) => Ok(()),
+        other => bail!("homing to make room for the next block: {other:?}"),
+    }
+}
+
+/// Whether hpd plans a way onto the mark at `truth_mm` with its block in place (a dry run:
+/// nothing moves); a refusal by the gate's Cartesian rules is no way.
+fn has_a_way(socket: &Path, truth_mm: &[f64; 3]) -> Result<bool> {
+    let replies = request(
+        socket,
+        &Request::Reach {
+            target_mm: truth_mm.to_vec(),
+            resolution_deg: None,
+            threshold_mm: None,
+            blind: Some(true),
+            max_iterations: None,
+            controller: None,
+            dry_run: Some(true),
+            keep_out: Some(vec![block_at(truth_mm)]),
+        },
+    )?;
+    match replies.last() {
+        Some(Reply::Plan(_)) => Ok(true),
+        Some(Reply::Error { message, .. })
+            if ["safety-plane", "keep-in", "keep-out"]
+                .iter()
+                .any(|r| message.contains(&format!("rule {r}"))) =>
+        {
+            Ok(false)
+        }
+        other => bail!("planning a target: {other:?}"),
+    }
+}
+
 /// Back to `q_deg` through hpd (a gated move-joints).
 fn move_to(socket: &Path, q_deg: &[f64]) -> Result<()> {
     let replies = request(
@@ -605,7 +687,11 @@ fn block_at(truth_mm: &[f64; 3]) -> hp_daemon::BoxSpec {
     let h = truth_mm[2].max(1.0) * 1e-3;
     hp_daemon::BoxSpec {
         name: "block-a".into(),
-        center_m: [truth_mm[0] * 1e-3, truth_mm[1] * 1e-3, truth_mm[2] * 1e-3 - h / 2.0],
+        center_m: [
+            truth_mm[0] * 1e-3,
+            truth_mm[1] * 1e-3,
+            truth_mm[2] * 1e-3 - h / 2.0,
+        ],
         size_m: [0.04, 0.04, h],
         yaw_rad: 0.0,
     }

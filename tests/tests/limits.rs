@@ -49,7 +49,12 @@ fn stderr(out: &std::process::Output) -> String {
 fn targets_below_the_table_are_refused_at_several_places_and_nothing_moves() {
     let cell = Cell::start_with_config(1.0, &blocks_config());
     let (q0, tip0) = (q_of(&cell.truth()), tip_of(&cell.truth()));
-    for (x, y) in [("250", "-380"), ("150", "-300"), ("320", "-150"), ("60", "-450")] {
+    for (x, y) in [
+        ("250", "-380"),
+        ("150", "-300"),
+        ("320", "-150"),
+        ("60", "-450"),
+    ] {
         for z in ["-50", "-150"] {
             for dry in [false, true] {
                 let mut args = vec!["reach", x, y, z, "--blind"];
@@ -134,7 +139,13 @@ fn onto_a_blocks_face_the_reach_comes_down_along_the_needle_and_arrives() {
         .iter()
         .filter_map(Value::as_str)
         .collect();
-    for rule in ["working-range", "step-limit", "on-grid", "safety-plane", "keep-out"] {
+    for rule in [
+        "working-range",
+        "step-limit",
+        "on-grid",
+        "safety-plane",
+        "keep-out",
+    ] {
         assert!(checks.contains(&rule), "{rule} in {checks:?}");
     }
     assert_eq!(q_of(&cell.truth()), q0, "a dry run moves nothing");

@@ -172,7 +172,10 @@ fn a_target_below_the_table_is_refused_with_the_part_the_point_and_the_plane() {
     let p = c.check_path(&q, &[above(&q, 0.02)], &[]).unwrap();
     assert!(p.samples >= 2);
     let table = &p.limits[0];
-    assert_eq!((table.rule.as_str(), table.limit.as_str()), ("safety-plane", "table"));
+    assert_eq!(
+        (table.rule.as_str(), table.limit.as_str()),
+        ("safety-plane", "table")
+    );
     assert!(table.closest_mm > 100.0, "{table:?}");
 }
 
@@ -191,7 +194,11 @@ fn a_leg_through_a_keep_out_box_is_refused_though_both_ends_are_clear() {
     assert!(e.detail.contains("the leg to the target"), "{e}");
     // Moved aside the same box is passed by.
     let c = limits(|l| {
-        l.keep_out = vec![cube("block", tip(&mid) + Vector3::new(0.0, 0.0, -0.1), 0.02)]
+        l.keep_out = vec![cube(
+            "block",
+            tip(&mid) + Vector3::new(0.0, 0.0, -0.1),
+            0.02,
+        )]
     });
     c.check_path(&a, &[b], &[]).unwrap();
 }
@@ -262,7 +269,9 @@ fn the_camera_and_the_flange_stay_above_the_table_not_only_the_tip() {
     let c = limits(|_| {});
     let a = arm();
     let f = a.flange_pose(&goal);
-    let cam = f.transform_point(&Vector3::new(0.0, -0.0543, 0.0088).into()).coords;
+    let cam = f
+        .transform_point(&Vector3::new(0.0, -0.0543, 0.0088).into())
+        .coords;
     let t = tip(&goal);
     let dir = (cam - t).normalize();
     let wall = limits(|l| {

@@ -43,6 +43,10 @@ use timing::{Phase, PhaseClock};
 /// How far the needle backs off along its shaft (m) when the camera cannot see the mark.
 const LIFT_M: f64 = 0.010;
 
+/// Spacing of the stops of a coarse approach's way over a block (m): short enough that the
+/// tip between two stops stays near the straight line at the travel height.
+const OVER_STEP_M: f64 = 0.05;
+
 /// Largest last camera residual (m) that may be carried over a move with the model when
 /// the camera then loses the mark: the model's relative motion is trusted over millimetres.
 const CARRY_MAX_M: f64 = 0.010;
@@ -263,38 +267,83 @@ impl<'a> Reach<'a> {
             // No way to a goal that is itself beyond a limit: say so, not what the way meets.
             c.check_target(&live.q, &self.goal)?;
         }
-        let direct = motion.plan_through(&[self.goal]);
-        let cartesian = |e: &SafetyError| {
-            matches!(e.rule, Rule::SafetyPlane | Rule::KeepIn | Rule::KeepOut)
-        };
-        match &direct {
-            Ok(_) if self.face_of.is_none() => {
-                return direct.map(|mv| (vec![self.goal], mv));
+        let cartesian =
+            |e: &SafetyError| matches!(e.rule, Rule::SafetyPlane | Rule::KeepIn | Rule::KeepOut);
+        // The ways to try, in order: direct (unless onto a face); stop above the target and
+        // come down along the needle; first lift the tip straight up above both, across at
+        // that height, then down onto the target; direct, last, onto a face (proven clear
+        // all the same).
+        let goal = self.goal;
+        let mut ways: Vec<Vec<Joints>> = Vec::new();
+        if self.face_of.is_none() {
+            ways.push(vec![goal]);
+        }
+        if let Some(above) = self.above_goal() {
+            ways.push(vec![above, goal]);
+            if let Some(mut over) = self.over_to(&above) {
+                over.extend([above, goal]);
+                ways.push(over);
             }
-            Err(e) if !cartesian(e) => return Err(e.clone()),
-            _ => {}
         }
-        let split = match self.above_goal() {
-            Some(above) => motion
-                .plan_through(&[above, self.goal])
-                .map(|mv| (vec![above, self.goal], mv)),
-            None => Err(SafetyError {
-                rule: direct.as_ref().err().map_or(Rule::KeepOut, |e| e.rule),
-                detail: "no configuration above the target along the needle".into(),
-            }),
+        if self.face_of.is_some() {
+            ways.push(vec![goal]);
+        }
+        let mut refused: Vec<SafetyError> = Vec::new();
+        for stops in ways {
+            match motion.plan_through(&stops) {
+                Ok(mv) => return Ok((stops, mv)),
+                Err(e) if !cartesian(&e) => return Err(e),
+                Err(e) => refused.push(e),
+            }
+        }
+        let Some(first) = refused.first() else {
+            return Err(SafetyError {
+                rule: Rule::KeepOut,
+                detail: "no way to the target".into(),
+            });
         };
-        match (split, direct) {
-            (Ok(p), _) => Ok(p),
-            // Down onto a face was not possible, but the direct path is proven clear.
-            (Err(_), Ok(mv)) => Ok((vec![self.goal], mv)),
-            (Err(e), Err(d)) => Err(SafetyError {
-                rule: d.rule,
-                detail: format!(
-                    "{}; from above the target instead: {}",
-                    d.detail, e.detail
-                ),
-            }),
+        let others: String = refused[1..]
+            .iter()
+            .map(|e| format!("; {}", e.detail))
+            .collect();
+        Err(SafetyError {
+            rule: first.rule,
+            detail: format!(
+                "{}{others} (every way tried: direct, from above the target, lifted over the \
+                 limits); move the arm clear of the limits first (`hpctl move-joints`)",
+                first.detail
+            ),
+        })
+    }
+
+    /// The way over a block: the tip straight up from where it is to the height of `above`
+    /// (if that is higher), then along a straight line at that height to `above` (stops at
+    /// most [`OVER_STEP_M`] apart, the needle as it is now where it can be), on the grid.
+    /// `None` when no configuration holds one of them.
+    fn over_to(&self, above: &Joints) -> Option<Vec<Joints>> {
+        let arm = &self.ctx.arm;
+        let now = self.ctx.robot.live()?.q;
+        let tip = arm.tip_position(&now);
+        let end = arm.tip_position(above);
+        let height = tip.z.max(end.z);
+        let axis = hp_arm::Unit::new_normalize(arm.tip_axis(&now));
+        let from = Vector3::new(tip.x, tip.y, height);
+        let to = Vector3::new(end.x, end.y, height);
+        let n = ((to - from).norm() / OVER_STEP_M).ceil().max(1.0) as usize;
+        let mut seed = now;
+        let mut stops = Vec::with_capacity(n + 1);
+        for k in 0..=n {
+            let p = from + (to - from) * (k as f64 / n as f64);
+            // The needle as it is where that holds, else wherever it may point.
+            let pointing = TipTarget::at(p).pointing(axis);
+            seed = arm
+                .inverse_tip(&pointing, &[seed], &self.gate.working)
+                .or_else(|_| arm.inverse_tip(&TipTarget::at(p), &[seed], &self.gate.working))
+                .ok()?
+                .q;
+            stops.push(self.resolution.quantize_within(&seed, &self.gate.working));
         }
+        Some(stops)
     }
 
     /// The configuration with the tip `limits.approach_mm` back along the goal's needle and
