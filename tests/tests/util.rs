@@ -1,5 +1,8 @@
 //! A cell per test: its own temp dir, iceoryx2 prefix and root, mock ports, journal and
 //! control socket. Every process is stopped (by pid) when the cell drops.
+//!
+//! Each test binary (`e2e`, `limits`) uses a part of it.
+#![allow(dead_code)]
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
