@@ -19,6 +19,17 @@ pub enum ClientError {
         /// The OS error.
         source: std::io::Error,
     },
+    /// The socket is there but this user may not open it: hpd serves one group.
+    #[error("{}", access_advice(path, group, *member_in_database))]
+    NotPermitted {
+        /// The socket tried.
+        path: PathBuf,
+        /// The group that owns the socket (or its folder), by name where known.
+        group: String,
+        /// Whether the user database lists this user in that group: then the login is
+        /// older than the membership.
+        member_in_database: bool,
+    },
     /// A request did not encode (not expected: requests are plain data).
     #[error("encode request")]
     Encode(#[source] serde_json::Error),
@@ -62,6 +73,49 @@ pub enum ClientError {
     },
 }
 
+fn access_advice(path: &Path, group: &str, member_in_database: bool) -> String {
+    if member_in_database {
+        format!(
+            "permission denied on {}: you are in group {group}, but this login started before \
+             you were added; log out and in again (or run `newgrp {group}`)",
+            path.display()
+        )
+    } else {
+        format!(
+            "permission denied on {}: only members of group {group} may use hpd; ask an \
+             administrator for `sudo usermod -aG {group} $USER`, then log in again",
+            path.display()
+        )
+    }
+}
+
+/// Why a socket that exists refused this user, from its group (or its folder's) and the
+/// user database; `None` when that cannot be told.
+fn not_permitted(path: &Path) -> Option<ClientError> {
+    use std::os::unix::fs::MetadataExt;
+    let gid = std::fs::metadata(path)
+        .or_else(|e| path.parent().map_or(Err(e), std::fs::metadata))
+        .ok()?
+        .gid();
+    let groups = std::fs::read_to_string("/etc/group").unwrap_or_default();
+    let entry = groups
+        .lines()
+        .map(|l| l.split(':').collect::<Vec<_>>())
+        .find(|f| f.len() >= 4 && f[2].parse::<u32>().ok() == Some(gid));
+    let user = std::env::var("USER")
+        .or_else(|_| std::env::var("LOGNAME"))
+        .ok();
+    let member_in_database = match (&entry, &user) {
+        (Some(f), Some(u)) => f[3].split(',').any(|m| m == u),
+        _ => false,
+    };
+    Some(ClientError::NotPermitted {
+        path: path.to_path_buf(),
+        group: entry.map_or_else(|| format!("gid {gid}"), |f| f[0].to_string()),
+        member_in_database,
+    })
+}
+
 /// One connection to hpd's control socket. Dropping it closes the connection, which stops
 /// a motion or reach it started.
 pub struct Connection {
@@ -71,9 +125,16 @@ pub struct Connection {
 impl Connection {
     /// Connects, saying where it looked when hpd is not there.
     pub fn open(path: &Path) -> Result<Self, ClientError> {
-        let stream = UnixStream::connect(path).map_err(|source| ClientError::Connect {
-            path: path.to_path_buf(),
-            source,
+        let stream = UnixStream::connect(path).map_err(|source| {
+            if source.kind() == std::io::ErrorKind::PermissionDenied {
+                if let Some(e) = not_permitted(path) {
+                    return e;
+                }
+            }
+            ClientError::Connect {
+                path: path.to_path_buf(),
+                source,
+            }
         })?;
         Ok(Connection {
             reader: BufReader::new(stream),
@@ -123,9 +184,15 @@ impl Connection {
     /// Sends `req` and returns the final reply (progress lines skipped); an error reply
     /// becomes [`ClientError::Refused`] with hpd's message.
     pub fn call(&mut self, req: &Request) -> Result<Reply, ClientError> {
-        self.send(req)?;
+        // A refused connection (too many open) may be closed before the request is sent;
+        // the reason is still there to read.
+        let unsent = self.send(req).err();
         loop {
-            match self.next_reply()? {
+            let reply = match self.next_reply() {
+                Ok(r) => r,
+                Err(e) => return Err(unsent.unwrap_or(e)),
+            };
+            match reply {
                 Reply::Progress(_) => continue,
                 Reply::Error { code, message, .. } => {
                     return Err(ClientError::Refused { code, message })
@@ -136,9 +203,38 @@ impl Connection {
     }
 }
 
+/// Stops the arm through hpd's stop socket next to the control socket `control`
+/// ([`crate::protocol::stop_socket_path`]): connecting is the request, the one line back is
+/// the reply. It works however many connections other clients hold on the control socket.
+pub fn stop(control: &Path, timeout: std::time::Duration) -> Result<Reply, ClientError> {
+    let path = crate::protocol::stop_socket_path(control);
+    let stream = UnixStream::connect(&path).map_err(|source| ClientError::Connect {
+        path: path.clone(),
+        source,
+    })?;
+    stream
+        .set_read_timeout(Some(timeout))
+        .map_err(ClientError::Read)?;
+    Connection {
+        reader: BufReader::new(stream),
+    }
+    .next_reply()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_refused_user_is_told_the_group_and_whether_a_new_login_is_all_it_takes() {
+        let p = Path::new("/run/hpreach/hpd.sock");
+        let fresh = access_advice(p, "hpreach-operators", true);
+        assert!(
+            fresh.contains("log out and in again") && fresh.contains("newgrp hpreach-operators")
+        );
+        let outside = access_advice(p, "hpreach-operators", false);
+        assert!(outside.contains("usermod -aG hpreach-operators") && !outside.contains("newgrp"));
+    }
     use crate::error::{Activity, Busy};
     use crate::DaemonError;
     use std::os::unix::net::UnixListener;
@@ -163,7 +259,7 @@ mod tests {
     fn call_skips_progress_and_turns_an_error_reply_into_refused() {
         // A progress line as hpd writes it (every optional field left out).
         let progress = "{\"event\":\"progress\",\"iteration\":1,\"measured_residual_mm\":1.0}\n";
-        let busy = Reply::error(&DaemonError::Busy(Busy::Running(Activity::Reach(3))));
+        let busy = Reply::error(&DaemonError::Busy(Busy::Running(Activity::Reach(3.into()))));
         let (_dir, path) = serve_once(progress.to_string() + &busy.to_line());
         let err = Connection::open(&path)
             .unwrap()

@@ -10,7 +10,7 @@ use tokio_util::sync::CancellationToken;
 use crate::camera::{Camera, CameraError};
 use crate::config::Config;
 use crate::error::{Activity, Busy, Stopped, Unreachable};
-use crate::journal::Journal;
+use crate::journal::{Journal, ReachIds};
 use crate::limits::CartesianLimits;
 use crate::protocol::{Command, Controller, FrameHeader, Reply, StatusReport};
 use crate::reach::{self, ReachContext};
@@ -36,7 +36,9 @@ pub struct Daemon {
     pbvs: crate::reach::pbvs::PbvsSteps,
     journal: Mutex<Journal>,
     running: std::sync::Mutex<Option<Running>>,
-    next_reach: AtomicU64,
+    reach_ids: ReachIds,
+    /// Reaches asked for since start.
+    reaches: AtomicU64,
     shutdown: CancellationToken,
 }
 
@@ -70,6 +72,7 @@ impl Daemon {
         let arm = Arm::new(config.robot.model.nominal_dh(), hp_arm::Tool::default());
         let gate = SafetyGate::from_config(&config.motion)
             .with_limits(CartesianLimits::new(&config.limits, arm));
+        let reach_ids = ReachIds::after(journal.newest_id());
         Daemon {
             config,
             gate,
@@ -82,7 +85,8 @@ impl Daemon {
             pbvs: crate::reach::pbvs::PbvsSteps::new(arm),
             journal: Mutex::new(journal),
             running: std::sync::Mutex::new(None),
-            next_reach: AtomicU64::new(1),
+            reach_ids,
+            reaches: AtomicU64::new(0),
             shutdown,
         }
     }
@@ -174,7 +178,8 @@ impl Daemon {
                 let at = ctx
                     .motion(&self.gate, Stopped::Motion)
                     .travel(&self.config.motion.home_rad)
-                    .await?;
+                    .await
+                    .map_err(|e| self.outside_hint(e))?;
                 Ok(Reply::Done {
                     what: "home".into(),
                     q_deg: Some(joints_to_deg(&at.q)),
@@ -185,8 +190,10 @@ impl Daemon {
                 let ctx = self.context(progress, cancel);
                 let motion = ctx.motion(&self.gate, Stopped::Motion);
                 // The target itself must pass the gate (grid, ranges) before any segment moves.
-                motion.check_from(Some(q), &q)?;
-                let at = motion.travel(&q).await?;
+                motion
+                    .check_from(Some(q), &q)
+                    .map_err(|e| self.outside_hint(e.into()))?;
+                let at = motion.travel(&q).await.map_err(|e| self.outside_hint(e))?;
                 Ok(Reply::Done {
                     what: "move-joints".into(),
                     q_deg: Some(joints_to_deg(&at.q)),
@@ -198,8 +205,37 @@ impl Daemon {
                 let ctx = self.context(progress, self.shutdown.child_token());
                 Ok(Reply::Plan(reach::dry_run(&ctx, &req)?))
             }
+            Command::Recover(options) => {
+                let (_slot, _cancel) = self.claim(Activity::Recovery)?;
+                let report = crate::recovery::recover(
+                    &self.config.robot,
+                    self.robot.as_ref(),
+                    &self.gate,
+                    options,
+                )
+                .await?;
+                Ok(Reply::Recovery(report))
+            }
+            Command::RecoveryHome => {
+                let (_slot, cancel) = self.claim(Activity::Motion("recovery home"))?;
+                let steps = crate::recovery::home_from_outside(
+                    self.robot.as_ref(),
+                    self.arm,
+                    &self.gate,
+                    &self.config.motion,
+                    &cancel,
+                    &self.config.motion.home_rad,
+                )
+                .await?;
+                let q = self.robot.live().ok_or(RobotError::NoState)?.q;
+                Ok(Reply::RecoveryHome {
+                    steps,
+                    q_deg: joints_to_deg(&q),
+                })
+            }
             Command::Reach(req) => {
-                let id = self.next_reach.fetch_add(1, Ordering::Relaxed);
+                let id = self.reach_ids.next();
+                self.reaches.fetch_add(1, Ordering::Relaxed);
                 let (_slot, cancel) = self.claim(Activity::Reach(id))?;
                 let blind = req.blind.unwrap_or(self.config.reach.blind);
                 let measure: &dyn Measure = match (&self.stereo, blind) {
@@ -215,16 +251,46 @@ impl Daemon {
                 if req.controller == Controller::Pbvs {
                     ctx.learner = &self.pbvs;
                 }
-                tracing::info!(reach = id, target_m = ?req.target_m, blind, "reach started");
-                let result = reach::reach(&ctx, id, &req).await?;
+                tracing::info!(reach = %id, target_m = ?req.target_m, blind, "reach started");
+                let result = reach::reach(&ctx, id, &req)
+                    .await
+                    .map_err(|e| self.outside_hint(e))?;
                 tracing::info!(
-                    reach = id,
+                    reach = %id,
                     ok = result.ok,
                     residual_mm = result.measured_residual_mm,
                     "reach ended"
                 );
                 Ok(Reply::Reach(result))
             }
+        }
+    }
+
+    /// A refusal by the working ranges with the arm already outside them names the way
+    /// back: no move of the plain gate starts out there.
+    fn outside_hint(&self, e: DaemonError) -> DaemonError {
+        let outside = self
+            .robot
+            .live()
+            .is_some_and(|l| !self.gate.working.contains(&l.q));
+        let hint = |s: crate::safety::SafetyError| crate::safety::SafetyError {
+            detail: format!(
+                "{}; the arm is outside the working ranges: `hpctl home --from-outside` \
+                 brings it back, slowly and in gated steps",
+                s.detail
+            ),
+            ..s
+        };
+        match e {
+            DaemonError::Safety(s) if outside && s.rule == crate::safety::Rule::WorkingRange => {
+                DaemonError::Safety(hint(s))
+            }
+            DaemonError::Aborted(crate::error::Abort::Refused(s))
+                if outside && s.rule == crate::safety::Rule::WorkingRange =>
+            {
+                DaemonError::Aborted(crate::error::Abort::Refused(hint(s)))
+            }
+            other => other,
         }
     }
 
@@ -318,6 +384,7 @@ impl Daemon {
             Some(Activity::Reach(id)) => format!("reach {id}"),
             Some(Activity::Motion(m)) => format!("moving ({m})"),
             Some(Activity::Capture) => "capturing".to_string(),
+            Some(Activity::Recovery) => "recovering".to_string(),
         };
         StatusReport {
             robot_connected: state_age.is_some_and(|a| a <= self.gate.max_state_age),
@@ -327,7 +394,7 @@ impl Daemon {
             safety_mode: live.map(|l| l.safety_mode.value()),
             learner: learner.to_string(),
             activity,
-            reaches: self.next_reach.load(Ordering::Relaxed) - 1,
+            reaches: self.reaches.load(Ordering::Relaxed),
             resolution_deg: self.config.motion.resolution.step_deg(),
             threshold_mm: self
                 .config

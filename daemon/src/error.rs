@@ -6,6 +6,7 @@
 use std::sync::Arc;
 
 use crate::camera::CameraError;
+use crate::journal::ReachId;
 use crate::protocol::BadRequest;
 use crate::robot::RobotError;
 use crate::safety::SafetyError;
@@ -78,17 +79,33 @@ pub enum Busy {
     /// The same connection sent a second command before its first one ended.
     #[error("this connection's command is still running")]
     ThisConnection,
+    /// This user holds as many control connections as one user may.
+    #[error("uid {uid} already holds {limit} connections to hpd (control.max_connections_per_uid); close some hpctl sessions and try again (`hpctl stop` works regardless)")]
+    ConnectionsOfUser {
+        /// The peer's uid (SO_PEERCRED).
+        uid: u32,
+        /// The limit.
+        limit: u32,
+    },
+    /// hpd holds as many control connections as it serves at once.
+    #[error("hpd already serves {limit} connections (control.max_connections); try again when some close (`hpctl stop` works regardless)")]
+    Connections {
+        /// The limit.
+        limit: u32,
+    },
 }
 
 /// What holds the arm.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Activity {
     /// A reach, by id.
-    Reach(u64),
+    Reach(ReachId),
     /// A joint motion (home, move-joints).
     Motion(&'static str),
     /// A camera capture.
     Capture,
+    /// `recover`: reading and restoring the controller's state.
+    Recovery,
 }
 
 impl std::fmt::Display for Activity {
@@ -97,6 +114,7 @@ impl std::fmt::Display for Activity {
             Activity::Reach(id) => write!(f, "reach {id}"),
             Activity::Motion(m) => write!(f, "a {m} motion"),
             Activity::Capture => f.write_str("a capture"),
+            Activity::Recovery => f.write_str("a recovery"),
         }
     }
 }
@@ -149,7 +167,7 @@ pub enum Abort {
     #[error("step {iteration} of reach {reach_id}: the learner answered status {status}")]
     NoStep {
         /// The reach.
-        reach_id: u64,
+        reach_id: ReachId,
         /// The step asked for.
         iteration: u32,
         /// The status it answered, in words.
@@ -165,7 +183,7 @@ pub enum Stopped {
     Motion,
     /// A reach.
     #[error("reach {0} was stopped")]
-    Reach(u64),
+    Reach(ReachId),
 }
 
 impl DaemonError {

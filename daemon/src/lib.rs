@@ -14,9 +14,12 @@
 //! - [`protocol`] + [`server`]: the control socket (JSON lines over a Unix socket);
 //!   [`client`] is its other end, for hpctl and the simulator's benches.
 //! - [`cli`]: the exit codes and error lines every command line shares.
-//! - [`journal`]: the append-only, fsynced reach journal.
+//! - [`journal`]: the append-only, fsynced reach journal, its typed records and reader
+//!   (`hpctl journal`), and the reach ids (times, unique across restarts).
 //! - [`shutdown`], [`notify`]: one shutdown path (stop the arm first), systemd notify.
 //! - [`startup`]: the dashboard start-up sequence (power on, brake release).
+//! - [`recovery`]: the way back after a stop (`hpctl recover`), and the gated home from
+//!   outside the working ranges (`hpctl home --from-outside`).
 //! - [`camera::Camera`]: the frame link; it also serves `capture` for `hpctl calib --live`.
 #![deny(missing_docs)]
 
@@ -31,6 +34,7 @@ pub mod limits;
 pub mod notify;
 pub mod protocol;
 pub mod reach;
+pub mod recovery;
 pub mod robot;
 pub mod safety;
 pub mod server;

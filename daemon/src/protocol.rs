@@ -10,6 +10,8 @@
 //! {"cmd":"reach","target_mm":[x,y,z],"resolution_deg":1.0,"threshold_mm":2.9,"blind":false}
 //! {"cmd":"reach","target_mm":[x,y,z],"dry_run":true,"keep_out":[{"name":"b","center_mm":[x,y,z],"size_mm":[40,40,100],"yaw_deg":0}]}
 //! {"cmd":"capture"}
+//! {"cmd":"recover","unlock_protective_stop":true,"power_on":false}
+//! {"cmd":"recovery_home"}
 //! ```
 //! Replies are lines with an `"event"`: `progress` (zero or more, during a reach), then
 //! exactly one of `done`, `reach`, `plan` (a dry run: [`PlanReport`]) or `error` (`{"event":"error","code":"busy","message":"…"}`), or
@@ -27,8 +29,19 @@ use crate::reach::timing::PhaseTimes;
 use crate::robot::{Measurement, Mode};
 use crate::DaemonError;
 
-/// The longest request line accepted (bytes).
+/// The longest request line accepted (bytes); a longer one is answered and the connection
+/// closed, so a client never makes hpd hold more than this of its input.
 pub const MAX_LINE: usize = 16 * 1024;
+
+/// The stop socket next to the control socket `control`: `hpd.sock` → `hpd.stop.sock`.
+///
+/// Connecting to it is the request: hpd stops the arm, answers one [`Reply`] line and
+/// closes. It reads nothing, so no client can hold it, and it is served apart from the
+/// control socket's connection limits: `hpctl stop` works however many connections other
+/// clients hold open.
+pub fn stop_socket_path(control: &std::path::Path) -> std::path::PathBuf {
+    control.with_extension("stop.sock")
+}
 
 /// A request as it arrives (not yet validated: see [`Request::validate`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -74,6 +87,18 @@ pub enum Request {
     },
     /// One still frame of the camera with the flange pose it was taken at (calibration).
     Capture,
+    /// Read the controller's state, say what is wrong, restore what hpd may (see
+    /// [`crate::recovery`]), and report whether hpd is ready.
+    Recover {
+        /// Unlock a protective stop through the dashboard.
+        #[serde(default)]
+        unlock_protective_stop: bool,
+        /// Power on and release the brakes through the dashboard.
+        #[serde(default)]
+        power_on: bool,
+    },
+    /// Home from outside the working ranges: slowly, in small gated steps.
+    RecoveryHome,
 }
 
 /// Where a reach's fine-loop steps come from.
@@ -152,6 +177,10 @@ pub enum Command {
     Reach(ReachRequest),
     /// See [`Request::Capture`].
     Capture,
+    /// See [`Request::Recover`].
+    Recover(crate::recovery::RecoverOptions),
+    /// See [`Request::RecoveryHome`].
+    RecoveryHome,
 }
 
 /// Why a request line is refused before anything sees its numbers.
@@ -194,10 +223,20 @@ pub enum BadRequest {
     #[error("resolution_deg: {0}")]
     Resolution(hp_arm::ArmError),
     /// A line longer than the limit.
-    #[error("request line longer than {limit} bytes")]
+    #[error("request line longer than {limit} bytes; hpd closes the connection")]
     TooLong {
         /// The limit (bytes).
         limit: usize,
+    },
+    /// The requested resolution is not one the cell runs: the controller executes the
+    /// configured grid, and a step that is not a whole multiple of it aims between the
+    /// controller's grid points, where no motion ends.
+    #[error("resolution_deg {requested_deg} is not a whole multiple of the cell's motion.resolution_deg {cell_deg}: ask for {cell_deg}° or a multiple of it, or reconfigure hpd for the controller's grid")]
+    ResolutionOffCellGrid {
+        /// The requested step (°).
+        requested_deg: f64,
+        /// The configured step (°).
+        cell_deg: f64,
     },
 }
 
@@ -226,6 +265,14 @@ impl Request {
             Request::Stop => Ok(Command::Stop),
             Request::Home => Ok(Command::Home),
             Request::Capture => Ok(Command::Capture),
+            Request::Recover {
+                unlock_protective_stop,
+                power_on,
+            } => Ok(Command::Recover(crate::recovery::RecoverOptions {
+                unlock_protective_stop,
+                power_on,
+            })),
+            Request::RecoveryHome => Ok(Command::RecoveryHome),
             Request::MoveJoints { q_deg } => {
                 let q: [f64; 6] =
                     q_deg
@@ -366,7 +413,7 @@ impl IterationReport {
         IterationReport {
             iteration,
             measured_residual_mm: m.dp.norm() * 1e3,
-            measured_sigma_mm: m.sigma_m.map(|s| s * 1e3),
+            measured_sigma_mm: m.sigma_m().map(|s| s * 1e3),
             predicted_residual_mm: None,
             strategy: None,
             dq_deg: None,
@@ -380,7 +427,7 @@ impl IterationReport {
     pub fn carried(iteration: u32, dp: hp_arm::Vector3<f64>) -> Self {
         IterationReport {
             source: Some("camera+model".into()),
-            ..Self::measured(iteration, &Measurement { dp, sigma_m: None })
+            ..Self::measured(iteration, &Measurement::model(dp))
         }
     }
 }
@@ -390,8 +437,8 @@ impl IterationReport {
 pub struct ReachResult {
     /// Whether the measured residual fell below the threshold.
     pub ok: bool,
-    /// Reach id (unique per hpd run).
-    pub reach_id: u64,
+    /// Reach id (unique in the journal: `hpctl journal --reach ID` shows its lines).
+    pub reach_id: crate::journal::ReachId,
     /// Fine-loop iterations with a move.
     pub iterations: u32,
     /// The last measured residual (mm).
@@ -481,6 +528,15 @@ pub enum Reply {
     Status(StatusReport),
     /// A captured frame; its pixels follow the line.
     Frame(FrameHeader),
+    /// What `recover` found, did and left.
+    Recovery(crate::recovery::RecoveryReport),
+    /// A home from outside the working ranges ended at home.
+    RecoveryHome {
+        /// Every gated step, in order.
+        steps: Vec<crate::recovery::RecoveryStep>,
+        /// Final joint positions (°).
+        q_deg: [f64; 6],
+    },
 }
 
 /// What a `capture` sends before the pixels.
@@ -610,6 +666,27 @@ mod tests {
     }
 
     #[test]
+    fn recover_and_the_recovery_home_parse_with_what_the_operator_allowed() {
+        let c = |line: &str| Request::parse(line).unwrap().validate().unwrap();
+        assert_eq!(
+            c(r#"{"cmd":"recover"}"#),
+            Command::Recover(crate::recovery::RecoverOptions::default())
+        );
+        assert_eq!(
+            c(r#"{"cmd":"recover","unlock_protective_stop":true}"#),
+            Command::Recover(crate::recovery::RecoverOptions {
+                unlock_protective_stop: true,
+                power_on: false,
+            })
+        );
+        assert_eq!(c(r#"{"cmd":"recovery_home"}"#), Command::RecoveryHome);
+        assert_eq!(
+            err(r#"{"cmd":"recover","unlock":true}"#).code(),
+            "bad_request"
+        );
+    }
+
+    #[test]
     fn garbage_is_a_bad_request() {
         for line in [
             "",
@@ -695,7 +772,7 @@ mod tests {
         );
         assert_eq!(serde_json::from_str::<Reply>(&line).unwrap(), r);
         let e = Reply::error(&DaemonError::Busy(crate::error::Busy::Running(
-            crate::error::Activity::Reach(3),
+            crate::error::Activity::Reach(3.into()),
         )));
         assert!(e.to_line().contains("\"code\":\"busy\""));
     }

@@ -8,6 +8,7 @@ use std::time::Duration;
 use hp_arm::{Arm, Isometry3, Joints, Vector3};
 use hp_ipc::{AsyncStepClient, IpcError, PeerState, StepRequest, StepResponse};
 use hp_rtde::{RobotMode, SafetyMode};
+use nalgebra::Matrix3;
 use serde::{Deserialize, Serialize};
 
 use crate::safety::{ApprovedMove, LiveState};
@@ -40,6 +41,16 @@ pub enum RobotError {
         #[source]
         source: std::sync::Arc<hp_rtde::Error>,
     },
+    /// The controller refused a program of hpd's or stopped it with an error (a stop, not
+    /// in remote control, a runtime exception).
+    #[error("the controller refused or aborted {program}: {source}; `hpctl recover` says what is wrong and brings hpd back")]
+    ProgramFailed {
+        /// The program's name, e.g. `hp_move_12`.
+        program: String,
+        /// What the controller said.
+        #[source]
+        source: std::sync::Arc<hp_rtde::Error>,
+    },
     /// No RTDE state is arriving (never connected, or the stream dropped).
     #[error("no robot state: the RTDE stream is not connected")]
     NoState,
@@ -50,7 +61,7 @@ pub enum RobotError {
         during: &'static str,
     },
     /// The controller left safety mode NORMAL during a motion (protective stop, e-stop …).
-    #[error("safety mode changed to {mode} during the motion; clear it on the pendant (or `hpctl dashboard 'unlock protective stop'`) and try again")]
+    #[error("the controller stopped the arm during the motion, safety mode {mode} ({}); `hpctl recover` says what to do and brings hpd back", .mode.describe())]
     SafetyModeChanged {
         /// The mode it changed to.
         mode: SafetyMode,
@@ -60,6 +71,18 @@ pub enum RobotError {
     MotionTimeout {
         /// The timeout (s).
         timeout_s: f64,
+    },
+    /// The controller ended the motion with the arm standing still away from the commanded
+    /// point: the controller runs another joint grid than `motion.resolution_deg`, or a
+    /// joint is held back.
+    #[error("the motion ended off its target: joint {} stands at {:.4}° for the commanded {:.4}° ({:+.4}°); the controller executes another joint grid than motion.resolution_deg, or something holds the joint back: check the robot's resolution and the arm, then `hpctl home`", .joint + 1, .actual_rad.to_degrees(), .commanded_rad.to_degrees(), (.actual_rad - .commanded_rad).to_degrees())]
+    EndedOffTarget {
+        /// The joint farthest off, from 0 (base).
+        joint: usize,
+        /// Its commanded position (rad).
+        commanded_rad: f64,
+        /// Where it stands (rad).
+        actual_rad: f64,
     },
     /// The arm moved while a still frame was taken (someone at the pendant).
     #[error("the arm moved {:.3}° during the capture; hold it still", .moved_rad.to_degrees())]
@@ -91,6 +114,21 @@ pub enum RobotError {
 }
 
 impl RobotError {
+    /// [`RobotError::EndedOffTarget`] for the joint of `actual` farthest from `commanded`.
+    pub fn ended_off_target(commanded: &Joints, actual: &Joints) -> Self {
+        let joint = (0..6)
+            .max_by(|&a, &b| {
+                let off = |i: usize| (actual[i] - commanded[i]).abs();
+                off(a).total_cmp(&off(b))
+            })
+            .unwrap_or(0);
+        RobotError::EndedOffTarget {
+            joint,
+            commanded_rad: commanded[joint],
+            actual_rad: actual[joint],
+        }
+    }
+
     /// A protocol error while doing `what`.
     pub fn protocol(what: &'static str, source: hp_rtde::Error) -> Self {
         RobotError::Protocol {
@@ -116,6 +154,12 @@ pub trait Robot: Send + Sync {
 
     /// Stops any motion at once (stopj).
     fn stop(&self) -> BoxFut<'_, Result<(), DaemonError>>;
+
+    /// Runs a program that does not move the arm and waits for its end: proof that the
+    /// controller accepts hpd's programs again (after a stop, an unlock, a power-on).
+    fn check_programs(&self) -> BoxFut<'_, Result<(), DaemonError>> {
+        Box::pin(async { Ok(()) })
+    }
 
     /// The flange pose as the controller computes it (its own calibrated kinematics), when
     /// the robot reports one: hand-eye calibration wants it rather than the nominal model.
@@ -182,9 +226,21 @@ impl std::fmt::Display for Mode {
 pub struct Measurement {
     /// Δp = target − tip (m), base frame.
     pub dp: Vector3<f64>,
-    /// 1-σ uncertainty (m, √trace of the covariance), when the measurement has one: a
-    /// camera does, the model does not.
-    pub sigma_m: Option<f64>,
+    /// The covariance of Δp (m², base frame), when the measurement has one: a camera does
+    /// (hand-eye rotation included), the model does not.
+    pub cov_m2: Option<Matrix3<f64>>,
+}
+
+impl Measurement {
+    /// Δp from the model kinematics: no covariance, the model's error is not known.
+    pub fn model(dp: Vector3<f64>) -> Self {
+        Measurement { dp, cov_m2: None }
+    }
+
+    /// 1-σ uncertainty (m, √trace of the covariance), when there is a covariance.
+    pub fn sigma_m(&self) -> Option<f64> {
+        self.cov_m2.map(|c| c.trace().max(0.0).sqrt())
+    }
 }
 
 /// Measures the relative position target − tip in the base frame.
@@ -220,6 +276,6 @@ impl Measure for BlindMeasure {
         q: &Joints,
     ) -> BoxFut<'_, Result<Measurement, DaemonError>> {
         let dp = target_estimate - self.arm.tip_position(q);
-        Box::pin(async move { Ok(Measurement { dp, sigma_m: None }) })
+        Box::pin(async move { Ok(Measurement::model(dp)) })
     }
 }

@@ -55,7 +55,9 @@ async fn run_reach(
     tempfile::TempDir,
 ) {
     let dir = tempfile::tempdir().unwrap();
-    let config = Config::default();
+    // The cell runs the grid the reach asks for.
+    let mut config = Config::default();
+    config.motion.resolution = hp_arm::Resolution::from_deg(res_deg).unwrap();
     let gate = SafetyGate::from_config(&config.motion);
     let journal = tokio::sync::Mutex::new(Journal::open(&dir.path().join("j.jsonl")).unwrap());
     let camera = TrueCamera(robot);
@@ -180,6 +182,14 @@ fn rig(move_time: Duration) -> Rig {
 }
 
 fn rig_with_camera(move_time: Duration, camera: Option<Arc<crate::camera::Camera>>) -> Rig {
+    rig_with(move_time, camera, Config::default())
+}
+
+fn rig_with(
+    move_time: Duration,
+    camera: Option<Arc<crate::camera::Camera>>,
+    config: Config,
+) -> Rig {
     let dir = tempfile::tempdir().unwrap();
     let mut robot = SimRobot::new();
     robot.move_time = move_time;
@@ -187,7 +197,7 @@ fn rig_with_camera(move_time: Duration, camera: Option<Arc<crate::camera::Camera
     let learner = Arc::new(JacobianLearner::new());
     let shutdown = crate::shutdown::Shutdown::new();
     let daemon = Daemon::new(
-        Config::default(),
+        config,
         robot.clone(),
         learner.clone() as Arc<dyn StepSource>,
         None,
@@ -335,6 +345,14 @@ async fn the_socket_answers_garbage_with_an_error_and_stays_open() {
     rig.shutdown.complete().await;
 }
 
+/// The id after the word "reach" in an error message.
+fn reach_id_in(message: &str) -> crate::journal::ReachId {
+    let (_, rest) = message.split_once("reach ").expect("names a reach");
+    let word = rest.split_whitespace().next().unwrap_or_default();
+    word.parse()
+        .unwrap_or_else(|e| panic!("{e} in {message:?}"))
+}
+
 #[tokio::test]
 async fn a_second_client_during_a_reach_gets_busy_and_stop_cancels_it() {
     let rig = rig(Duration::from_millis(5));
@@ -365,17 +383,25 @@ async fn a_second_client_during_a_reach_gets_busy_and_stop_cancels_it() {
         panic!("{r:?}")
     };
     assert_eq!(code, "busy");
-    assert!(refused && message.contains("reach 1"), "{message}");
+    // The busy reach by its id: a time, now.
+    let busy_id = reach_id_in(&message);
+    let started = busy_id.started().expect("a time-ordered id").unix_ms();
+    let now = crate::journal::Timestamp::now().unix_ms();
+    assert!(
+        refused && started <= now && now - started < 600_000,
+        "{message}"
+    );
     assert_eq!(rig.robot.q(), q_before, "the busy refusal moved nothing");
     let Reply::Done { what, .. } = send(&mut b, r#"{"cmd":"stop"}"#).await else {
         panic!()
     };
     assert_eq!(what, "stop");
     let r = next(&mut a).await;
-    let Reply::Error { code, .. } = r else {
+    let Reply::Error { code, message, .. } = r else {
         panic!("{r:?}")
     };
     assert_eq!(code, "stopped");
+    assert_eq!(reach_id_in(&message), busy_id, "{message}");
     assert!(rig.robot.stops.load(Ordering::SeqCst) >= 1);
     let recs = read_records(&rig._dir.path().join("j.jsonl")).unwrap();
     let end = recs.last().unwrap();
@@ -515,6 +541,7 @@ async fn scripted_reach(
     let dir = tempfile::tempdir().unwrap();
     let mut config = Config::default();
     config.reach.polish_steps = polish_steps;
+    config.motion.resolution = hp_arm::Resolution::from_deg(0.1).unwrap();
     let gate = SafetyGate::from_config(&config.motion);
     let journal = tokio::sync::Mutex::new(Journal::open(&dir.path().join("j.jsonl")).unwrap());
     let camera = ScriptedCamera {
@@ -666,3 +693,7 @@ async fn a_polish_that_measures_worse_goes_back_to_the_best_pose_on_the_grid() {
         hp_arm::joints_to_deg(&q)
     );
 }
+
+/// Inputs that must not break hpd: misbehaving socket clients, a resolution the cell
+/// does not run.
+mod inputs;

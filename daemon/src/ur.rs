@@ -3,6 +3,7 @@
 //! message and the RTDE state), `stopj` on a connection of its own so that a stop never
 //! waits behind a motion.
 
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, RwLock};
 use std::time::{Duration, Instant};
 
@@ -125,6 +126,8 @@ pub struct UrRobot {
     motion: Mutex<Option<PrimaryClient>>,
     stopper: Mutex<Option<PrimaryClient>>,
     client: Mutex<Option<RtdeClient>>,
+    /// Numbers hpd's programs (`hp_move_17`), so that an answer names the run it answers.
+    programs: AtomicU64,
 }
 
 impl std::fmt::Debug for UrRobot {
@@ -138,6 +141,11 @@ impl std::fmt::Debug for UrRobot {
 /// Joint speeds count as steady below this (rad/s).
 pub const STEADY_SPEED_RAD_S: f64 = 1e-3;
 
+/// How long the arm may stand steady off its target after the program ended before the
+/// motion counts as ended there (s): at [`STEADY_SPEED_RAD_S`] it creeps at most 1 mrad in
+/// that time, ten times the arrival tolerance, so a joint still settling is not cut short.
+pub const ENDED_OFF_TARGET_AFTER_S: f64 = 1.0;
+
 impl UrRobot {
     /// A robot that is not connected yet; [`UrRobot::connect_rtde`] starts the stream.
     pub fn new(config: RobotConfig) -> Arc<Self> {
@@ -149,6 +157,7 @@ impl UrRobot {
             motion: Mutex::new(None),
             stopper: Mutex::new(None),
             client: Mutex::new(None),
+            programs: AtomicU64::new(1),
         })
     }
 
@@ -220,6 +229,13 @@ impl UrRobot {
         fields.decode(&s)
     }
 
+    /// A program named `hp_<what>_<n>`, `n` new for every program sent.
+    fn program(&self, what: &str) -> Result<Program, RobotError> {
+        let n = self.programs.fetch_add(1, Ordering::Relaxed);
+        Program::def(&format!("hp_{what}_{n}"))
+            .map_err(|e| RobotError::protocol("name a program", e))
+    }
+
     async fn send_program(
         &self,
         slot: &Mutex<Option<PrimaryClient>>,
@@ -246,7 +262,12 @@ impl UrRobot {
             };
             let r = match until {
                 Some(w) => client.run_program(&text, w, timeout).await.map(|_| ()),
-                None => client.send_script(&text.text).await,
+                // Nothing waits for the answer: drop what came meanwhile, so that the
+                // connection's buffer never fills (and a dead one shows before the send).
+                None => match client.drain_received().await {
+                    Ok(_) => client.send_script(&text.text).await,
+                    Err(e) => Err(e),
+                },
             };
             match r {
                 Ok(()) => return Ok(()),
@@ -256,6 +277,16 @@ impl UrRobot {
                         retried = true;
                         continue;
                     }
+                    if matches!(
+                        e.kind(),
+                        hp_rtde::Error::ControllerError { .. }
+                            | hp_rtde::Error::RuntimeException { .. }
+                    ) {
+                        return Err(RobotError::ProgramFailed {
+                            program: text.name.clone(),
+                            source: Arc::new(e),
+                        });
+                    }
                     return Err(RobotError::protocol("send a script", e));
                 }
             }
@@ -263,7 +294,7 @@ impl UrRobot {
     }
 
     async fn stop_now(&self) -> Result<(), DaemonError> {
-        let mut p = Program::def("hp_stop").map_err(|e| RobotError::protocol("write stopj", e))?;
+        let mut p = self.program("stop")?;
         p.stopj(3.0)
             .map_err(|e| RobotError::protocol("write stopj", e))?;
         Ok(self
@@ -278,6 +309,7 @@ impl UrRobot {
         timeout: Duration,
     ) -> Result<Joints, RobotError> {
         let mut rx = self.subscribe().ok_or(RobotError::NoState)?;
+        let mut steady_off_since: Option<Instant> = None;
         loop {
             let s = self
                 .state()
@@ -286,6 +318,15 @@ impl UrRobot {
             let steady = s.qd.iter().all(|v| v.abs() < STEADY_SPEED_RAD_S);
             if arrived && steady {
                 return Ok(s.live.q);
+            }
+            // The program has ended: an arm that stands still elsewhere will not arrive.
+            if steady {
+                let since = *steady_off_since.get_or_insert_with(Instant::now);
+                if since.elapsed().as_secs_f64() >= ENDED_OFF_TARGET_AFTER_S {
+                    return Err(RobotError::ended_off_target(target, &s.live.q));
+                }
+            } else {
+                steady_off_since = None;
             }
             if s.live.safety_mode != SafetyMode::Normal {
                 return Err(RobotError::SafetyModeChanged {
@@ -370,8 +411,7 @@ impl Robot for SharedUr {
                     .and_then(|m| if r > 0.0 { m.r(r) } else { Ok(m) })
                     .map_err(|e| RobotError::protocol("write movej", e))
             };
-            let mut p =
-                Program::def("hp_move").map_err(|e| RobotError::protocol("write movej", e))?;
+            let mut p = robot.program("move")?;
             for (q, r) in mv.via().iter().zip(mv.blend_radii_m()) {
                 p.movej(movej(q, *r)?);
             }
@@ -395,6 +435,23 @@ impl Robot for SharedUr {
 
     fn stop(&self) -> BoxFut<'_, Result<(), DaemonError>> {
         Box::pin(self.0.stop_now())
+    }
+
+    fn check_programs(&self) -> BoxFut<'_, Result<(), DaemonError>> {
+        Box::pin(async move {
+            let robot = &self.0;
+            let mut p = robot.program("check")?;
+            p.sync();
+            robot
+                .send_program(
+                    &robot.motion,
+                    &p,
+                    Some(WaitFor::Ended),
+                    Duration::from_secs(5),
+                )
+                .await?;
+            Ok(())
+        })
     }
 }
 
@@ -481,5 +538,78 @@ mod tests {
         let got = state.flange_pose();
         assert!((got.translation.vector - flange.translation.vector).norm() < 1e-12);
         assert!(got.rotation.angle_to(&flange.rotation) < 1e-12);
+    }
+
+    /// A controller that runs a coarser grid than hpd is told: the motion ends on the
+    /// controller's grid point, and the error says which joint, commanded and actual, at
+    /// once rather than after the motion timeout.
+    #[tokio::test]
+    async fn a_motion_that_ends_off_its_target_names_the_joint_commanded_and_actual() {
+        let mut mock = hp_mock_robot::MockConfig::for_tests(hp_arm::RobotModel::Ur3);
+        mock.sim.resolution = hp_arm::Resolution::from_deg(1.0).unwrap();
+        let mock = hp_mock_robot::MockUr3::start(mock).await.unwrap();
+        let ports = mock.ports();
+        let ur = UrRobot::new(RobotConfig {
+            rtde_port: ports.rtde,
+            script_port: ports.primary,
+            dashboard_port: ports.dashboard,
+            ..RobotConfig::default()
+        });
+        let cancel = tokio_util::sync::CancellationToken::new();
+        tokio::spawn({
+            let (ur, cancel) = (Arc::clone(&ur), cancel.clone());
+            async move { ur.connect_rtde(cancel).await }
+        });
+        let robot = SharedUr(Arc::clone(&ur));
+        let live = tokio::time::timeout(Duration::from_secs(10), async {
+            loop {
+                if let Some(l) = robot.live() {
+                    break l;
+                }
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+        })
+        .await
+        .expect("RTDE state from the mock");
+        let motion = crate::config::MotionConfig {
+            resolution: hp_arm::Resolution::from_deg(0.5).unwrap(),
+            ..Default::default()
+        };
+        let gate = crate::safety::SafetyGate::from_config(&motion);
+        // Half a degree off the controller's 1° grid on the last joint.
+        let mut target = hp_arm::Resolution::from_deg(1.0).unwrap().quantize(&live.q);
+        target[5] += 0.5f64.to_radians();
+        let mv = gate
+            .check(
+                Some(&live),
+                &target,
+                motion.speed_rad_s,
+                motion.acceleration_rad_s2,
+                Instant::now(),
+            )
+            .unwrap();
+        let err = robot
+            .move_joints(mv, Duration::from_secs(30))
+            .await
+            .unwrap_err();
+        let DaemonError::Robot(RobotError::EndedOffTarget {
+            joint,
+            commanded_rad,
+            actual_rad,
+        }) = &err
+        else {
+            panic!("{err}")
+        };
+        assert_eq!(*joint, 5, "{err}");
+        assert_eq!(*commanded_rad, target[5]);
+        let off_deg = (actual_rad - commanded_rad).to_degrees().abs();
+        assert!((off_deg - 0.5).abs() < 0.01, "{err}");
+        let message = err.to_string();
+        assert!(
+            message.contains("joint 6 stands at") && message.contains("motion.resolution_deg"),
+            "{message}"
+        );
+        cancel.cancel();
+        mock.shutdown().await;
     }
 }

@@ -14,6 +14,9 @@
 //!   (30004), primary (30001) and secondary (30002), dashboard (29999), all on the rtde
 //!   crate's codec, the mock-only control port, and the camera's frame server, which renders
 //!   the true scene (true flange pose, needle, blocks, board) whenever a frame is asked for.
+//!   Every port admits clients under one [`AcceptPolicy`]: a cap per port and per peer
+//!   address and an idle timeout, so a client that floods or holds connections keeps the
+//!   others served.
 //!
 //! # The control port (JSON lines, loopback)
 //! One JSON object per line in, one per line out (`"ok": true|false`, `"error"` on failure):
@@ -33,7 +36,8 @@
 //!
 //! # What the mock simplifies
 //! Programs replaced or stopped by a fault stop the arm at once; a protective stop can be
-//! unlocked at once (no 5 s wait); `movej` takes joint lists (no inverse kinematics); the
+//! unlocked at once (no 5 s wait), and is released 0.3 s after the unlock (programs are
+//! refused until then, as on a controller); `movej` takes joint lists (no inverse kinematics); the
 //! ERROR_CODE for "robot not ready" uses code 211, chosen by the mock.
 //!
 //! # Running and measuring it
@@ -54,12 +58,14 @@
 //! ```
 #![deny(missing_docs)]
 
+mod accept;
 pub mod camera;
 mod camera_link;
 mod control;
 mod dashboard;
 mod error;
 mod primary;
+pub mod realtime;
 pub mod recording;
 mod rtde_server;
 pub mod script;
@@ -67,11 +73,12 @@ mod server;
 pub mod sim;
 pub mod world;
 
+pub use accept::AcceptPolicy;
 pub use camera_link::scene as world_scene;
 pub use dashboard::{polyscope_version, SERIAL_NUMBER};
 pub use error::MockError;
 pub use primary::{FramingError, ScriptFramer};
 pub use server::{
     set_realtime_priority, sleep_lateness, urcontrol_version, ClockStats, MockConfig, MockUr3,
-    PortMode, Ports, DEFAULT_CAMERA_PORT, DEFAULT_CONTROL_PORT,
+    PortMode, Ports, SleepStats, DEFAULT_CAMERA_PORT, DEFAULT_CONTROL_PORT,
 };

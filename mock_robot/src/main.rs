@@ -33,8 +33,9 @@ enum PortsArg {
 /// A simulated UR3 controller that real UR clients accept.
 ///
 /// When ready it prints one JSON line with its ports on stdout:
-/// {"rtde","primary","secondary","dashboard","control","camera"}. Logs go to stderr
-/// (RUST_LOG). Default ports: UR's 30004, 30001, 30002, 29999; control 30020, camera 30030.
+/// {"rtde","primary","secondary","realtime","dashboard","control","camera"}. Logs go to stderr
+/// (RUST_LOG). Default ports: UR's 30004, 30001, 30002, 30003, 29999; control 30020, camera
+/// 30030.
 #[derive(Debug, Parser)]
 #[command(name = "mock-ur3", version)]
 struct Cli {
@@ -77,6 +78,15 @@ struct RunArgs {
     /// Start out of remote control (programs refused with C210).
     #[arg(long)]
     local_control: bool,
+    /// Connections each port serves at once; more are closed at once.
+    #[arg(long, default_value_t = hp_mock_robot::AcceptPolicy::DEFAULT_MAX_CONNECTIONS)]
+    max_connections: usize,
+    /// Connections one peer address may hold on each port.
+    #[arg(long, default_value_t = hp_mock_robot::AcceptPolicy::DEFAULT_MAX_PER_PEER)]
+    max_connections_per_peer: usize,
+    /// Seconds without data either way after which a connection is closed.
+    #[arg(long, default_value_t = hp_mock_robot::AcceptPolicy::DEFAULT_IDLE_TIMEOUT_S)]
+    idle_timeout_s: f64,
 }
 
 #[derive(Debug, Subcommand)]
@@ -109,7 +119,23 @@ fn config(args: &RunArgs) -> Result<MockConfig> {
         Some(path) => World::from_file(path).context("reading --world")?,
         None => World::default_world(),
     };
+    if !(args.idle_timeout_s.is_finite() && args.idle_timeout_s > 0.0 && args.idle_timeout_s <= 1e6)
+    {
+        bail!(
+            "--idle-timeout-s {} must be a positive number of seconds (at most 1e6)",
+            args.idle_timeout_s
+        );
+    }
+    let accept = hp_mock_robot::AcceptPolicy {
+        max_connections: args.max_connections,
+        max_per_peer: args.max_connections_per_peer,
+        idle_timeout: std::time::Duration::from_secs_f64(args.idle_timeout_s),
+    };
+    accept
+        .validate()
+        .map_err(|e| anyhow::anyhow!("--max-connections / --max-connections-per-peer: {e}"))?;
     let mut config = MockConfig::for_tests(model);
+    config.accept = accept;
     config.world = world;
     config.sim.resolution = resolution;
     config.sim.seed = args.seed;
@@ -146,6 +172,23 @@ async fn run(args: RunArgs) -> Result<()> {
     Ok(())
 }
 
+/// SCHED_FIFO priority of the protocol threads: below the controller clock (20), above
+/// every normal process, so a busy machine delays the packages no more than the ticks.
+const IO_PRIORITY: i32 = 10;
+
+/// Gives a runtime thread (the protocol servers; the bench's client) real-time priority
+/// when the OS allows it; without the privilege they run normally.
+fn io_realtime_priority() {
+    let param = libc::sched_param {
+        sched_priority: IO_PRIORITY,
+    };
+    // SAFETY: sets the scheduling policy of the calling thread with a valid parameter.
+    let r = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
+    if r != 0 {
+        tracing::debug!(errno = r, "no real-time priority for a protocol thread");
+    }
+}
+
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
@@ -158,6 +201,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let runtime = match tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
+        .on_thread_start(io_realtime_priority)
         .enable_all()
         .build()
     {
@@ -170,7 +214,12 @@ fn main() -> ExitCode {
     let result = runtime.block_on(async {
         match cli.command {
             None => run(cli.run).await,
-            Some(Command::Bench(args)) => bench::run(args).await,
+            Some(Command::Bench(args)) => {
+                // The bench's client runs on this thread: as real-time as the mock's servers,
+                // so its lateness is not counted against the mock.
+                io_realtime_priority();
+                bench::run(args).await
+            }
         }
     });
     match result {

@@ -16,8 +16,9 @@ use std::time::{Duration, Instant};
 use hp_arm::RobotModel;
 use hp_rtde::rtde::UrControlVersion;
 use tokio::net::{TcpListener, TcpStream};
-use tokio::sync::{broadcast, mpsc, watch, Semaphore};
+use tokio::sync::{broadcast, mpsc, watch};
 
+use crate::accept::AcceptPolicy;
 use crate::sim::{Controller, Event, SimConfig, Snapshot};
 use crate::world::World;
 use crate::MockError;
@@ -25,7 +26,7 @@ use crate::MockError;
 /// Which ports to listen on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PortMode {
-    /// UR's ports: 30004, 30001, 30002, 29999, and 30020 for the control port.
+    /// UR's ports: 30004, 30001, 30002, 30003, 29999, and 30020 for the control port.
     Default,
     /// Free ports chosen by the OS (port 0), for parallel tests.
     Auto,
@@ -36,9 +37,6 @@ pub const DEFAULT_CONTROL_PORT: u16 = 30020;
 
 /// The camera frame server's default number (mock-only).
 pub const DEFAULT_CAMERA_PORT: u16 = 30030;
-
-/// Connections per service at most; more are accepted and closed at once.
-pub const MAX_CONNECTIONS_PER_SERVICE: usize = 128;
 
 /// Everything [`MockUr3::start`] needs.
 #[derive(Debug, Clone)]
@@ -54,6 +52,8 @@ pub struct MockConfig {
     /// Run the controller clock thread with real-time priority (SCHED_FIFO) when the OS
     /// allows it, as a controller does; off for tests.
     pub realtime_clock: bool,
+    /// How every port admits and keeps clients (caps, idle timeout).
+    pub accept: AcceptPolicy,
 }
 
 impl MockConfig {
@@ -69,6 +69,7 @@ impl MockConfig {
             listen: IpAddr::V4(Ipv4Addr::LOCALHOST),
             ports: PortMode::Auto,
             realtime_clock: false,
+            accept: AcceptPolicy::default(),
         }
     }
 }
@@ -82,6 +83,8 @@ pub struct Ports {
     pub primary: u16,
     /// Secondary interface (30002).
     pub secondary: u16,
+    /// Realtime interface (30003): scripts in, the realtime state out.
+    pub realtime: u16,
     /// Dashboard server (29999).
     pub dashboard: u16,
     /// The mock-only control port.
@@ -226,6 +229,7 @@ async fn bind(addr: IpAddr, port: u16, service: &'static str) -> Result<TcpListe
 impl MockUr3 {
     /// Binds every port, starts the clock and the servers. Needs a tokio runtime.
     pub async fn start(config: MockConfig) -> Result<MockUr3, MockError> {
+        config.accept.validate().map_err(MockError::Accept)?;
         let mut sim = config.sim.clone();
         sim.tool = hp_arm::Tool::needle(config.world.tool.needle_length_mm * 1e-3);
         let controller = Controller::new(&sim)?;
@@ -234,6 +238,7 @@ impl MockUr3 {
         let rtde_l = bind(config.listen, pick(30004), "rtde").await?;
         let primary_l = bind(config.listen, pick(30001), "primary").await?;
         let secondary_l = bind(config.listen, pick(30002), "secondary").await?;
+        let realtime_l = bind(config.listen, pick(30003), "realtime").await?;
         let dashboard_l = bind(config.listen, pick(29999), "dashboard").await?;
         let control_l = bind(config.listen, pick(DEFAULT_CONTROL_PORT), "control").await?;
         let camera_l = bind(config.listen, pick(DEFAULT_CAMERA_PORT), "camera").await?;
@@ -242,6 +247,7 @@ impl MockUr3 {
             rtde: port(&rtde_l),
             primary: port(&primary_l),
             secondary: port(&secondary_l),
+            realtime: port(&realtime_l),
             dashboard: port(&dashboard_l),
             control: port(&control_l),
             camera: port(&camera_l),
@@ -292,9 +298,11 @@ impl MockUr3 {
             signal: stop_rx,
             _done: done_tx,
         };
+        let policy = config.accept;
         spawn_listener(
             rtde_l,
             "rtde",
+            policy,
             shared.clone(),
             shutdown.clone(),
             |s, sh, sd| Box::pin(crate::rtde_server::serve(s, sh, sd)),
@@ -302,6 +310,7 @@ impl MockUr3 {
         spawn_listener(
             primary_l,
             "primary",
+            policy,
             shared.clone(),
             shutdown.clone(),
             |s, sh, sd| {
@@ -316,6 +325,7 @@ impl MockUr3 {
         spawn_listener(
             secondary_l,
             "secondary",
+            policy,
             shared.clone(),
             shutdown.clone(),
             |s, sh, sd| {
@@ -328,8 +338,17 @@ impl MockUr3 {
             },
         );
         spawn_listener(
+            realtime_l,
+            "realtime",
+            policy,
+            shared.clone(),
+            shutdown.clone(),
+            |s, sh, sd| Box::pin(crate::realtime::serve(s, sh, sd)),
+        );
+        spawn_listener(
             dashboard_l,
             "dashboard",
+            policy,
             shared.clone(),
             shutdown.clone(),
             |s, sh, sd| Box::pin(crate::dashboard::serve(s, sh, sd)),
@@ -337,11 +356,12 @@ impl MockUr3 {
         spawn_listener(
             control_l,
             "control",
+            policy,
             shared.clone(),
             shutdown.clone(),
             |s, sh, sd| Box::pin(crate::control::serve(s, sh, sd)),
         );
-        spawn_camera(camera_l, shared.clone(), shutdown.clone());
+        spawn_camera(camera_l, policy, shared.clone(), shutdown.clone());
         let extra = Vec::new();
         drop(shutdown);
         tracing::info!(?ports, %model, "mock-ur3 ready");
@@ -418,7 +438,12 @@ impl Drop for MockUr3 {
 }
 
 /// The camera frame server renders the true scene of the moment it is asked for a frame.
-fn spawn_camera(listener: TcpListener, shared: Arc<Shared>, mut shutdown: Shutdown) {
+fn spawn_camera(
+    listener: TcpListener,
+    policy: AcceptPolicy,
+    shared: Arc<Shared>,
+    mut shutdown: Shutdown,
+) {
     let scene = move || {
         let (flange, tick) = {
             let c = shared.controller();
@@ -428,7 +453,7 @@ fn spawn_camera(listener: TcpListener, shared: Arc<Shared>, mut shutdown: Shutdo
     };
     tokio::spawn(async move {
         let stop = async move { shutdown.requested().await };
-        if let Err(e) = crate::camera::serve(listener, scene, stop).await {
+        if let Err(e) = crate::camera::serve_with(listener, scene, stop, policy).await {
             tracing::error!(error = %e, "camera server stopped");
         }
     });
@@ -439,44 +464,19 @@ type ConnFuture = std::pin::Pin<Box<dyn std::future::Future<Output = ()> + Send>
 fn spawn_listener(
     listener: TcpListener,
     service: &'static str,
+    policy: AcceptPolicy,
     shared: Arc<Shared>,
-    mut shutdown: Shutdown,
+    shutdown: Shutdown,
     handler: fn(TcpStream, Arc<Shared>, Shutdown) -> ConnFuture,
 ) {
-    tokio::spawn(async move {
-        let limit = Arc::new(Semaphore::new(MAX_CONNECTIONS_PER_SERVICE));
-        let mut backoff = Duration::from_millis(10);
-        loop {
-            let accepted = tokio::select! {
-                _ = shutdown.requested() => break,
-                r = listener.accept() => r,
-            };
-            match accepted {
-                Ok((stream, peer)) => {
-                    backoff = Duration::from_millis(10);
-                    let Ok(permit) = limit.clone().try_acquire_owned() else {
-                        tracing::warn!(service, %peer, "too many connections; closing this one");
-                        drop(stream);
-                        continue;
-                    };
-                    let _ = stream.set_nodelay(true);
-                    tracing::debug!(service, %peer, "client connected");
-                    let fut = handler(stream, shared.clone(), shutdown.clone());
-                    tokio::spawn(async move {
-                        fut.await;
-                        drop(permit);
-                        tracing::debug!(service, %peer, "client gone");
-                    });
-                }
-                Err(e) => {
-                    // Out of file descriptors and the like: back off, keep serving.
-                    tracing::warn!(service, error = %e, "accept failed");
-                    tokio::time::sleep(backoff).await;
-                    backoff = (backoff * 2).min(Duration::from_secs(1));
-                }
-            }
-        }
-    });
+    let mut stop = shutdown.clone();
+    tokio::spawn(crate::accept::serve(
+        listener,
+        service,
+        policy,
+        async move { stop.requested().await },
+        move |stream| handler(stream, shared.clone(), shutdown.clone()),
+    ));
 }
 
 /// The controller clock: steps at the controller rate on absolute deadlines.
@@ -524,10 +524,22 @@ fn run_clock(shared: &Shared, state: watch::Sender<Snapshot>, stop: &AtomicBool)
     }
 }
 
+/// What a bare thread sleeping to the clock's absolute deadlines gets from this machine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SleepStats {
+    /// Wake-up lateness, p99 (µs).
+    pub late_p99_us: u64,
+    /// Wake-up lateness, max (µs).
+    pub late_max_us: u64,
+    /// |interval between wake-ups − period|, p99 (µs): the same measure as a client's
+    /// package jitter, so the two compare directly.
+    pub jitter_p99_us: u64,
+}
+
 /// How late the calling thread wakes from the clock's own absolute sleeps at `period_s`
-/// over `duration`: (p99, max) in µs. The controller clock cannot hold its period better
-/// than this machine lets any thread.
-pub fn sleep_lateness(period_s: f64, duration: Duration) -> (u64, u64) {
+/// over `duration`. The controller clock cannot hold its period better than this machine
+/// lets any thread.
+pub fn sleep_lateness(period_s: f64, duration: Duration) -> SleepStats {
     let period_ns = (period_s * 1e9).round() as i64;
     let start = Instant::now();
     let mut deadline = now_monotonic();
@@ -535,14 +547,22 @@ pub fn sleep_lateness(period_s: f64, duration: Duration) -> (u64, u64) {
     while start.elapsed() < duration {
         add_ns(&mut deadline, period_ns);
         sleep_until(&deadline);
-        late.push((diff_ns(&now_monotonic(), &deadline).max(0) / 1000) as u64);
+        late.push(diff_ns(&now_monotonic(), &deadline).max(0) / 1000);
     }
+    let mut jitter: Vec<u64> = late.windows(2).map(|w| w[1].abs_diff(w[0])).collect();
+    let mut late: Vec<u64> = late.into_iter().map(|v| v as u64).collect();
     late.sort_unstable();
-    let p99 = late
-        .get(((late.len() as f64 - 1.0) * 0.99) as usize)
-        .copied()
-        .unwrap_or(0);
-    (p99, late.last().copied().unwrap_or(0))
+    jitter.sort_unstable();
+    let p99 = |v: &[u64]| {
+        v.get(((v.len() as f64 - 1.0) * 0.99) as usize)
+            .copied()
+            .unwrap_or(0)
+    };
+    SleepStats {
+        late_p99_us: p99(&late),
+        late_max_us: late.last().copied().unwrap_or(0),
+        jitter_p99_us: p99(&jitter),
+    }
 }
 
 /// Asks for SCHED_FIFO on the calling thread; without the privilege the clock runs normally.

@@ -47,7 +47,7 @@ fn stderr(out: &std::process::Output) -> String {
 
 #[test]
 fn targets_below_the_table_are_refused_at_several_places_and_nothing_moves() {
-    let cell = Cell::start_with_config(1.0, &blocks_config());
+    let cell = Cell::start_with_hpd_config(1.0, &blocks_config());
     let (q0, tip0) = (q_of(&cell.truth()), tip_of(&cell.truth()));
     for (x, y) in [
         ("250", "-380"),
@@ -97,7 +97,7 @@ fn the_default_limits_keep_the_tip_above_the_table() {
 
 #[test]
 fn onto_a_blocks_face_the_reach_comes_down_along_the_needle_and_arrives() {
-    let cell = Cell::start_with_config(1.0, &blocks_config());
+    let cell = Cell::start_with_hpd_config(1.0, &blocks_config());
     let q0 = q_of(&cell.truth());
     let b1: Vec<String> = B1.iter().map(|v| v.to_string()).collect();
     let args = ["reach", &b1[0], &b1[1], &b1[2], "--blind", "--dry-run"];
@@ -184,7 +184,7 @@ fn a_move_whose_path_crosses_a_keep_out_box_is_refused_though_its_ends_are_clear
         "[limits]\nkeep_out = [{{ name = \"post\", center_mm = [{}, {}, {}], size_mm = [16.0, 16.0, 16.0] }}]\n",
         p.x, p.y, p.z
     );
-    let cell = Cell::start_with_config(1.0, &config);
+    let cell = Cell::start_with_hpd_config(1.0, &config);
     let q0 = q_of(&cell.truth());
     let end_s: Vec<String> = end.iter().map(|v| v.to_string()).collect();
     let mut args = vec!["move-joints"];

@@ -1,8 +1,5 @@
 //! A cell per test: its own temp dir, iceoryx2 prefix and root, mock ports, journal and
 //! control socket. Every process is stopped (by pid) when the cell drops.
-//!
-//! Each test binary (`e2e`, `limits`) uses a part of it.
-#![allow(dead_code)]
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -97,8 +94,8 @@ pub struct Cell {
     pub socket: PathBuf,
     pub journal: PathBuf,
     startup_sequence: bool,
-    /// More of hpd's configuration, appended to what the cell writes (e.g. `[limits]`).
-    extra_config: String,
+    /// TOML appended to hpd's configuration, after its `[motion]` section's first key.
+    hpd_extra: String,
     mock: Option<Child>,
     pub learner: Option<Child>,
     hpd: Option<Child>,
@@ -141,35 +138,40 @@ fn model() -> PathBuf {
 impl Cell {
     /// Starts mock-ur3 (grid `resolution_deg`, `--ports auto`), hp-learner serve and hpd.
     pub fn start(resolution_deg: f64) -> Cell {
-        Cell::start_with(resolution_deg, Start::Blind, "")
-    }
-
-    /// [`Cell::start`] with `extra` appended to hpd's configuration (whole sections, such as
-    /// `[limits]` with the mock world's blocks).
-    pub fn start_with_config(resolution_deg: f64, extra: &str) -> Cell {
-        Cell::start_with(resolution_deg, Start::Blind, extra)
+        Cell::start_with(resolution_deg, Start::Blind)
     }
 
     /// [`Cell::start`] with the mock powered off and hpd configured to run the dashboard
     /// start-up sequence.
     pub fn start_powered_off(resolution_deg: f64) -> Cell {
-        Cell::start_with(resolution_deg, Start::PoweredOff, "")
+        Cell::start_with(resolution_deg, Start::PoweredOff)
     }
 
     /// [`Cell::start`] with hpd on the mock's camera but without a calibration (what
     /// `hpctl calib --live` starts from).
     pub fn start_uncalibrated(resolution_deg: f64) -> Cell {
-        Cell::start_with(resolution_deg, Start::Uncalibrated, "")
+        Cell::start_with(resolution_deg, Start::Uncalibrated)
     }
 
     /// [`Cell::start`] with hpd in stereo mode: the mock's camera, and a calibration made
     /// in the cell's temp dir by `hpctl calib --live` through an uncalibrated hpd, which
     /// is then restarted with it.
     pub fn start_stereo(resolution_deg: f64) -> Cell {
-        Cell::start_with(resolution_deg, Start::Stereo, "")
+        Cell::start_with(resolution_deg, Start::Stereo)
     }
 
-    fn start_with(resolution_deg: f64, how: Start, extra: &str) -> Cell {
+    /// [`Cell::start`] with `toml` appended to hpd's configuration: keys of `[motion]`
+    /// first, then whole sections (`"speed_deg_s = 5\n[control]\nidle_timeout_s = 9\n"`).
+    #[allow(dead_code)] // not every test binary uses it
+    pub fn start_with_hpd_config(resolution_deg: f64, toml: &str) -> Cell {
+        Cell::start_with_extra(resolution_deg, Start::Blind, toml)
+    }
+
+    fn start_with(resolution_deg: f64, how: Start) -> Cell {
+        Cell::start_with_extra(resolution_deg, how, "")
+    }
+
+    fn start_with_extra(resolution_deg: f64, how: Start, hpd_extra: &str) -> Cell {
         let powered_off = how == Start::PoweredOff;
         let dir = tempfile::tempdir().expect("temp dir");
         let prefix = format!(
@@ -195,7 +197,7 @@ impl Cell {
             prefix,
             ports,
             startup_sequence: powered_off,
-            extra_config: extra.to_string(),
+            hpd_extra: hpd_extra.to_string(),
             mock: Some(mock),
             learner: None,
             hpd: None,
@@ -275,8 +277,8 @@ impl Cell {
         std::fs::write(
             &config,
             format!(
-                "[motion]\nresolution_deg = {resolution_deg}\n[robot]\nstartup_sequence = {}\n{}",
-                self.startup_sequence, self.extra_config
+                "[robot]\nstartup_sequence = {}\n[motion]\nresolution_deg = {resolution_deg}\n{}",
+                self.startup_sequence, self.hpd_extra
             ),
         )
         .expect("write config");
@@ -323,6 +325,19 @@ impl Cell {
                         .unwrap_or(false)
             },
         );
+    }
+
+    /// Starts hpd again (blind, grid `resolution_deg`) on the same journal, after
+    /// [`Cell::terminate_hpd`].
+    #[allow(dead_code)] // not every test binary restarts hpd
+    pub fn restart_hpd_blind(&mut self, resolution_deg: f64) {
+        self.start_hpd(resolution_deg, Camera::None);
+    }
+
+    /// hpd's process id.
+    #[allow(dead_code)] // not every test binary uses it
+    pub fn hpd_pid(&self) -> u32 {
+        self.hpd.as_ref().expect("hpd running").id()
     }
 
     /// Runs hpctl against this cell's hpd.

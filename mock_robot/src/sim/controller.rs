@@ -13,13 +13,20 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
+use super::drive::{servo_tau, Drive, DriveMode};
+use super::linear::LinearMove;
 use super::modes::{ProgramState, RobotMode, SafetyMode};
-use super::motion::{Motion, PlanError};
+use super::motion::{Motion, PlanError, MAX_JOINT_SPEED};
 use crate::script::{self, Interp, RegisterKind, ScriptHost, StepOutcome, Value};
 use crate::MockError;
 
 /// Controller time at start-up (s): above 40 s, as URCL's boot check expects.
 pub const START_TIME_S: f64 = 43.2;
+
+/// How long an unlocked protective stop takes to release (s): a controller answers
+/// `Protective stop releasing` at once and refuses programs until safety mode is NORMAL
+/// again, a few hundred milliseconds later.
+pub const UNLOCK_RELEASE_S: f64 = 0.3;
 
 /// Number of integer and double general-purpose registers per direction.
 pub const REGISTER_COUNT: usize = 48;
@@ -273,6 +280,25 @@ struct PausedMove {
     v: f64,
 }
 
+/// What the RTDE input watchdog does when its input goes stale.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum WatchdogAction {
+    Ignore,
+    Pause,
+    Stop,
+}
+
+/// rtde_set_watchdog: an RTDE input integer register that must be written at least at
+/// `min_hz`, or the program is paused or stopped.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Watchdog {
+    register: usize,
+    min_hz: f64,
+    action: WatchdogAction,
+    /// Tick of the last write of the register (or of the watchdog's setting).
+    last_tick: u64,
+}
+
 /// The robot side of the controller: everything but the programs.
 #[derive(Debug, Clone)]
 struct Robot {
@@ -302,6 +328,18 @@ struct Robot {
     blend: Option<Motion>,
     /// Whether the last movej asked to blend into the next one.
     blend_next: bool,
+    /// A movel under way (instead of `motion`).
+    linear: Option<LinearMove>,
+    /// The next movel, begun inside the blend radius of `linear`'s goal.
+    linear_blend: Option<LinearMove>,
+    /// The blend radius of the last move (m).
+    blend_radius_m: f64,
+    /// speedj / servoj, or their stop (instead of `motion`).
+    drive: Option<Drive>,
+    /// set_payload: mass (kg) and centre of gravity (m).
+    payload: (f64, [f64; 3]),
+    /// rtde_set_watchdog of the running program.
+    watchdog: Option<Watchdog>,
     last_move: Option<PausedMove>,
     prev_tcp: [f64; 6],
     tcp_speed: [f64; 6],
@@ -314,6 +352,8 @@ struct Robot {
     events: Vec<Event>,
     /// Set while a `sec` program steps: secondary programs may not move the arm.
     in_secondary: bool,
+    /// The controller time at which an unlocked protective stop is released (s).
+    release_at: Option<f64>,
 }
 
 /// The simulated controller.
@@ -375,6 +415,12 @@ impl Controller {
                 motion: None,
                 blend: None,
                 blend_next: false,
+                linear: None,
+                linear_blend: None,
+                blend_radius_m: 0.0,
+                drive: None,
+                payload: (0.0, [0.0; 3]),
+                watchdog: None,
                 last_move: None,
                 prev_tcp: tcp,
                 tcp_speed: [0.0; 6],
@@ -386,6 +432,7 @@ impl Controller {
                 io: Io::default(),
                 events: Vec::new(),
                 in_secondary: false,
+                release_at: None,
             },
             program: None,
             secondary: None,
@@ -426,6 +473,12 @@ impl Controller {
         let r = &mut self.robot;
         r.tick += 1;
         r.time += r.period;
+        if r.release_at.is_some_and(|t| r.time >= t) {
+            r.release_at = None;
+            if r.safety_mode == SafetyMode::ProtectiveStop {
+                r.set_safety(SafetyMode::Normal);
+            }
+        }
         r.step_motion();
         if r.safety_mode != SafetyMode::Normal {
             // A protective stop found by the motion (a hardware limit) stops the program.
@@ -441,6 +494,13 @@ impl Controller {
                             .push(Event::ProgramStopped(p.name().into()));
                     }
                     StepOutcome::Error(e) => {
+                        tracing::warn!(
+                            program = p.name(),
+                            line = e.pos.line,
+                            column = e.pos.col,
+                            "RUNTIME_EXCEPTION {}",
+                            e.controller_text()
+                        );
                         self.robot.motion_abort();
                         self.robot.events.push(Event::RuntimeException {
                             line: e.pos.line,
@@ -469,8 +529,10 @@ impl Controller {
             }
             self.robot.in_secondary = false;
         }
+        self.check_watchdog();
         if self.program.is_none() {
             self.paused = false;
+            self.robot.watchdog = None;
         }
         self.robot.update_tcp();
     }
@@ -567,6 +629,64 @@ impl Controller {
     /// Registers (RTDE inputs write here).
     pub fn registers_mut(&mut self) -> &mut Registers {
         &mut self.robot.registers
+    }
+
+    /// An RTDE client wrote input integer register `n`: feeds the watchdog watching it.
+    pub fn note_input_int(&mut self, n: usize) {
+        let tick = self.robot.tick;
+        if let Some(w) = self.robot.watchdog.as_mut().filter(|w| w.register == n) {
+            w.last_tick = tick;
+        }
+    }
+
+    /// Pauses or stops the program whose RTDE watchdog input went stale.
+    fn check_watchdog(&mut self) {
+        let Some(w) = self.robot.watchdog else {
+            return;
+        };
+        if self.program.is_none() || self.paused {
+            return;
+        }
+        let stale_s = (self.robot.tick - w.last_tick) as f64 * self.robot.period;
+        if stale_s <= 1.0 / w.min_hz {
+            return;
+        }
+        let text = format!(
+            "RTDE input watchdog: input_int_register_{} not updated for {:.0} ms (at least \
+             {} Hz asked)",
+            w.register,
+            stale_s * 1e3,
+            w.min_hz
+        );
+        tracing::warn!("{text}");
+        match w.action {
+            WatchdogAction::Ignore => {}
+            WatchdogAction::Pause => {
+                self.robot.events.push(Event::Error {
+                    code: 268,
+                    argument: 0,
+                    level: ReportLevel::Warning,
+                    text,
+                });
+                self.robot.watchdog = None;
+                let _ = self.pause();
+            }
+            WatchdogAction::Stop => {
+                self.robot.events.push(Event::Error {
+                    code: 268,
+                    argument: 0,
+                    level: ReportLevel::Warning,
+                    text,
+                });
+                if let Some(p) = self.program.take() {
+                    self.robot.decelerate(4.0);
+                    self.robot.watchdog = None;
+                    self.robot
+                        .events
+                        .push(Event::ProgramStopped(p.name().into()));
+                }
+            }
+        }
     }
 
     /// RTDE-written IO.
@@ -671,14 +791,19 @@ impl Controller {
         Ok(())
     }
 
-    /// Dashboard `stop`: stops the program; the arm decelerates.
+    /// Dashboard `stop`: stops the program; the arm decelerates. With a program loaded that
+    /// has already ended it succeeds and changes nothing, as PolyScope answers `Stopped`
+    /// (ur_rtde stops its script itself, then sends `stop` and expects that answer); with
+    /// none ever loaded it is refused.
     pub fn stop_program(&mut self) -> Result<(), Refused> {
         let Some(p) = self.program.take() else {
-            return Err(Refused::WrongState);
+            return if self.last_program.is_empty() {
+                Err(Refused::WrongState)
+            } else {
+                Ok(())
+            };
         };
-        if let Some(m) = self.robot.motion.as_mut() {
-            m.stop(4.0);
-        }
+        self.robot.decelerate(4.0);
         self.paused = false;
         self.paused_move = None;
         self.robot
@@ -693,7 +818,7 @@ impl Controller {
             return Err(Refused::WrongState);
         }
         self.paused = true;
-        if self.robot.motion.is_some() {
+        if self.robot.is_moving() {
             self.robot.decelerate(4.0);
             self.paused_move = self.robot.last_move;
         }
@@ -715,12 +840,16 @@ impl Controller {
         Ok(())
     }
 
-    /// Dashboard `unlock protective stop`.
+    /// Dashboard `unlock protective stop`: the stop is released [`UNLOCK_RELEASE_S`] later
+    /// (safety mode stays PROTECTIVE_STOP, and programs are refused, until then).
     pub fn unlock_protective_stop(&mut self) -> Result<(), Refused> {
-        if self.robot.safety_mode != SafetyMode::ProtectiveStop {
+        let r = &mut self.robot;
+        if r.safety_mode != SafetyMode::ProtectiveStop {
             return Err(Refused::WrongState);
         }
-        self.robot.set_safety(SafetyMode::Normal);
+        if r.release_at.is_none() {
+            r.release_at = Some(r.time + UNLOCK_RELEASE_S);
+        }
         Ok(())
     }
 
@@ -736,6 +865,7 @@ impl Controller {
         let r = &mut self.robot;
         r.motion_abort();
         r.robot_mode = RobotMode::PowerOff;
+        r.release_at = None;
         r.set_safety(SafetyMode::RobotEmergencyStop);
     }
 
@@ -771,6 +901,14 @@ impl Controller {
 
 impl Robot {
     fn step_motion(&mut self) {
+        if self.linear.is_some() {
+            self.step_linear();
+            return;
+        }
+        if self.drive.is_some() {
+            self.step_drive();
+            return;
+        }
         let Some(motion) = self.motion.as_mut() else {
             self.qd = [0.0; 6];
             self.target_qd = [0.0; 6];
@@ -804,11 +942,119 @@ impl Robot {
             // The blend's move carries on alone from the waypoint it started at.
             self.motion = self.blend.take();
         } else if done {
+            // A stopped move rests where its deceleration ends, on the joint grid.
+            if self.motion.as_ref().is_some_and(Motion::is_stopped) {
+                let q = self.resolution.quantize_within(&self.q, &self.limits);
+                self.q = q;
+                self.target_q = q;
+            }
             self.motion = None;
             self.qd = [0.0; 6];
             self.target_qd = [0.0; 6];
             self.target_qdd = [0.0; 6];
             self.new_deflection();
+        }
+    }
+
+    /// Sets the joints of this tick, or protective-stops at a hardware limit.
+    fn move_to(&mut self, q: Joints) -> bool {
+        if let Err(e) = self.limits.check(&q) {
+            let q = self.limits.clamp(&q);
+            self.q = q;
+            self.target_q = q;
+            self.protective_stop(&format!("C153 joint position limit: {e}"));
+            return false;
+        }
+        let dt = self.period;
+        let qd: Joints = std::array::from_fn(|i| (q[i] - self.q[i]) / dt);
+        self.target_qdd = std::array::from_fn(|i| (qd[i] - self.qd[i]) / dt);
+        self.q = q;
+        self.target_q = q;
+        self.qd = qd;
+        self.target_qd = qd;
+        true
+    }
+
+    /// Comes to rest at `q`: speeds zero, a new hidden deflection.
+    fn come_to_rest(&mut self) {
+        self.qd = [0.0; 6];
+        self.target_qd = [0.0; 6];
+        self.target_qdd = [0.0; 6];
+        self.new_deflection();
+    }
+
+    fn step_linear(&mut self) {
+        let Some(line) = self.linear.as_mut() else {
+            return;
+        };
+        let mut pose = line.advance(self.period);
+        let done = line.is_done();
+        let goal_q = line.goal_q;
+        let stopped = line.is_stopped();
+        let blending = self.linear_blend.is_some();
+        if let Some(next) = self.linear_blend.as_mut() {
+            let p = next.advance(self.period);
+            let start = next.start_pose();
+            let translation =
+                pose.translation.vector + (p.translation.vector - start.translation.vector);
+            let rotation = p.rotation * start.rotation.inverse() * pose.rotation;
+            pose = Isometry3::from_parts(translation.into(), rotation);
+        }
+        let q = if done && !stopped && !blending {
+            goal_q
+        } else {
+            let flange = pose * pose_isometry(&self.tcp_offset).inverse();
+            match self
+                .controller_arm
+                .inverse_flange_pose(&flange, &self.q, &self.limits)
+            {
+                Ok(q) if done && !blending => self.resolution.quantize(&q),
+                Ok(q) => q,
+                Err(e) => {
+                    self.protective_stop(&format!(
+                        "movel: the line leaves the reachable space ({e})"
+                    ));
+                    return;
+                }
+            }
+        };
+        let jump = q
+            .iter()
+            .zip(&self.q)
+            .zip(&MAX_JOINT_SPEED)
+            .any(|((a, b), vmax)| (a - b).abs() > 1.5 * vmax * self.period);
+        if jump && !done {
+            self.protective_stop("C204 movel: joint speed limit (the line passes a singularity)");
+            return;
+        }
+        if !self.move_to(q) {
+            return;
+        }
+        if done && blending {
+            // The blend's line carries on alone from here.
+            self.linear = self.linear_blend.take();
+        } else if done {
+            self.linear = None;
+            self.come_to_rest();
+        }
+    }
+
+    fn step_drive(&mut self) {
+        let Some(drive) = self.drive.as_mut() else {
+            return;
+        };
+        let (q, rest) = drive.advance(&self.q, self.period);
+        let stopping = matches!(drive.mode, DriveMode::Stop { .. });
+        if !self.move_to(q) {
+            return;
+        }
+        if rest && stopping {
+            // At rest the joints hold a grid position, as every motion ends on the grid.
+            let q = self.resolution.quantize_within(&self.q, &self.limits);
+            self.q = q;
+            self.target_q = q;
+            self.drive = None;
+            self.come_to_rest();
         }
     }
 
@@ -838,11 +1084,52 @@ impl Robot {
         {
             m.stop(a);
         }
+        for line in [self.linear.as_mut(), self.linear_blend.as_mut()]
+            .into_iter()
+            .flatten()
+        {
+            line.stop(a);
+        }
+        if let Some(d) = self.drive.as_mut() {
+            d.mode = DriveMode::Stop { decel: a };
+        }
+    }
+
+    /// Whether any motion is under way.
+    fn is_moving(&self) -> bool {
+        self.motion.is_some() || self.linear.is_some() || self.drive.is_some()
+    }
+
+    /// Refuses motion from a secondary program or a robot that is not ready.
+    fn ready_to_move(&self) -> Result<(), String> {
+        if self.in_secondary {
+            return Err("a secondary program cannot move the arm".into());
+        }
+        if self.robot_mode != RobotMode::Running || self.safety_mode != SafetyMode::Normal {
+            return Err(format!(
+                "robot not ready (robot mode {}, safety mode {})",
+                self.robot_mode, self.safety_mode
+            ));
+        }
+        Ok(())
+    }
+
+    /// Ends joint-space, tool-space and velocity motion for a new command, keeping the
+    /// joints where they are.
+    fn replace_motion(&mut self) {
+        self.motion = None;
+        self.blend = None;
+        self.linear = None;
+        self.linear_blend = None;
+        self.blend_next = false;
     }
 
     fn motion_abort(&mut self) {
         self.motion = None;
         self.blend = None;
+        self.linear = None;
+        self.linear_blend = None;
+        self.drive = None;
         self.target_q = self.q;
         self.qd = [0.0; 6];
         self.target_qd = [0.0; 6];
@@ -851,6 +1138,8 @@ impl Robot {
 
     fn protective_stop(&mut self, reason: &str) {
         self.motion_abort();
+        // A new stop while an unlock is releasing needs its own unlock.
+        self.release_at = None;
         if self.safety_mode == SafetyMode::Normal {
             self.events.push(Event::Error {
                 code: 153,
@@ -900,14 +1189,13 @@ impl Robot {
 
 impl ScriptHost for Robot {
     fn movej(&mut self, q: Joints, a: f64, v: f64, t: f64, r: f64) -> Result<(), String> {
-        if self.in_secondary {
-            return Err("a secondary program cannot move the arm".into());
+        self.ready_to_move()?;
+        if self.linear.is_some() && self.blend_next {
+            return Err("blending a movel into a movej is not supported by the mock".into());
         }
-        if self.robot_mode != RobotMode::Running || self.safety_mode != SafetyMode::Normal {
-            return Err(format!(
-                "robot not ready (robot mode {}, safety mode {})",
-                self.robot_mode, self.safety_mode
-            ));
+        if self.linear.is_some() || self.drive.is_some() {
+            self.replace_motion();
+            self.drive = None;
         }
         if q.iter().any(|v| !v.is_finite()) {
             return Err("joint value is not finite".into());
@@ -946,11 +1234,187 @@ impl ScriptHost for Robot {
     }
 
     fn is_moving(&self) -> bool {
-        self.motion.is_some()
+        Robot::is_moving(self)
     }
 
     fn blend_ready(&self) -> bool {
-        self.blend.is_none() && self.motion.as_ref().is_none_or(Motion::is_decelerating)
+        self.blend.is_none()
+            && self.linear_blend.is_none()
+            && self.motion.as_ref().is_none_or(Motion::is_decelerating)
+            && self
+                .linear
+                .as_ref()
+                .is_none_or(|l| l.is_stopped() || l.remaining() <= self.blend_radius_m)
+            && self.drive.is_none()
+    }
+
+    fn movel(&mut self, pose: [f64; 6], a: f64, v: f64, t: f64, r: f64) -> Result<(), String> {
+        self.ready_to_move()?;
+        if pose.iter().any(|x| !x.is_finite()) {
+            return Err("pose is not finite".into());
+        }
+        if !r.is_finite() || r < 0.0 {
+            return Err(format!("bad blend radius r={r}"));
+        }
+        if self.motion.is_some() && self.blend_next {
+            return Err("blending a movej into a movel is not supported by the mock".into());
+        }
+        // Blending into a line still under way: the new one starts from its goal.
+        let blending = self.blend_next && self.linear_blend.is_none();
+        let (start, seed) = match self.linear.as_ref().filter(|_| blending) {
+            Some(l) => (l.goal_pose(), l.goal_q),
+            None => (pose_isometry(&self.tcp_pose(&self.q)), self.q),
+        };
+        let goal_q = self.inverse_kin(pose, Some(seed))?;
+        let goal_q = self.resolution.quantize(&goal_q);
+        self.limits.check(&goal_q).map_err(|e| e.to_string())?;
+        let speed_scale = self.io.speed_slider_fraction.clamp(0.0, 1.0).max(1e-3);
+        let line = LinearMove::new(start, pose_isometry(&pose), goal_q, a, v * speed_scale, t)?;
+        if blending && self.linear.is_some() {
+            self.linear_blend = Some(line);
+        } else {
+            self.replace_motion();
+            self.drive = None;
+            self.linear = Some(line);
+        }
+        self.blend_next = r > 0.0;
+        self.blend_radius_m = r;
+        Ok(())
+    }
+
+    fn stopl(&mut self, a: f64) -> Result<(), String> {
+        if !a.is_finite() || a <= 0.0 {
+            return Err(format!("bad deceleration {a}"));
+        }
+        self.decelerate(a);
+        self.blend_next = false;
+        Ok(())
+    }
+
+    fn speedj(&mut self, qd: Joints, a: f64) -> Result<(), String> {
+        self.ready_to_move()?;
+        if qd.iter().any(|x| !x.is_finite()) {
+            return Err("joint speed is not finite".into());
+        }
+        if !a.is_finite() || a <= 0.0 {
+            return Err(format!("bad acceleration a={a}"));
+        }
+        let speed_scale = self.io.speed_slider_fraction.clamp(0.0, 1.0);
+        let current = self.drive.map_or(self.qd, |d| d.qd);
+        self.replace_motion();
+        self.drive = Some(Drive {
+            mode: DriveMode::Speed {
+                target: qd.map(|v| v * speed_scale),
+                accel: a,
+            },
+            qd: current,
+        });
+        Ok(())
+    }
+
+    fn servoj(&mut self, q: Joints, lookahead_time: f64, gain: f64) -> Result<(), String> {
+        self.ready_to_move()?;
+        if q.iter().any(|x| !x.is_finite()) {
+            return Err("joint value is not finite".into());
+        }
+        let goal = self.resolution.quantize(&q);
+        self.limits.check(&goal).map_err(|e| e.to_string())?;
+        let current = self.drive.map_or(self.qd, |d| d.qd);
+        self.replace_motion();
+        self.drive = Some(Drive {
+            mode: DriveMode::Servo {
+                goal,
+                tau: servo_tau(lookahead_time, gain),
+            },
+            qd: current,
+        });
+        Ok(())
+    }
+
+    fn inverse_kin(&self, pose: [f64; 6], qnear: Option<Joints>) -> Result<Joints, String> {
+        if pose.iter().any(|x| !x.is_finite()) {
+            return Err("pose is not finite".into());
+        }
+        let flange = pose_isometry(&pose) * pose_isometry(&self.tcp_offset).inverse();
+        let seed = qnear.unwrap_or(self.q);
+        self.controller_arm
+            .inverse_flange_pose(&flange, &seed, &self.limits)
+            .map_err(|e| format!("no inverse kinematics solution near the seed: {e}"))
+    }
+
+    fn forward_kin(&self, q: Joints, tcp: Option<[f64; 6]>) -> Result<[f64; 6], String> {
+        let tcp = tcp.unwrap_or(self.tcp_offset);
+        Ok(pose_vector(
+            &(self.controller_arm.flange_pose(&q) * pose_isometry(&tcp)),
+        ))
+    }
+
+    fn target_tcp_pose(&self) -> [f64; 6] {
+        self.tcp_pose(&self.target_q)
+    }
+
+    fn tcp_offset(&self) -> [f64; 6] {
+        self.tcp_offset
+    }
+
+    fn period_s(&self) -> f64 {
+        self.period
+    }
+
+    fn set_payload(&mut self, mass_kg: f64, cog: Option<[f64; 3]>) -> Result<(), String> {
+        // A UR3 carries 3 kg.
+        if !mass_kg.is_finite() || !(0.0..=3.0).contains(&mass_kg) {
+            return Err(format!("payload {mass_kg} kg outside 0..3 kg"));
+        }
+        let cog = cog.unwrap_or(self.payload.1);
+        if cog.iter().any(|c| !c.is_finite()) {
+            return Err("centre of gravity is not finite".into());
+        }
+        self.payload = (mass_kg, cog);
+        Ok(())
+    }
+
+    fn payload(&self) -> (f64, [f64; 3]) {
+        self.payload
+    }
+
+    fn set_watchdog(
+        &mut self,
+        variable: &str,
+        min_frequency_hz: f64,
+        action: &str,
+    ) -> Result<(), String> {
+        let register = variable
+            .strip_prefix("input_int_register_")
+            .and_then(|n| n.parse::<usize>().ok())
+            .filter(|n| *n < REGISTER_COUNT)
+            .ok_or_else(|| {
+                format!(
+                    "the mock watches input_int_register_0..{} only, not {variable:?}",
+                    REGISTER_COUNT - 1
+                )
+            })?;
+        if !min_frequency_hz.is_finite() || min_frequency_hz <= 0.0 {
+            return Err(format!("bad min_frequency {min_frequency_hz}"));
+        }
+        let action = match action {
+            "ignore" => WatchdogAction::Ignore,
+            "pause" => WatchdogAction::Pause,
+            "stop" => WatchdogAction::Stop,
+            other => return Err(format!("bad action {other:?} (ignore, pause or stop)")),
+        };
+        self.watchdog = Some(Watchdog {
+            register,
+            min_hz: min_frequency_hz,
+            action,
+            last_tick: self.tick,
+        });
+        Ok(())
+    }
+
+    fn protective_stop(&mut self) -> Result<(), String> {
+        Robot::protective_stop(self, "requested by the program (protective_stop())");
+        Ok(())
     }
 
     fn now(&self) -> f64 {

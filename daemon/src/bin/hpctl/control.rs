@@ -1,4 +1,5 @@
-//! `hpctl reach | status | stop | home | move-joints`: clients of hpd's control socket.
+//! `hpctl reach | status | stop | home | move-joints | recover`: clients of hpd's control
+//! socket.
 //!
 //! Numbers are checked here first (finite, right count), then hpd checks them again and
 //! runs the safety gate. Closing hpctl during a motion (Ctrl-C) closes the connection,
@@ -29,13 +30,15 @@ pub struct SocketArgs {
 #[derive(Debug, Clone, Args)]
 pub struct ReachArgs {
     /// Target x in the robot base frame (mm).
-    #[arg(allow_negative_numbers = true)]
+    // Hyphen values: `-inf` or `-1e3` reach the finite check with a clear error, not clap's
+    // "unexpected argument '-i'".
+    #[arg(allow_hyphen_values = true)]
     pub x_mm: f64,
     /// Target y (mm).
-    #[arg(allow_negative_numbers = true)]
+    #[arg(allow_hyphen_values = true)]
     pub y_mm: f64,
     /// Target z (mm).
-    #[arg(allow_negative_numbers = true)]
+    #[arg(allow_hyphen_values = true)]
     pub z_mm: f64,
     /// Joint resolution (degrees); default: hpd's configured one.
     #[arg(long)]
@@ -57,6 +60,32 @@ pub struct ReachArgs {
     /// checks it passes; nothing moves.
     #[arg(long)]
     pub dry_run: bool,
+    #[command(flatten)]
+    pub socket: SocketArgs,
+}
+
+/// `hpctl home`.
+#[derive(Debug, Clone, Args)]
+pub struct HomeArgs {
+    /// Start from outside the working ranges (after a raw script or the pendant moved the
+    /// arm there): slowly, in steps of at most 5°, each through the safety gate with the
+    /// working ranges widened only to where the arm is, so no step goes further out.
+    #[arg(long)]
+    pub from_outside: bool,
+    #[command(flatten)]
+    pub socket: SocketArgs,
+}
+
+/// `hpctl recover`.
+#[derive(Debug, Clone, Args)]
+pub struct RecoverArgs {
+    /// Unlock a protective stop through the dashboard (inspect its cause first).
+    #[arg(long)]
+    pub unlock: bool,
+    /// Power the arm on and release its brakes through the dashboard when it is off (after
+    /// an emergency stop was released); the arm may jolt slightly as the brakes release.
+    #[arg(long)]
+    pub power_on: bool,
     #[command(flatten)]
     pub socket: SocketArgs,
 }
@@ -119,22 +148,29 @@ pub fn reach(args: ReachArgs) -> Result<ExitCode> {
         finite("--threshold-mm", &[t])?;
     }
     let mut c = Connection::open(&args.socket.socket)?;
-    c.send(&Request::Reach {
-        target_mm: vec![args.x_mm, args.y_mm, args.z_mm],
-        resolution_deg: args.resolution,
-        threshold_mm: args.threshold_mm,
-        blind: args.blind.then_some(true),
-        max_iterations: args.max_iterations,
-        controller: args.controller,
-        dry_run: args.dry_run.then_some(true),
-        keep_out: None,
-    })?;
+    // A refused connection (too many open) may be closed before the request is sent; the
+    // reason is still there to read.
+    let unsent = c
+        .send(&Request::Reach {
+            target_mm: vec![args.x_mm, args.y_mm, args.z_mm],
+            resolution_deg: args.resolution,
+            threshold_mm: args.threshold_mm,
+            blind: args.blind.then_some(true),
+            max_iterations: args.max_iterations,
+            controller: args.controller,
+            dry_run: args.dry_run.then_some(true),
+            keep_out: None,
+        })
+        .err();
     let json = args.socket.json;
     let live = !json && std::io::stderr().is_terminal();
     loop {
         let reply = match c.next_reply() {
             Ok(r) => r,
-            Err(e) => return Ok(lost_during_motion(e, json)),
+            Err(e) => match unsent {
+                Some(unsent) => return Err(unsent.into()),
+                None => return Ok(lost_during_motion(e, json)),
+            },
         };
         match reply {
             Reply::Progress(p) => {
@@ -179,6 +215,10 @@ pub fn reach(args: ReachArgs) -> Result<ExitCode> {
                         r.threshold_mm,
                         r.mode,
                         r.elapsed_s
+                    );
+                    println!(
+                        "reach {}: `hpctl journal --reach {}` shows it iteration by iteration",
+                        r.reach_id, r.reach_id
                     );
                 }
                 return Ok(ExitCode::from(if r.ok { 0 } else { 1 }));
@@ -266,14 +306,25 @@ fn plan_table(p: &PlanReport) -> String {
 }
 
 fn one_shot(socket: &SocketArgs, req: Request) -> Result<ExitCode> {
-    let moves = matches!(req, Request::Home | Request::MoveJoints { .. });
+    let moves = matches!(
+        req,
+        Request::Home
+            | Request::MoveJoints { .. }
+            | Request::RecoveryHome
+            | Request::Recover { power_on: true, .. }
+    );
     let mut c = Connection::open(&socket.socket)?;
-    c.send(&req)?;
+    // A refused connection (too many open) may be closed before the request is sent; the
+    // reason is still there to read.
+    let unsent = c.send(&req).err();
     loop {
         let reply = match c.next_reply() {
             Ok(r) => r,
-            Err(e) if moves => return Ok(lost_during_motion(e, socket.json)),
-            Err(e) => return Err(e.into()),
+            Err(e) => match unsent {
+                Some(unsent) => return Err(unsent.into()),
+                None if moves => return Ok(lost_during_motion(e, socket.json)),
+                None => return Err(e.into()),
+            },
         };
         match reply {
             Reply::Progress(_) => continue,
@@ -314,6 +365,16 @@ fn one_shot(socket: &SocketArgs, req: Request) -> Result<ExitCode> {
                         ),
                         None => println!("robot: not connected"),
                     }
+                    let robot = s.robot_mode.map(hp_rtde::RobotMode::from_value);
+                    let safety = s.safety_mode.map(hp_rtde::SafetyMode::from_value);
+                    if let Some(m) = safety.filter(|m| *m != hp_rtde::SafetyMode::Normal) {
+                        println!("STOPPED: {}; `hpctl recover` says what to do", m.describe());
+                    } else if let Some(m) = robot.filter(|m| *m != hp_rtde::RobotMode::Running) {
+                        println!(
+                            "NOT RUNNING: {}; `hpctl recover` says what to do",
+                            m.describe()
+                        );
+                    }
                     println!("learner: {}", s.learner);
                     println!(
                         "resolution {}°, default threshold {:.3} mm, {} mode by default, {} reaches",
@@ -325,23 +386,46 @@ fn one_shot(socket: &SocketArgs, req: Request) -> Result<ExitCode> {
                 }
                 return Ok(ExitCode::SUCCESS);
             }
-            Reply::Done { what, q_deg } => {
+            Reply::Done { what, q_deg } => return Ok(print_done(&what, q_deg, socket.json)),
+            Reply::Recovery(r) => {
+                if socket.json {
+                    println!("{}", serde_json::to_string(&r).context("encode report")?);
+                } else {
+                    println!("before: {}", r.before.words);
+                    for a in &r.actions {
+                        println!("did: {a}");
+                    }
+                    println!("now: {}", r.after.words);
+                    if r.ready {
+                        println!("ready: hpd moves the arm again");
+                    }
+                }
+                if let Some(t) = &r.to_do {
+                    eprintln!("hpctl: not ready: {t}");
+                }
+                return Ok(ExitCode::from(if r.ready { 0 } else { 1 }));
+            }
+            Reply::RecoveryHome { steps, q_deg } => {
                 if socket.json {
                     println!(
                         "{}",
-                        serde_json::json!({"ok": true, "done": what, "q_deg": q_deg})
+                        serde_json::json!({"ok": true, "done": "recovery_home", "steps": steps, "q_deg": q_deg})
                     );
                 } else {
-                    match q_deg {
-                        Some(q) => println!(
-                            "{what}: done, q = [{}] deg",
-                            q.iter()
-                                .map(|v| format!("{v:.3}"))
-                                .collect::<Vec<_>>()
-                                .join(", ")
-                        ),
-                        None => println!("{what}: done"),
-                    }
+                    let inside = steps.iter().position(|s| s.inside_working_ranges);
+                    println!(
+                        "home from outside the working ranges: {} gated steps{}, q = [{}] deg",
+                        steps.len(),
+                        inside.map_or(String::new(), |i| format!(
+                            ", inside the working ranges from step {}",
+                            i + 1
+                        )),
+                        q_deg
+                            .iter()
+                            .map(|v| format!("{v:.3}"))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    );
                 }
                 return Ok(ExitCode::SUCCESS);
             }
@@ -350,19 +434,67 @@ fn one_shot(socket: &SocketArgs, req: Request) -> Result<ExitCode> {
     }
 }
 
+/// `hpctl recover`.
+pub fn recover(args: RecoverArgs) -> Result<ExitCode> {
+    one_shot(
+        &args.socket,
+        Request::Recover {
+            unlock_protective_stop: args.unlock,
+            power_on: args.power_on,
+        },
+    )
+}
+
+/// A `done` reply: what was done and where the arm is.
+fn print_done(what: &str, q_deg: Option<[f64; 6]>, json: bool) -> ExitCode {
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({"ok": true, "done": what, "q_deg": q_deg})
+        );
+    } else {
+        match q_deg {
+            Some(q) => println!(
+                "{what}: done, q = [{}] deg",
+                q.iter()
+                    .map(|v| format!("{v:.3}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            None => println!("{what}: done"),
+        }
+    }
+    ExitCode::SUCCESS
+}
+
 /// `hpctl status`.
 pub fn status(socket: SocketArgs) -> Result<ExitCode> {
     one_shot(&socket, Request::Status)
 }
 
-/// `hpctl stop`.
+/// `hpctl stop`: through hpd's stop socket, which no number of open control connections
+/// can block.
 pub fn stop(socket: SocketArgs) -> Result<ExitCode> {
-    one_shot(&socket, Request::Stop)
+    let reply = hp_daemon::client::stop(&socket.socket, std::time::Duration::from_secs(10))?;
+    match reply {
+        Reply::Error {
+            code,
+            message,
+            refused,
+        } => Ok(report_error(&code, &message, refused, socket.json)),
+        Reply::Done { what, q_deg } => Ok(print_done(&what, q_deg, socket.json)),
+        other => bail!("unexpected reply from hpd's stop socket: {other:?}"),
+    }
 }
 
-/// `hpctl home`.
-pub fn home(socket: SocketArgs) -> Result<ExitCode> {
-    one_shot(&socket, Request::Home)
+/// `hpctl home` (`--from-outside`: the gated recovery home).
+pub fn home(args: HomeArgs) -> Result<ExitCode> {
+    let req = if args.from_outside {
+        Request::RecoveryHome
+    } else {
+        Request::Home
+    };
+    one_shot(&args.socket, req)
 }
 
 /// `hpctl move-joints`.

@@ -10,6 +10,7 @@ mod calib;
 mod calib_live;
 mod control;
 mod dashboard;
+mod journal;
 mod kin;
 mod rtde;
 
@@ -42,15 +43,23 @@ enum Command {
     Status(control::SocketArgs),
     /// Stop any motion or reach at once (stopj).
     Stop(control::SocketArgs),
-    /// Move to hpd's configured home position (gated, in steps of at most 10°).
-    Home(control::SocketArgs),
+    /// Move to hpd's configured home position (gated, in steps of at most 10°);
+    /// `--from-outside` when the arm is outside the working ranges.
+    Home(control::HomeArgs),
     /// Move to six joint positions (degrees), gated.
     MoveJoints(control::MoveJointsArgs),
+    /// After a stop: the controller's state in words, what hpd did about it (unlock with
+    /// --unlock, power on with --power-on), and whether hpd is ready; exit 1 when a person
+    /// must act, and what they must do.
+    Recover(control::RecoverArgs),
     /// Talk RTDE (30004) or send URScript (30001) directly to a controller.
     #[command(subcommand)]
     Rtde(rtde::RtdeCommand),
     /// One dashboard (29999) command, its reply on stdout.
     Dashboard(dashboard::DashboardArgs),
+    /// The reach journal: the last reaches, or one iteration by iteration (read from the
+    /// file, so it works while hpd is down).
+    Journal(journal::JournalArgs),
 }
 
 fn main() -> ExitCode {
@@ -61,8 +70,10 @@ fn main() -> ExitCode {
         Command::Status(args) => control::status(args),
         Command::Stop(args) => control::stop(args),
         Command::Home(args) => control::home(args),
+        Command::Recover(args) => control::recover(args),
         Command::MoveJoints(args) => control::move_joints(args),
         Command::Rtde(cmd) => rtde::run(cmd),
         Command::Dashboard(args) => dashboard::run(args),
+        Command::Journal(args) => journal::run(args),
     })
 }
