@@ -3,6 +3,7 @@
 //! anything moves, coming down onto a block's face along the needle, and planning without
 //! moving (`--dry-run`). What moved is read from the mock's truth, not from hpd.
 
+#[allow(dead_code)] // each test binary uses part of the cell's helpers
 mod util;
 
 use hp_arm::{joints_from_deg, Arm};
