@@ -11,6 +11,7 @@ use crate::camera::{Camera, CameraError};
 use crate::config::Config;
 use crate::error::{Activity, Busy, Stopped, Unreachable};
 use crate::journal::{Journal, ReachIds};
+use crate::limits::CartesianLimits;
 use crate::protocol::{Command, Controller, FrameHeader, Reply, StatusReport};
 use crate::reach::{self, ReachContext};
 use crate::robot::{Measure, Robot, RobotError, StepSource};
@@ -68,8 +69,9 @@ impl Daemon {
         journal: Journal,
         shutdown: CancellationToken,
     ) -> Self {
-        let gate = SafetyGate::from_config(&config.motion);
         let arm = Arm::new(config.robot.model.nominal_dh(), hp_arm::Tool::default());
+        let gate = SafetyGate::from_config(&config.motion)
+            .with_limits(CartesianLimits::new(&config.limits, arm));
         let reach_ids = ReachIds::after(journal.newest_id());
         Daemon {
             config,
@@ -97,9 +99,13 @@ impl Daemon {
     }
 
     /// The same daemon with another model of the arm (the calibrated needle instead of the
-    /// nominal one): the coarse approach, blind mode and the carry checks use it.
+    /// nominal one): the coarse approach, blind mode, the carry checks and the gate's
+    /// Cartesian limits use it.
     pub fn with_arm(mut self, arm: Arm) -> Self {
         self.arm = arm;
+        if let Some(c) = &self.gate.cartesian {
+            self.gate = self.gate.with_limits(c.with_arm(arm));
+        }
         self.blind = crate::robot::BlindMeasure { arm };
         self.pbvs = crate::reach::pbvs::PbvsSteps::new(arm);
         self
@@ -194,6 +200,11 @@ impl Daemon {
                 })
             }
             Command::Capture => self.capture().await.map(Reply::Frame),
+            Command::Reach(req) if req.dry_run => {
+                // Nothing moves: no slot, no reach number, no journal.
+                let ctx = self.context(progress, self.shutdown.child_token());
+                Ok(Reply::Plan(reach::dry_run(&ctx, &req)?))
+            }
             Command::Recover(options) => {
                 let (_slot, _cancel) = self.claim(Activity::Recovery)?;
                 let report = crate::recovery::recover(

@@ -47,6 +47,8 @@ async fn journaled_reach(blind: bool) -> (ReachResult, SimRobot, JournalLog, Str
         blind: Some(blind),
         max_iterations: None,
         controller: Default::default(),
+        dry_run: false,
+        keep_out: Vec::new(),
     };
     let id = ReachIds::after(None).next();
     let result = reach(&ctx, id, &req).await.unwrap();

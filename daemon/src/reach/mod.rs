@@ -34,15 +34,22 @@ use crate::error::{Abort, Stopped, Unreachable};
 use crate::journal::{
     record, BackOff, IterationRecord, Journal, ReachEnd, ReachId, ReachStart, Record, Residual,
 };
-use crate::protocol::{BadRequest, Controller, IterationReport, ReachRequest, ReachResult, Reply};
+use crate::protocol::{
+    BadRequest, Controller, IterationReport, PlanReport, PlanWaypoint, ReachRequest, ReachResult,
+    Reply,
+};
 use crate::robot::{Measure, Measurement, Mode, Robot, StepSource};
-use crate::safety::SafetyGate;
+use crate::safety::{ApprovedMove, Rule, SafetyError, SafetyGate};
 use crate::DaemonError;
 use motion::{GatedMotion, Travel};
 use timing::{Phase, PhaseClock};
 
 /// How far the needle backs off along its shaft (m) when the camera cannot see the mark.
 const LIFT_M: f64 = 0.010;
+
+/// Spacing of the stops of a coarse approach's way over a block (m): short enough that the
+/// tip between two stops stays near the straight line at the travel height.
+const OVER_STEP_M: f64 = 0.05;
 
 /// Largest last camera residual (m) that may be carried over a move with the model when
 /// the camera then loses the mark: the model's relative motion is trusted over millimetres.
@@ -105,6 +112,14 @@ pub async fn reach(
     reach.finish(outcome, start).await
 }
 
+/// Plans a reach as [`reach`] would and answers with its coarse path and the checks it
+/// passed; nothing moves and nothing is journaled.
+pub fn dry_run(ctx: &ReachContext<'_>, req: &ReachRequest) -> Result<PlanReport, DaemonError> {
+    // An id of its own, never journaled: a dry run is no reach.
+    let id = crate::journal::ReachIds::after(None).next();
+    Ok(Reach::plan(ctx, id, req)?.report())
+}
+
 /// What the judge decided after a measurement.
 pub enum Verdict {
     /// The reach ends here with this residual (m).
@@ -147,6 +162,12 @@ pub struct Reach<'a> {
     gate: SafetyGate,
     /// The coarse approach's goal, on the grid.
     goal: Joints,
+    /// Where the coarse approach stops: the goal, or above it and then the goal.
+    stops: Vec<Joints>,
+    /// The coarse approach as the gate approved it when planned.
+    approach: Option<ApprovedMove>,
+    /// The keep-out box whose face the target lies on.
+    face_of: Option<String>,
     /// Where the arm is (read back after the last move).
     q: Joints,
     /// Where the last move was commanded to (on the grid); `None` before the first.
@@ -178,7 +199,8 @@ impl std::fmt::Debug for Reach<'_> {
 impl<'a> Reach<'a> {
     /// Checks everything that can refuse the reach before the arm moves: a live step
     /// source, a configuration that puts the tip on the target, and every leg of the
-    /// coarse approach through the gate.
+    /// coarse approach through the gate, the Cartesian limits along the whole path
+    /// included ([`Reach::plan_approach`]).
     pub fn plan(
         ctx: &'a ReachContext<'a>,
         id: ReachId,
@@ -196,8 +218,17 @@ impl<'a> Reach<'a> {
         let threshold_m = req
             .threshold_m
             .unwrap_or_else(|| resolution.min_displacement_m(ctx.reach.lever_m));
-        let gate = ctx.gate.with_resolution(resolution);
         let target = Vector3::from(req.target_m);
+        let mut gate = ctx.gate.with_resolution(resolution);
+        if let Some(c) = &gate.cartesian {
+            // The request's own boxes add limits; the target's face may be touched.
+            gate = gate.with_limits(c.with_keep_out(&req.keep_out).with_target(target));
+        }
+        let face_of = gate
+            .cartesian
+            .as_ref()
+            .and_then(|c| c.target_on_a_face(&target))
+            .map(str::to_string);
         if !ctx.learner.alive()? {
             return Err(DaemonError::NoLearner);
         }
@@ -229,6 +260,9 @@ impl<'a> Reach<'a> {
             controller: req.controller,
             gate,
             goal,
+            stops: vec![goal],
+            approach: None,
+            face_of,
             q: live.unwrap_or(goal),
             q_commanded: None,
             residual: Residual::of_mode(ctx.measure.mode()),
@@ -243,9 +277,188 @@ impl<'a> Reach<'a> {
             clock,
         };
         let checking = Instant::now();
-        reach.motion().check_travel(&goal)?;
+        let (stops, approach) = reach.plan_approach()?;
+        reach.stops = stops;
+        reach.approach = Some(approach);
         reach.clock.charge(Phase::Waiting, checking);
         Ok(reach)
+    }
+
+    /// The coarse approach's stops and its approved path. On a keep-out box's face, or when
+    /// the direct path would cross a Cartesian limit, it stops above the target (back
+    /// along the goal's needle by `limits.approach_mm`) and comes down along the needle; a
+    /// path that passes neither way is refused with the rule, the point and the limit.
+    fn plan_approach(&self) -> Result<(Vec<Joints>, ApprovedMove), SafetyError> {
+        let motion = self.motion();
+        if let (Some(c), Some(live)) = (&self.gate.cartesian, self.ctx.robot.live()) {
+            // No way to a goal that is itself beyond a limit: say so, not what the way meets.
+            c.check_target(&live.q, &self.goal)?;
+        }
+        let cartesian =
+            |e: &SafetyError| matches!(e.rule, Rule::SafetyPlane | Rule::KeepIn | Rule::KeepOut);
+        // The ways to try, in order: direct (unless onto a face); stop above the target and
+        // come down along the needle; first lift the tip straight up above both, across at
+        // that height, then down onto the target; direct, last, onto a face (proven clear
+        // all the same).
+        let goal = self.goal;
+        let mut ways: Vec<Vec<Joints>> = Vec::new();
+        if self.face_of.is_none() {
+            ways.push(vec![goal]);
+        }
+        if let Some(above) = self.above_goal() {
+            ways.push(vec![above, goal]);
+            if let Some(mut over) = self.over_to(&above) {
+                over.extend([above, goal]);
+                ways.push(over);
+            }
+        }
+        if self.face_of.is_some() {
+            ways.push(vec![goal]);
+        }
+        let mut refused: Vec<SafetyError> = Vec::new();
+        for stops in ways {
+            match motion.plan_through(&stops) {
+                Ok(mv) => return Ok((stops, mv)),
+                Err(e) if !cartesian(&e) => return Err(e),
+                Err(e) => refused.push(e),
+            }
+        }
+        let Some(first) = refused.first() else {
+            return Err(SafetyError {
+                rule: Rule::KeepOut,
+                detail: "no way to the target".into(),
+            });
+        };
+        let others: String = refused[1..]
+            .iter()
+            .map(|e| format!("; {}", e.detail))
+            .collect();
+        Err(SafetyError {
+            rule: first.rule,
+            detail: format!(
+                "{}{others} (every way tried: direct, from above the target, lifted over the \
+                 limits); move the arm clear of the limits first (`hpctl move-joints`)",
+                first.detail
+            ),
+        })
+    }
+
+    /// The way over a block: the tip straight up from where it is to the height of `above`
+    /// (if that is higher), then along a straight line at that height to `above` (stops at
+    /// most [`OVER_STEP_M`] apart, the needle as it is now where it can be), on the grid.
+    /// `None` when no configuration holds one of them.
+    fn over_to(&self, above: &Joints) -> Option<Vec<Joints>> {
+        let arm = &self.ctx.arm;
+        let now = self.ctx.robot.live()?.q;
+        let tip = arm.tip_position(&now);
+        let end = arm.tip_position(above);
+        let height = tip.z.max(end.z);
+        let axis = hp_arm::Unit::new_normalize(arm.tip_axis(&now));
+        let from = Vector3::new(tip.x, tip.y, height);
+        let to = Vector3::new(end.x, end.y, height);
+        let n = ((to - from).norm() / OVER_STEP_M).ceil().max(1.0) as usize;
+        let mut seed = now;
+        let mut stops = Vec::with_capacity(n + 1);
+        for k in 0..=n {
+            let p = from + (to - from) * (k as f64 / n as f64);
+            // The needle as it is where that holds, else wherever it may point.
+            let pointing = TipTarget::at(p).pointing(axis);
+            seed = arm
+                .inverse_tip(&pointing, &[seed], &self.gate.working)
+                .or_else(|_| arm.inverse_tip(&TipTarget::at(p), &[seed], &self.gate.working))
+                .ok()?
+                .q;
+            stops.push(self.resolution.quantize_within(&seed, &self.gate.working));
+        }
+        Some(stops)
+    }
+
+    /// The configuration with the tip `limits.approach_mm` back along the goal's needle and
+    /// the needle pointing the same way, on the grid.
+    fn above_goal(&self) -> Option<Joints> {
+        let c = self.gate.cartesian.as_ref()?;
+        let arm = &self.ctx.arm;
+        let axis = arm.tip_axis(&self.goal);
+        let above = arm.tip_position(&self.goal) - axis * c.approach_m();
+        let tip = TipTarget::at(above).pointing(hp_arm::Unit::new_normalize(axis));
+        let q = arm
+            .inverse_tip(&tip, &[self.goal], &self.gate.working)
+            .ok()?
+            .q;
+        Some(self.resolution.quantize_within(&q, &self.gate.working))
+    }
+
+    /// The plan as a dry run reports it.
+    pub fn report(&self) -> PlanReport {
+        let arm = &self.ctx.arm;
+        let from = self.q;
+        let mut waypoints = Vec::new();
+        let mut clearance = Default::default();
+        if let Some(mv) = &self.approach {
+            (waypoints, clearance) = Self::path_of(arm, mv);
+        } else {
+            let p = arm.tip_position(&from) * 1e3;
+            waypoints.push(PlanWaypoint {
+                q_deg: joints_to_deg(&from),
+                tip_mm: [p.x, p.y, p.z],
+                blend_mm: 0.0,
+            });
+        }
+        let clearance: crate::limits::PathClearance = clearance;
+        let checks = Rule::ALL
+            .iter()
+            .filter(|r| match r {
+                Rule::SafetyPlane | Rule::KeepIn | Rule::KeepOut => {
+                    clearance.limits.iter().any(|l| l.rule == r.name())
+                }
+                _ => true,
+            })
+            .map(|r| r.name().to_string())
+            .collect();
+        PlanReport {
+            target_mm: [self.target.x, self.target.y, self.target.z].map(|v| v * 1e3),
+            approach: if self.stops.len() > 1 {
+                "above-then-down".into()
+            } else {
+                "direct".into()
+            },
+            face_of: self.face_of.clone(),
+            waypoints,
+            checks,
+            samples: clearance.samples,
+            clearance: clearance.limits,
+            margin_mm: self
+                .gate
+                .cartesian
+                .as_ref()
+                .map_or(0.0, |c| c.margin_m() * 1e3),
+        }
+    }
+
+    /// The waypoints of an approved path (from where it starts) and its clearances.
+    fn path_of(arm: &Arm, mv: &ApprovedMove) -> (Vec<PlanWaypoint>, crate::limits::PathClearance) {
+        let tip_mm = |q: &Joints| {
+            let p = arm.tip_position(q) * 1e3;
+            [p.x, p.y, p.z]
+        };
+        let mut waypoints = vec![PlanWaypoint {
+            q_deg: joints_to_deg(mv.from()),
+            tip_mm: tip_mm(mv.from()),
+            blend_mm: 0.0,
+        }];
+        for (q, r) in mv.via().iter().zip(mv.blend_radii_m()) {
+            waypoints.push(PlanWaypoint {
+                q_deg: joints_to_deg(q),
+                tip_mm: tip_mm(q),
+                blend_mm: r * 1e3,
+            });
+        }
+        waypoints.push(PlanWaypoint {
+            q_deg: joints_to_deg(mv.target()),
+            tip_mm: tip_mm(mv.target()),
+            blend_mm: 0.0,
+        });
+        (waypoints, mv.clearance().cloned().unwrap_or_default())
     }
 
     /// The coarse approach, then the fine loop: the final residual (m).
@@ -297,10 +510,10 @@ impl<'a> Reach<'a> {
         Err(DaemonError::Stopped(Stopped::Reach(self.id)))
     }
 
-    /// Gated segments to the planned goal.
+    /// Gated segments to the planned goal, through the planned stops.
     pub async fn coarse_approach(&mut self) -> Result<(), DaemonError> {
-        let goal = self.goal;
-        let travel = self.motion().travel(&goal).await?;
+        let (goal, stops) = (self.goal, self.stops.clone());
+        let travel = self.motion().travel_through(&stops).await?;
         self.arrived(goal, travel);
         Ok(())
     }

@@ -223,6 +223,8 @@ async fn a_resolution_that_is_no_multiple_of_the_cells_is_refused_naming_both() 
         blind: Some(true),
         max_iterations: None,
         controller: Default::default(),
+        dry_run: false,
+        keep_out: Vec::new(),
     };
     for deg in [0.5, 0.3, 1.5, 0.999] {
         let err = reach::Reach::plan(&ctx, 1.into(), &at(deg)).unwrap_err();
