@@ -773,6 +773,17 @@ mod tests {
         assert_eq!(mv.via(), &legs[..2]);
         assert_eq!(mv.target(), &legs[2]);
         assert_eq!(mv.blend_radii_m(), &[0.01, 0.01]);
+        // Time-optimal: one rest-to-rest move when it blends, three when it stops at each
+        // waypoint (the reach's motion figure is measured against the path it was given).
+        use crate::reach::motion::optimal_path_s;
+        let one = hp_arm::movej_min_s(&joints_from_deg(&HOME), &legs[2], 0.5, 1.0);
+        assert!((optimal_path_s(&mv, 0.5, 1.0) - one).abs() < 1e-12);
+        let stops = g
+            .check_path(Some(&l), &legs, &[0.0, 0.0], 0.5, 1.0, Instant::now())
+            .expect("the same path with stops");
+        let eight = hp_arm::movej_min_s(&joints_from_deg(&HOME), &legs[0], 0.5, 1.0);
+        assert!((optimal_path_s(&stops, 0.5, 1.0) - 3.0 * eight).abs() < 1e-9);
+        assert!(3.0 * eight > one);
         // The same end as one move is 24°: refused.
         assert_eq!(
             rule(g.check(Some(&l), &legs[2], 0.5, 1.0, Instant::now())),

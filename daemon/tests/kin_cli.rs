@@ -152,7 +152,10 @@ fn bad_input_is_refused_on_stderr_with_exit_2() {
 #[test]
 fn a_failing_json_command_prints_a_json_object() {
     for (args, code) in [
-        (&["status", "--json", "--socket", "/nonexistent/hpd.sock"][..], "refused"),
+        (
+            &["status", "--json", "--socket", "/nonexistent/hpd.sock"][..],
+            "refused",
+        ),
         (&["status", "--json", "--bogus"][..], "usage"),
     ] {
         let out = hpctl(args);
@@ -161,7 +164,10 @@ fn a_failing_json_command_prints_a_json_object() {
             .unwrap_or_else(|e| panic!("{args:?}: stdout is not JSON ({e})"));
         assert_eq!(v["ok"], false, "{args:?}");
         assert_eq!(v["code"], code, "{args:?}");
-        assert!(v["error"].as_str().is_some_and(|e| !e.is_empty()), "{args:?}");
+        assert!(
+            v["error"].as_str().is_some_and(|e| !e.is_empty()),
+            "{args:?}"
+        );
     }
 }
 

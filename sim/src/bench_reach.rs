@@ -481,7 +481,10 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
             let d: [f64; 3] = std::array::from_fn(|_| rng.gen_range(-1.0..=1.0));
             let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
             if n > 1e-3 && n <= 1.0 {
-                break d.map(|v| v / n);
+                // The estimate is off in any direction but into the block: a target taught
+                // with the tip above its mark. hpd refuses one inside the block's keep-out
+                // box deeper than the face allowance.
+                break [d[0] / n, d[1] / n, d[2].abs() / n];
             }
         };
         let e = args.estimate_error_mm * rng.gen_range(0.0..=1.0f64);

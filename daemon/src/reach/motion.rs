@@ -167,12 +167,7 @@ impl<'a> GatedMotion<'a> {
         gate_s: f64,
         timeout: Duration,
     ) -> Result<Travel, DaemonError> {
-        let optimal_s = movej_min_s(
-            mv.from(),
-            mv.target(),
-            self.speed_rad_s,
-            self.acceleration_rad_s2,
-        );
+        let optimal_s = optimal_path_s(&mv, self.speed_rad_s, self.acceleration_rad_s2);
         let arrival = tokio::select! {
             r = self.robot.move_joints(mv, timeout) => r?,
             _ = self.cancel.cancelled() => {
@@ -245,3 +240,19 @@ impl<'a> GatedMotion<'a> {
 const BLEND_RADIUS_MAX_M: f64 = 0.01;
 /// Below this a blend is not worth it (m): the waypoint is a stop.
 const BLEND_RADIUS_MIN_M: f64 = 0.001;
+
+/// The time-optimal duration of an approved path at the configured limits (s): the arm must
+/// come to rest at every waypoint without a blend (a stop above the target before coming
+/// down along the needle), so each stretch between stops is at best one rest-to-rest movej
+/// from its start to its end; blended waypoints inside a stretch only lengthen it.
+pub fn optimal_path_s(mv: &ApprovedMove, speed_rad_s: f64, acceleration_rad_s2: f64) -> f64 {
+    let mut total = 0.0;
+    let mut from = *mv.from();
+    for (q, r) in mv.via().iter().zip(mv.blend_radii_m()) {
+        if *r <= 0.0 {
+            total += movej_min_s(&from, q, speed_rad_s, acceleration_rad_s2);
+            from = *q;
+        }
+    }
+    total + movej_min_s(&from, mv.target(), speed_rad_s, acceleration_rad_s2)
+}
