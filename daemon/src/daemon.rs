@@ -390,6 +390,13 @@ impl Daemon {
             robot_connected: state_age.is_some_and(|a| a <= self.gate.max_state_age),
             state_age_s: state_age.map(|a| a.as_secs_f64()),
             q_deg: live.map(|l| joints_to_deg(&l.q)),
+            tip_mm: live.map(|l| mm3(&self.arm.tip_position(&l.q))),
+            flange_mm: live.map(|l| mm3(&self.arm.flange_pose(&l.q).translation.vector)),
+            flange_rotvec_deg: live.map(|l| {
+                let v = self.arm.flange_pose(&l.q).rotation.scaled_axis();
+                [v.x.to_degrees(), v.y.to_degrees(), v.z.to_degrees()]
+            }),
+            tip_in_flange_mm: Some(mm3(&self.arm.tool().tip_offset())),
             robot_mode: live.map(|l| l.robot_mode.value()),
             safety_mode: live.map(|l| l.safety_mode.value()),
             learner: learner.to_string(),
@@ -406,4 +413,9 @@ impl Daemon {
             version: env!("CARGO_PKG_VERSION").to_string(),
         }
     }
+}
+
+/// A position in mm, for the reports (m inside).
+fn mm3(v: &hp_arm::Vector3<f64>) -> [f64; 3] {
+    [v.x * 1e3, v.y * 1e3, v.z * 1e3]
 }

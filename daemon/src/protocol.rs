@@ -610,6 +610,20 @@ pub struct StatusReport {
     /// Joint positions (°).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub q_deg: Option<[f64; 6]>,
+    /// Where the needle tip is (mm, base frame), by hpd's model: the nominal kinematics
+    /// with the needle of the calibration (or the nominal needle without one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tip_mm: Option<[f64; 3]>,
+    /// The flange's position (mm, base frame), by the same model.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub flange_mm: Option<[f64; 3]>,
+    /// The flange's orientation as a rotation vector (°, base frame; the pendant shows the
+    /// same vector in rad as RX, RY, RZ).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub flange_rotvec_deg: Option<[f64; 3]>,
+    /// The needle tip in the flange frame that model uses (mm).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tip_in_flange_mm: Option<[f64; 3]>,
     /// RTDE robot_mode.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub robot_mode: Option<i32>,

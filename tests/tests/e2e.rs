@@ -628,3 +628,33 @@ fn which(name: &str) -> Option<std::path::PathBuf> {
             .find(|p| p.is_file())
     })
 }
+
+/// `hpctl where` puts the tip where the mock's truth has it, to within the mock's
+/// calibration error (hpd's model is the nominal UR3), and the joints exactly.
+#[test]
+fn where_reports_the_tip_and_joints_the_mock_has() {
+    let cell = Cell::start(1.0);
+    let out = cell.hpctl(&["where", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let w = json(&out);
+    let truth = cell.truth();
+    let num = |v: &Value| -> Vec<f64> {
+        v.as_array()
+            .expect("array")
+            .iter()
+            .map(|x| x.as_f64().expect("number"))
+            .collect()
+    };
+    let q = num(&w["q_deg"]);
+    assert!(dist(&q, &q_of(&truth)) < 0.01, "{q:?}");
+    let off = dist(&num(&w["tip_mm"]), &tip(&truth));
+    assert!(off < 10.0, "the tip is {off} mm from the truth");
+    assert_eq!(w["safety_mode"], "normal: no stop is active");
+    let text = cell.hpctl(&["where"]);
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(text.contains("tip: [") && text.contains("flange: [") && text.contains("robot: "));
+}

@@ -365,6 +365,7 @@ fn one_shot(socket: &SocketArgs, req: Request) -> Result<ExitCode> {
                         ),
                         None => println!("robot: not connected"),
                     }
+                    print_pose(&s);
                     let robot = s.robot_mode.map(hp_rtde::RobotMode::from_value);
                     let safety = s.safety_mode.map(hp_rtde::SafetyMode::from_value);
                     if let Some(m) = safety.filter(|m| *m != hp_rtde::SafetyMode::Normal) {
@@ -465,6 +466,93 @@ fn print_done(what: &str, q_deg: Option<[f64; 6]>, json: bool) -> ExitCode {
         }
     }
     ExitCode::SUCCESS
+}
+
+/// The tip, the flange and the modes in words, as hpd's model puts them (`status` and
+/// `where`): mm and degrees, rounded to what they mean.
+fn print_pose(s: &hp_daemon::protocol::StatusReport) {
+    let v3 = |v: &[f64; 3], digits: usize| {
+        v.iter()
+            .map(|x| fixed(*x, digits))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    if let Some(t) = &s.tip_mm {
+        println!("tip: [{}] mm (base frame)", v3(t, 2));
+    }
+    if let (Some(f), Some(r)) = (&s.flange_mm, &s.flange_rotvec_deg) {
+        println!(
+            "flange: [{}] mm, rotation vector [{}] deg",
+            v3(f, 2),
+            v3(r, 3)
+        );
+    }
+    if let Some(n) = &s.tip_in_flange_mm {
+        println!("needle: tip at [{}] mm in the flange frame", v3(n, 2));
+    }
+}
+
+/// `x` with `digits` decimals and no "-0.000" for a value that rounds to zero.
+fn fixed(x: f64, digits: usize) -> String {
+    let p = 10f64.powi(digits as i32);
+    format!("{:.*}", digits, (x * p).round() / p + 0.0)
+}
+
+/// `hpctl where`: the joints, the tip and the flange, and the modes in words.
+pub fn where_is(socket: SocketArgs) -> Result<ExitCode> {
+    let mut c = Connection::open(&socket.socket)?;
+    c.send(&Request::Status)?;
+    let s = loop {
+        match c.next_reply()? {
+            Reply::Status(s) => break s,
+            Reply::Progress(_) => continue,
+            Reply::Error {
+                code,
+                message,
+                refused,
+            } => return Ok(report_error(&code, &message, refused, socket.json)),
+            other => bail!("unexpected reply from hpd: {other:?}"),
+        }
+    };
+    let Some(q) = s.q_deg else {
+        return Ok(report_error(
+            "no_state",
+            "hpd has no robot state yet: is the robot connected? (`hpctl status`)",
+            true,
+            socket.json,
+        ));
+    };
+    let robot = s.robot_mode.map(hp_rtde::RobotMode::from_value);
+    let safety = s.safety_mode.map(hp_rtde::SafetyMode::from_value);
+    if socket.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "ok": true, "q_deg": q, "tip_mm": s.tip_mm, "flange_mm": s.flange_mm,
+                "flange_rotvec_deg": s.flange_rotvec_deg, "tip_in_flange_mm": s.tip_in_flange_mm,
+                "robot_mode": robot.map(|m| m.describe()),
+                "safety_mode": safety.map(|m| m.describe()),
+                "state_age_s": s.state_age_s, "stale": !s.robot_connected,
+            })
+        );
+    } else {
+        println!(
+            "joints: [{}] deg{}",
+            q.iter()
+                .map(|v| fixed(*v, 3))
+                .collect::<Vec<_>>()
+                .join(", "),
+            if s.robot_connected { "" } else { " (STALE)" }
+        );
+        print_pose(&s);
+        if let Some(m) = robot {
+            println!("robot: {}", m.describe());
+        }
+        if let Some(m) = safety {
+            println!("safety: {}", m.describe());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// `hpctl status`.

@@ -41,6 +41,9 @@ enum Command {
     Reach(control::ReachArgs),
     /// hpd's state: robot, learner, activity.
     Status(control::SocketArgs),
+    /// Where the needle tip is: the joints (°), the tip and the flange (mm, base frame, hpd's
+    /// model with the calibrated needle) and the modes in words.
+    Where(control::SocketArgs),
     /// Stop any motion or reach at once (stopj).
     Stop(control::SocketArgs),
     /// Move to hpd's configured home position (gated, in steps of at most 10°);
@@ -68,6 +71,7 @@ fn main() -> ExitCode {
         Command::Calib(cmd) => calib::run(cmd),
         Command::Reach(args) => control::reach(args),
         Command::Status(args) => control::status(args),
+        Command::Where(args) => control::where_is(args),
         Command::Stop(args) => control::stop(args),
         Command::Home(args) => control::home(args),
         Command::Recover(args) => control::recover(args),
