@@ -616,6 +616,13 @@ mod tests {
     }
 
     #[test]
+    fn printed_figures_are_rounded_to_what_they_mean() {
+        assert_eq!(fixed(-2.54e-14, 3), "0.000");
+        assert_eq!(fixed(1.000_000_000_000_001_3, 3), "1.000");
+        assert_eq!(fixed(-412.4149, 2), "-412.41");
+    }
+
+    #[test]
     fn a_hpd_that_dies_during_a_motion_is_exit_1_not_a_refusal() {
         let dir = tempfile::tempdir().unwrap();
         let socket = SocketArgs {
