@@ -68,7 +68,17 @@ impl Config {
             None => (PathBuf::from(DEFAULT_CONFIG_PATH), false),
         };
         match std::fs::read_to_string(&path) {
-            Ok(text) => Ok((Config::from_toml(&text)?, Some(path))),
+            Ok(text) => match Config::from_toml(&text) {
+                Ok(c) => Ok((c, Some(path))),
+                Err(DaemonError::Config { key, value, reason }) => Err(DaemonError::ConfigFile {
+                    line: line_of(&text, &key),
+                    file: path,
+                    key,
+                    value,
+                    reason,
+                }),
+                Err(e) => Err(e),
+            },
             Err(e) if !explicit && e.kind() == std::io::ErrorKind::NotFound => {
                 Ok((Config::default(), None))
             }
@@ -89,7 +99,7 @@ impl Config {
             DaemonError::Config {
                 key,
                 value,
-                reason: e.message().to_string(),
+                reason: e.message().trim().replace('\n', " "),
             }
         };
         let mut config: Config = toml::from_str(text).map_err(parse_error)?;
@@ -974,6 +984,26 @@ fn absolute(key: &str, p: &Path) -> Result<(), DaemonError> {
 
 /// The dotted key and the value text of the TOML line holding byte `at` (where a parse
 /// error points), so that a wrong type is reported like any other bad value: by its key.
+/// The line (1-based) where `key` (`section.name`) is written in `text`.
+fn line_of(text: &str, key: &str) -> Option<usize> {
+    let (section, name) = key.rsplit_once('.').unwrap_or(("", key));
+    let mut current = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let l = line.trim();
+        if l.starts_with('[') && l.ends_with(']') {
+            current = l.trim_matches(|c| c == '[' || c == ']').trim().to_string();
+        } else if let Some((k, _)) = l.split_once('=') {
+            let k = k.trim();
+            if (current == section && k == name) || (current.is_empty() && k == key) {
+                return Some(i + 1);
+            }
+        }
+    }
+    // A section given as a whole (`[limits]` with a bad table) or a dotted key.
+    let header = format!("[{key}]");
+    text.lines().position(|l| l.trim() == header).map(|i| i + 1)
+}
+
 fn key_at(text: &str, at: usize) -> (String, String) {
     let at = at.min(text.len());
     let line_start = text[..at].rfind('\n').map_or(0, |i| i + 1);
@@ -1014,6 +1044,32 @@ fn written(text: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_bad_file_is_named_with_the_line_and_the_key_in_one_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("hpd.toml");
+        for (text, line, key) in [
+            (
+                "[robot]\nmodel = \"ur3\"\nhots = \"192.168.1.10\"\n",
+                3,
+                "robot.hots = 192.168.1.10",
+            ),
+            ("[robot]\nhost = \"192.168.1.10\n", 2, "robot.host"),
+            (
+                "# x\n[motion]\nspeed_deg_s = -5\n",
+                3,
+                "motion.speed_deg_s = -5",
+            ),
+        ] {
+            std::fs::write(&path, text).unwrap();
+            let e = Config::load(Some(&path)).unwrap_err().to_string();
+            let want = format!("{}:{line}: {key}", path.display());
+            assert!(e.starts_with(&want), "{e:?} does not start with {want:?}");
+            assert_eq!(e.lines().count(), 1, "{e:?}");
+            assert!(!e.contains("\\\""), "{e:?}");
+        }
+    }
 
     /// The key, value and reason of the error `text` gives.
     fn error_of(text: &str) -> [String; 3] {

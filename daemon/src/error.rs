@@ -16,8 +16,22 @@ use crate::safety::SafetyError;
 #[non_exhaustive]
 pub enum DaemonError {
     /// A configuration value is invalid.
-    #[error("config key {key} = {value:?}: {reason}")]
+    #[error("config key {key} = {value}: {reason}")]
     Config {
+        /// The TOML key, e.g. `motion.speed_deg_s`.
+        key: String,
+        /// The rejected value, as written.
+        value: String,
+        /// What is allowed.
+        reason: String,
+    },
+    /// A configuration file's value is invalid: where, in the file's own words.
+    #[error("{}{}: {key} = {value}: {reason}", file.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
+    ConfigFile {
+        /// The file.
+        file: std::path::PathBuf,
+        /// The line of the key (1-based), when it is in the file.
+        line: Option<usize>,
         /// The TOML key, e.g. `motion.speed_deg_s`.
         key: String,
         /// The rejected value, as written.
@@ -198,7 +212,7 @@ impl DaemonError {
     /// Short machine-readable kind, for the control socket's `"code"` field.
     pub fn code(&self) -> &'static str {
         match self {
-            DaemonError::Config { .. } => "config",
+            DaemonError::Config { .. } | DaemonError::ConfigFile { .. } => "config",
             DaemonError::Io { .. } => "io",
             DaemonError::Safety(_) => "refused",
             DaemonError::BadRequest(_) => "bad_request",

@@ -75,20 +75,25 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    init_tracing();
+    let journald = init_tracing();
     match run(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
-            tracing::error!("{}", chain.join(": "));
-            eprintln!("hpd: {}", chain.join(": "));
+            // Once: to the journal (with its priority) under systemd, else on stderr.
+            if journald {
+                tracing::error!("{}", chain.join(": "));
+            } else {
+                eprintln!("hpd: {}", chain.join(": "));
+            }
             ExitCode::from(1)
         }
     }
 }
 
-/// Logs to the journal under systemd, to stderr otherwise (`RUST_LOG` filters).
-fn init_tracing() {
+/// Logs to the journal under systemd, to stderr otherwise (`RUST_LOG` filters); true when
+/// the journal it is.
+fn init_tracing() -> bool {
     use tracing_subscriber::prelude::*;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
@@ -100,7 +105,7 @@ fn init_tracing() {
                 .with(filter)
                 .with(journald)
                 .try_init();
-            return;
+            return true;
         }
     }
     let _ = tracing_subscriber::registry()
@@ -111,6 +116,7 @@ fn init_tracing() {
                 .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr())),
         )
         .try_init();
+    false
 }
 
 fn apply_overrides(mut config: Config, args: &Args) -> Result<Config> {
@@ -173,8 +179,18 @@ fn run(args: Args) -> Result<()> {
     let (config, path) = Config::load(args.config.as_deref()).context("configuration")?;
     let config = apply_overrides(config, &args)?;
     if args.check_config {
+        // A one-shot printer: `hpd --check-config | head` ends quietly at a closed pipe, as
+        // other tools do (the daemon itself keeps SIGPIPE ignored for its sockets).
+        // SAFETY: no other thread runs yet, and SIG_DFL is a valid disposition.
+        unsafe {
+            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+        }
         check_files(&config)?;
-        println!("{config:#?}");
+        // The effective configuration, in the file's own keys and units.
+        println!(
+            "# effective configuration\n{}",
+            toml::to_string(&config).context("print the configuration as TOML")?
+        );
         return Ok(());
     }
     match &path {
