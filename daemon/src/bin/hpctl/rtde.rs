@@ -19,7 +19,8 @@ use serde_json::{json, Map};
 #[derive(Debug, Subcommand)]
 pub enum RtdeCommand {
     /// Stream RTDE output fields: one JSON object a line, then a summary line
-    /// {"received","expected","skipped","p99_interval_ms"}.
+    /// {"received","expected","skipped","p99_interval_ms"}. Values in RTDE's own units:
+    /// rad, m, s (not the degrees and millimetres of the rest of hpctl).
     Watch(WatchArgs),
     /// Send a URScript program file on the primary interface and wait until it ended (or
     /// started, or failed with line and column).
@@ -182,6 +183,10 @@ async fn watch(cfg: RtdeConfig, duration: Option<f64>) -> Result<ExitCode> {
     }
     let names: Vec<String> = info.outputs.recipe.names().map(str::to_string).collect();
     let hz = info.outputs.frequency;
+    eprintln!(
+        "hpctl: RTDE's own fields and units: joint angles and rotations in rad, positions in m, \
+         speeds per s (the UR RTDE guide lists each field)"
+    );
     let t0 = Instant::now();
     let end = duration.map(|d| t0 + Duration::from_secs_f64(d));
     let stdout = std::io::stdout();
