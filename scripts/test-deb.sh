@@ -3,7 +3,7 @@
 # their modes, stripped binaries that run, Depends naming the OpenCV 4.6 runtime libraries
 # hpd links (and no -dev package), the conffile, the maintainer scripts' effects (users,
 # groups and folders with their owners and modes, from the package's own sysusers.d and
-# tmpfiles.d), the units verified against the installed binaries, and their
+# tmpfiles.d), the units the same as those systemd/verify.sh checks, and their
 # `systemd-analyze security` exposure.
 # Usage: scripts/test-deb.sh [--profile release|debug]   (make test: debug)
 set -euo pipefail
@@ -71,25 +71,17 @@ check_dir /var/log/hpreach 2750 "$uid" "$ops"
 check_dir /var/lib/hpreach 750 "$uid" "$gid"
 check_dir /run/hpreach-ipc 750 "$uid" "$gid"
 check_dir /etc/hpreach 750 0 "$gid"
-# hpd and the learner share one group with the calibration's (README: install -g hpreach).
-for u in hpd hp-learner; do
-    grep -qx 'Group=hpreach' "$R/lib/systemd/system/$u.service" || fail "$u.service's Group is not hpreach"
-done
-grep -q 'install -m 0640 -g hpreach calibration.json /etc/hpreach/calibration.json' "$root/README.md" \
-    || fail "the README installs the calibration for another group than the units'"
 
-# The units against the installed binaries (systemd-analyze needs the host's targets, so the
-# units are checked with their paths pointed into the scratch root).
-mkdir -p "$tmp/units"
-for u in hpd.service hp-learner.service hpreach.target; do
-    sed -e "s#/usr/bin/#$R/usr/bin/#" -e "s#/usr/share/hpreach/#$R/usr/share/hpreach/#" \
-        "$R/lib/systemd/system/$u" > "$tmp/units/$u"
+# The units, sysusers and tmpfiles entries are the ones systemd/verify.sh checks (make test
+# runs it too), byte for byte.
+for pair in hpd.service:lib/systemd/system/hpd.service \
+    hp-learner.service:lib/systemd/system/hp-learner.service \
+    hpreach.target:lib/systemd/system/hpreach.target \
+    sysusers.d/hpreach.conf:usr/lib/sysusers.d/hpreach.conf \
+    tmpfiles.d/hpreach.conf:usr/lib/tmpfiles.d/hpreach.conf; do
+    cmp -s "$root/systemd/${pair%%:*}" "$R/${pair#*:}" \
+        || fail "/${pair#*:} differs from systemd/${pair%%:*}, which verify.sh checks"
 done
-out=$(cd "$tmp/units" && SYSTEMD_LOG_LEVEL=warning systemd-analyze verify --man=no \
-    ./hpreach.target ./hpd.service ./hp-learner.service 2>&1) || { echo "$out"; fail "systemd-analyze verify"; }
-filtered=$(echo "$out" | grep -v -e "Failed to resolve user" -e "Failed to resolve group" \
-    -e "hpreach-operators" -e "User=hpreach" -e "Group=hpreach" || true)
-[ -z "$filtered" ] || { echo "$filtered"; fail "systemd-analyze verify warned"; }
 
 # Exposure (0 = locked down, 10 = unprotected); the README quotes these.
 for u in hpd hp-learner; do

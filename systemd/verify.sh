@@ -51,6 +51,17 @@ for d in run/hpreach var/log/hpreach; do
     grep -q "^hpreach-operators:x:$(stat -c '%g' "$tmp/root/$d"):" "$tmp/root/etc/group"
 done
 
+echo "one group for both units and the calibration the README installs"
+unit_group=$(sed -n 's/^Group=//p' "$here/hpd.service")
+if [ "$(sed -n 's/^Group=//p' "$here/hp-learner.service")" != "$unit_group" ]; then
+    echo "hpd.service and hp-learner.service run in different groups"
+    exit 1
+fi
+grep -q "install -m 0640 -g $unit_group calibration.json /etc/hpreach/calibration.json" "$root/README.md" || {
+    echo "the README installs the calibration for another group than the units' ($unit_group)"
+    exit 1
+}
+
 echo "hpd --check-config on the shipped hpd.toml"
 if [ "$hpd" != /bin/true ]; then
     # Its own folders (/var/log/hpreach, /run/hpreach) exist only where the package is
@@ -75,13 +86,8 @@ if [ "$(id -u)" = 0 ] && command -v setpriv > /dev/null && [ "$hpd" != /bin/true
     : > "$run/hpd.toml"
     chmod 0644 "$run/model.safetensors" "$run/hpd.toml"
     chmod 0755 "$run/hp-learner" "$run/hpd"
-    # The calibration as the README installs it: root-owned, 0640, the units' group. hpd
-    # --check-config opens it as the service user; in another group it must fail.
-    unit_group=$(sed -n 's/^Group=//p' "$here/hpd.service")
-    grep -q "install -m 0640 -g $unit_group calibration.json" "$root/README.md" || {
-        echo "the README installs the calibration for another group than hpd's ($unit_group)"
-        exit 1
-    }
+    # The calibration as the README installs it (root-owned, 0640, the units' group, checked
+    # above): hpd --check-config opens it as the service user; in another group it must fail.
     printf '{"format": "hpreach-calibration", "version": 1}\n' > "$run/calibration.json"
     printf '[camera]\naddress = "127.0.0.1:30030"\ncalibration = "%s"\n[journal]\npath = "%s"\n[control]\nsocket = "%s"\n' \
         "$run/calibration.json" "$run/state/journal.jsonl" "$run/state/hpd.sock" > "$run/check.toml"

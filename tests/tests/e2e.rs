@@ -7,7 +7,7 @@ mod util;
 use std::time::Duration;
 
 use serde_json::{json, Value};
-use util::{json, q_of, wait_until, Cell};
+use util::{json, nominal_tip, numbers, q_of, tip_of, wait_until, Cell};
 
 /// Block b1 of the mock's default world (its true position, mm).
 const B1: [f64; 3] = [188.3, -347.2, 177.1];
@@ -20,15 +20,6 @@ fn dist(a: &[f64], b: &[f64]) -> f64 {
         .sqrt()
 }
 
-fn tip(truth: &serde_json::Value) -> Vec<f64> {
-    truth["tip_mm"]
-        .as_array()
-        .expect("tip_mm")
-        .iter()
-        .map(|v| v.as_f64().expect("number"))
-        .collect()
-}
-
 fn s(v: f64) -> String {
     v.to_string()
 }
@@ -36,7 +27,7 @@ fn s(v: f64) -> String {
 #[test]
 fn blind_reach_moves_the_arm_to_the_target_and_journals_every_iteration() {
     let cell = Cell::start(1.0);
-    let before = tip(&cell.truth());
+    let before = tip_of(&cell.truth());
     let out = cell.hpctl(&[
         "reach",
         &s(B1[0]),
@@ -58,7 +49,7 @@ fn blind_reach_moves_the_arm_to_the_target_and_journals_every_iteration() {
     ] {
         assert!(r[k].is_number(), "{k} in {r}");
     }
-    let after = tip(&cell.truth());
+    let after = tip_of(&cell.truth());
     let true_error = dist(&after, &B1);
     eprintln!(
         "blind 1°: measured {} mm, true {true_error:.3} mm",
@@ -300,12 +291,6 @@ fn a_dropped_rtde_connection_ends_the_reach_and_hpd_reconnects() {
     );
 }
 
-/// The nominal needle tip (mm) at `q_deg`.
-fn tip_of(q_deg: &[f64; 6]) -> [f64; 3] {
-    let p = hp_arm::Arm::default().tip_position(&hp_arm::joints_from_deg(q_deg)) * 1e3;
-    [p.x, p.y, p.z]
-}
-
 /// One stereo reach to a target placed through the mock's control port, from a coarse
 /// estimate a few millimetres off. Returns (true error, reply).
 fn stereo_reach(cell: &Cell, truth_mm: [f64; 3], resolution_deg: f64) -> (f64, serde_json::Value) {
@@ -325,7 +310,7 @@ fn stereo_reach(cell: &Cell, truth_mm: [f64; 3], resolution_deg: f64) -> (f64, s
     ]);
     let r = json(&out);
     assert_eq!(r["mode"], "stereo", "{r}");
-    let true_error = dist(&tip(&cell.truth()), &truth_mm);
+    let true_error = dist(&tip_of(&cell.truth()), &truth_mm);
     eprintln!(
         "stereo {resolution_deg}°: measured {} mm in {} iterations, true {true_error:.3} mm",
         r["measured_residual_mm"], r["iterations"]
@@ -338,7 +323,7 @@ fn stereo_reach_calibrated_on_the_mock_ends_below_the_minimum_displacement_at_1_
     let cell = Cell::start_stereo(1.0);
     // A target at the model tip of a configuration inside the working ranges with the
     // needle pointing down (q2 + q3 + q4 = −270°, q5 = 90°), so the camera sees its face.
-    let truth_mm = tip_of(&[-35.0, -125.0, -55.0, -90.0, 90.0, 135.0]);
+    let truth_mm = nominal_tip(&[-35.0, -125.0, -55.0, -90.0, 90.0, 135.0]);
     let (true_error, r) = stereo_reach(&cell, truth_mm, 1.0);
     assert_eq!(r["ok"], true, "{r}");
     assert!(r["iterations"].as_u64() >= Some(1), "{r}");
@@ -354,7 +339,7 @@ fn stereo_reach_calibrated_on_the_mock_ends_below_the_minimum_displacement_at_1_
 #[test]
 fn stereo_reach_calibrated_on_the_mock_ends_below_the_minimum_displacement_at_0_1_deg() {
     let cell = Cell::start_stereo(0.1);
-    let truth_mm = tip_of(&[-35.0, -125.0, -55.0, -90.0, 90.0, 135.0]);
+    let truth_mm = nominal_tip(&[-35.0, -125.0, -55.0, -90.0, 90.0, 135.0]);
     let (true_error, r) = stereo_reach(&cell, truth_mm, 0.1);
     assert_eq!(r["ok"], true, "{r}");
     assert!(true_error < 0.291, "true error {true_error} mm at 0.1°");
@@ -364,7 +349,7 @@ fn stereo_reach_calibrated_on_the_mock_ends_below_the_minimum_displacement_at_0_
 fn stereo_reach_to_a_target_the_camera_cannot_see_ends_with_a_camera_error_and_no_more_motion() {
     let cell = Cell::start_stereo(1.0);
     // The real target is 85 mm from the requested one: nothing inside the search radius.
-    let truth_mm = tip_of(&[-35.0, -125.0, -55.0, -90.0, 90.0, 135.0]);
+    let truth_mm = nominal_tip(&[-35.0, -125.0, -55.0, -90.0, 90.0, 135.0]);
     let placed = cell.mock(json!({"cmd": "place_target", "id": "a1", "position_mm": truth_mm}));
     assert_eq!(placed["ok"], true, "{placed}");
     let out = cell.hpctl(&[
@@ -642,16 +627,9 @@ fn where_reports_the_tip_and_joints_the_mock_has() {
     );
     let w = json(&out);
     let truth = cell.truth();
-    let num = |v: &Value| -> Vec<f64> {
-        v.as_array()
-            .expect("array")
-            .iter()
-            .map(|x| x.as_f64().expect("number"))
-            .collect()
-    };
-    let q = num(&w["q_deg"]);
+    let q = numbers(&w["q_deg"]);
     assert!(dist(&q, &q_of(&truth)) < 0.01, "{q:?}");
-    let off = dist(&num(&w["tip_mm"]), &tip(&truth));
+    let off = dist(&numbers(&w["tip_mm"]), &tip_of(&truth));
     assert!(off < 10.0, "the tip is {off} mm from the truth");
     assert_eq!(w["safety_mode"], "normal: no stop is active");
     let text = cell.hpctl(&["where"]);

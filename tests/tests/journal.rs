@@ -43,12 +43,7 @@ fn text(b: &[u8]) -> String {
 
 /// A number list of `n` entries.
 fn numbers(v: &Value, n: usize) -> Vec<f64> {
-    let a: Vec<f64> = v
-        .as_array()
-        .unwrap_or_else(|| panic!("a list: {v}"))
-        .iter()
-        .map(|x| x.as_f64().expect("a number"))
-        .collect();
+    let a = util::numbers(v);
     assert_eq!(a.len(), n, "{v}");
     a
 }

@@ -9,7 +9,7 @@ mod util;
 use hp_arm::{joints_from_deg, Arm};
 use hp_mock_robot::world::World;
 use serde_json::Value;
-use util::{json, q_of, Cell};
+use util::{json, q_of, tip_of, Cell};
 
 /// Block b1 of the mock's default world (its true position, mm).
 const B1: [f64; 3] = [188.3, -347.2, 177.1];
@@ -31,15 +31,6 @@ fn blocks_config() -> String {
         })
         .collect();
     format!("[limits]\nkeep_out = [{}]\n", boxes.join(", "))
-}
-
-fn tip_of(truth: &Value) -> Vec<f64> {
-    truth["tip_mm"]
-        .as_array()
-        .expect("tip_mm")
-        .iter()
-        .map(|v| v.as_f64().expect("number"))
-        .collect()
 }
 
 fn stderr(out: &std::process::Output) -> String {

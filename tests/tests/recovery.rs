@@ -11,7 +11,7 @@ use std::process::{Command, Output};
 use std::time::Duration;
 
 use serde_json::{json, Value};
-use util::{bin, json, q_of, wait_until, Cell};
+use util::{bin, json, q_of, tip_of, wait_until, Cell};
 
 /// Block b1 of the mock's default world (its true position, mm).
 const B1: [f64; 3] = [188.3, -347.2, 177.1];
@@ -66,12 +66,7 @@ fn reach_works(cell: &Cell, what: &str) {
     assert!(code == Some(0) || code == Some(1), "{what}: {}", text(&out));
     let r = json(&out);
     assert_eq!(r["mode"], "blind", "{what}: {r}");
-    let tip: Vec<f64> = cell.truth()["tip_mm"]
-        .as_array()
-        .expect("tip_mm")
-        .iter()
-        .map(|v| v.as_f64().expect("number"))
-        .collect();
+    let tip = tip_of(&cell.truth());
     // Blind mode keeps the mock's calibration error (about 1 mm) in the result.
     assert!(dist(&tip, &B1) < 6.0, "{what}: the tip ended at {tip:?}");
 }

@@ -11,7 +11,7 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use serde_json::{json, Value};
-use util::{bin, json, q_of, wait_until, Cell};
+use util::{bin, json, nominal_tip, q_of, wait_until, Cell};
 
 /// hpd's resident memory (bytes), from /proc/PID/status.
 fn vm_rss_bytes(pid: u32) -> u64 {
@@ -22,12 +22,6 @@ fn vm_rss_bytes(pid: u32) -> u64 {
         .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
         .expect("VmRSS in kB");
     kb * 1024
-}
-
-/// The nominal needle tip (mm) at `q_deg`.
-fn tip_of(q_deg: &[f64; 6]) -> [f64; 3] {
-    let p = hp_arm::Arm::default().tip_position(&hp_arm::joints_from_deg(q_deg)) * 1e3;
-    [p.x, p.y, p.z]
 }
 
 fn s(v: f64) -> String {
@@ -93,7 +87,7 @@ fn stop_stops_a_running_reach_while_the_control_socket_refuses_more_connections(
     // A slow arm, so that the reach is still moving when the stop comes.
     let cell = Cell::start_with_hpd_config(1.0, "speed_deg_s = 5\n");
     let start = q_of(&cell.truth());
-    let target = tip_of(&[-20.0, -110.0, -70.0, -80.0, 100.0, 150.0]);
+    let target = nominal_tip(&[-20.0, -110.0, -70.0, -80.0, 100.0, 150.0]);
     let reach = cell.hpctl_spawn(&[
         "reach",
         &s(target[0]),
@@ -193,7 +187,7 @@ fn hpd_refuses_a_regular_file_at_its_socket_path_and_leaves_it_intact() {
 fn a_resolution_the_cell_does_not_run_is_refused_with_exit_2_naming_both() {
     let cell = Cell::start(1.0);
     let q0 = q_of(&cell.truth());
-    let target = tip_of(&[-40.0, -120.0, -60.0, -85.0, 95.0, 130.0]);
+    let target = nominal_tip(&[-40.0, -120.0, -60.0, -85.0, 95.0, 130.0]);
     let out = cell.hpctl(&[
         "reach",
         &s(target[0]),

@@ -429,12 +429,29 @@ pub fn json(out: &Output) -> Value {
     })
 }
 
+/// A JSON list of numbers (a reply's or the truth's joints, tip, …).
+pub fn numbers(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap_or_else(|| panic!("a list of numbers: {v}"))
+        .iter()
+        .map(|x| x.as_f64().expect("number"))
+        .collect()
+}
+
 /// The true joint positions (°).
 pub fn q_of(truth: &Value) -> Vec<f64> {
-    truth["q_deg"]
-        .as_array()
-        .expect("q_deg")
-        .iter()
-        .map(|v| v.as_f64().expect("number"))
-        .collect()
+    numbers(&truth["q_deg"])
+}
+
+/// The true needle tip (mm, base frame).
+#[allow(dead_code)] // not every test binary reads the tip
+pub fn tip_of(truth: &Value) -> Vec<f64> {
+    numbers(&truth["tip_mm"])
+}
+
+/// The nominal needle tip (mm) at `q_deg`: where hpd's model puts it.
+#[allow(dead_code)] // not every test binary places targets by joints
+pub fn nominal_tip(q_deg: &[f64; 6]) -> [f64; 3] {
+    let p = hp_arm::Arm::default().tip_position(&hp_arm::joints_from_deg(q_deg)) * 1e3;
+    [p.x, p.y, p.z]
 }
