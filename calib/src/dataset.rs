@@ -59,6 +59,11 @@ pub struct Capture {
     pub board: Option<BoardSpec>,
     /// The frames in order.
     pub frames: Vec<CaptureEntry>,
+    /// The controller's KINEMATICS_INFO checksums while the poses were taken (a live
+    /// capture through hpd records them): the hand-eye and pivot results hold only for
+    /// those kinematics, and `hpctl doctor` compares them with the robot's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kinematics_checksum: Option<[u32; 6]>,
     /// The folder (not stored).
     #[serde(skip)]
     pub dir: PathBuf,
@@ -72,6 +77,7 @@ impl Capture {
             version: 1,
             board,
             frames: Vec::new(),
+            kinematics_checksum: None,
             dir: dir.to_path_buf(),
         }
     }

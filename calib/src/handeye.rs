@@ -278,5 +278,7 @@ pub fn calibrate_hand_eye(obs: &[PoseObservation], cfg: &HandEyeConfig) -> Resul
         residual_translation_mm: res_mm,
         disagreement,
         methods,
+        // The capture knows it, not the observations: the caller sets it.
+        kinematics_checksum: None,
     })
 }

@@ -456,6 +456,7 @@ mod tests {
                 residual_translation_mm: 0.0,
                 disagreement: false,
                 methods: Vec::new(),
+                kinematics_checksum: None,
             }),
             ..CalibrationFile::default()
         };

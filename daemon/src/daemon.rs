@@ -506,6 +506,7 @@ impl Daemon {
             }
             .into());
         }
+        let kinematics_checksum = self.robot.kinematics_checksum().await;
         let mut payload = frame.left;
         payload.extend_from_slice(&frame.right);
         Ok(FrameHeader {
@@ -516,6 +517,7 @@ impl Daemon {
             q_deg: joints_to_deg(&live.q),
             base_from_flange: hp_stereo::RigidTransform::from_isometry(&pose),
             pose_source: source.into(),
+            kinematics_checksum,
             payload_bytes: payload.len() as u64,
             payload,
         })

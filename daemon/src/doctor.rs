@@ -15,7 +15,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use hp_rtde::client::{DashboardClient, NotFoundPolicy, PrimaryClient, RtdeSession};
-use hp_rtde::primary::{KinematicsInfo, PrimaryPackage};
+use hp_rtde::primary::KinematicsInfo;
 use hp_rtde::rtde::{UrControlVersion, Value};
 use hp_rtde::{RobotMode, SafetyMode};
 use serde::{Deserialize, Serialize};
@@ -175,6 +175,42 @@ pub struct HpdReport {
     pub calibration: Option<String>,
     /// camera, calibration, learner, journal, limits.
     pub checks: Vec<Check>,
+    /// The calibration's sections made from flange poses, with the controller's
+    /// KINEMATICS_INFO checksums they were made with: compared with the robot's.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub calibration_kinematics: Vec<SectionKinematics>,
+}
+
+/// A calibration section that holds for one set of controller kinematics only.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SectionKinematics {
+    /// `"hand-eye"` or `"pivot tip"`.
+    pub section: String,
+    /// The checksums recorded with it (none when its capture did not record them).
+    pub checksum: Option<[u32; 6]>,
+}
+
+/// The sections of the calibration at `path` that depend on the controller's kinematics
+/// (the hand-eye, and a pivot tip), with the checksums they recorded; none when the file
+/// cannot be read (the calibration check says why).
+fn calibration_kinematics(path: &std::path::Path) -> Vec<SectionKinematics> {
+    let Ok(file) = crate::camera::load_calibration(path) else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    if let Some(h) = &file.hand_eye {
+        out.push(SectionKinematics {
+            section: "hand-eye".into(),
+            checksum: h.kinematics_checksum,
+        });
+    }
+    if let Some(t) = file.tip.as_ref().filter(|t| t.in_flange_m.is_some()) {
+        out.push(SectionKinematics {
+            section: "pivot tip".into(),
+            checksum: t.kinematics_checksum,
+        });
+    }
+    out
 }
 
 /// What hpctl knows of hpd: its report, or why there is none.
@@ -393,25 +429,10 @@ async fn read_primary(
         .version()
         .cloned()
         .ok_or(hp_rtde::Error::Timeout { after: timeout })?;
-    let deadline = Instant::now() + timeout;
-    let kinematics = loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        if left.is_zero() {
-            break Err(format!(
-                "the primary interface sent no KINEMATICS_INFO within {}",
-                secs(timeout)
-            ));
-        }
-        match c.next_package(left).await {
-            Ok(PrimaryPackage::RobotState(s)) => {
-                if let Some(k) = s.kinematics_info() {
-                    break Ok(*k);
-                }
-            }
-            Ok(_) => {}
-            Err(e) => break Err(format!("reading KINEMATICS_INFO: {e}")),
-        }
-    };
+    let kinematics = c
+        .kinematics_info(timeout)
+        .await
+        .map_err(|e| format!("reading KINEMATICS_INFO: {e}"));
     Ok((version, kinematics))
 }
 
@@ -694,22 +715,74 @@ fn kinematics_check(controller: &Result<KinematicsInfo, String>, hpd: &HpdView) 
             NAME,
             format!("{found}; hpd is down, so its calibration is not known"),
         ),
-        HpdView::Answered { report, .. } => match &report.calibration {
-            None => Check::skip(
-                NAME,
-                format!("{found}; hpd has no calibration to compare it with"),
-            ),
-            Some(path) => Check::warn(
-                NAME,
-                format!(
-                    "{found}; the calibration {path} does not record the checksum it was \
-                     made with, so a change of the robot's kinematics since is not seen"
-                ),
-                "after any change to the robot's kinematics (a new joint, a recalibration \
-                 at UR) redo `hpctl calib handeye` and `hpctl calib tip`"
-                    .into(),
-            ),
-        },
+        HpdView::Answered { report, .. } => {
+            let Some(path) = &report.calibration else {
+                return Check::skip(
+                    NAME,
+                    format!("{found}; hpd has no calibration to compare it with"),
+                );
+            };
+            let sections = &report.calibration_kinematics;
+            if sections.is_empty() {
+                return Check::ok(
+                    NAME,
+                    format!(
+                        "{found}; the calibration {path} has no section made from flange \
+                         poses, so nothing depends on it"
+                    ),
+                );
+            }
+            let changed: Vec<String> = sections
+                .iter()
+                .filter_map(|s| match s.checksum {
+                    Some(c) if c != k.checksum => Some(format!(
+                        "the {} calibration was made with {}",
+                        s.section,
+                        checksum_words(&c)
+                    )),
+                    _ => None,
+                })
+                .collect();
+            let unknown: Vec<&str> = sections
+                .iter()
+                .filter(|s| s.checksum.is_none())
+                .map(|s| s.section.as_str())
+                .collect();
+            let redo = "after a change of the robot's kinematics (a new joint, a recalibration \
+                        at UR) record the hand-eye again, `hpctl calib handeye --live --dir \
+                        NEW_FOLDER` (and a pivot tip from new poses)";
+            if !changed.is_empty() {
+                Check::fail(
+                    NAME,
+                    format!(
+                        "{found}, but {} in {path}: the robot's kinematics changed since, so \
+                         the camera's pose on the flange no longer holds",
+                        changed.join(" and ")
+                    ),
+                    redo.into(),
+                )
+            } else if !unknown.is_empty() {
+                Check::warn(
+                    NAME,
+                    format!(
+                        "{found}; the {} calibration in {path} does not record the checksums \
+                         it was made with (recorded offline or by an older hpctl), so a \
+                         change of the robot's kinematics since is not seen",
+                        unknown.join(" and ")
+                    ),
+                    redo.into(),
+                )
+            } else {
+                let names: Vec<&str> = sections.iter().map(|s| s.section.as_str()).collect();
+                Check::ok(
+                    NAME,
+                    format!(
+                        "{found}, the checksums the {} calibration in {path} was made with",
+                        names.join(" and ")
+                    ),
+                )
+            }
+        }
     }
 }
 
@@ -747,6 +820,13 @@ pub(crate) async fn hpd_report(p: HpdParts<'_>) -> HpdReport {
             .as_ref()
             .map(|c| c.display().to_string()),
         checks,
+        calibration_kinematics: p
+            .config
+            .camera
+            .calibration
+            .as_deref()
+            .map(calibration_kinematics)
+            .unwrap_or_default(),
     }
 }
 
@@ -1261,6 +1341,7 @@ mod tests {
             activity: "idle".into(),
             calibration: None,
             checks: Vec::new(),
+            calibration_kinematics: Vec::new(),
         };
         let same = hpd_check("/run/hpreach/hpd.sock", &report, "192.168.1.10:30004");
         assert_eq!(same.status, Status::Ok, "{same:?}");
@@ -1282,6 +1363,68 @@ mod tests {
         let c = hpd_check("/run/hpreach/hpd.sock", &stale, "192.168.1.10:30004");
         assert_eq!(c.status, Status::Fail);
         assert!(c.detail.ends_with("it has had none"), "{}", c.detail);
+    }
+
+    #[test]
+    fn kinematics_that_changed_since_the_hand_eye_fail_and_unrecorded_ones_warn() {
+        let robot = KinematicsInfo {
+            checksum: [11, 12, 13, 14, 15, 16],
+            ..KinematicsInfo::from_dh(&hp_arm::DhParams::ur3())
+        };
+        let hpd = |sections: Vec<SectionKinematics>| HpdView::Answered {
+            socket: "hpd.sock".into(),
+            report: HpdReport {
+                version: "0.1.0".into(),
+                robot: "127.0.0.1:30004".into(),
+                robot_connected: true,
+                state_age_s: Some(0.002),
+                activity: "idle".into(),
+                calibration: Some("calibration.json".into()),
+                checks: Vec::new(),
+                calibration_kinematics: sections,
+            },
+        };
+        let section = |name: &str, checksum| SectionKinematics {
+            section: name.into(),
+            checksum,
+        };
+        let same = kinematics_check(
+            &Ok(robot),
+            &hpd(vec![section("hand-eye", Some(robot.checksum))]),
+        );
+        assert_eq!(same.status, Status::Ok, "{same:?}");
+        assert!(
+            same.detail.contains("the hand-eye calibration"),
+            "{}",
+            same.detail
+        );
+        let changed = kinematics_check(
+            &Ok(robot),
+            &hpd(vec![
+                section("hand-eye", Some([11, 12, 13, 14, 15, 17])),
+                section("pivot tip", Some(robot.checksum)),
+            ]),
+        );
+        assert_eq!(changed.status, Status::Fail, "{changed:?}");
+        assert!(
+            changed
+                .detail
+                .contains("the hand-eye calibration was made with [0xb, 0xc, 0xd, 0xe, 0xf, 0x11]"),
+            "{}",
+            changed.detail
+        );
+        assert!(!changed.detail.contains("pivot"), "{}", changed.detail);
+        assert!(changed.fix.unwrap().contains("hpctl calib handeye --live"));
+        let unknown = kinematics_check(&Ok(robot), &hpd(vec![section("hand-eye", None)]));
+        assert_eq!(unknown.status, Status::Warn, "{unknown:?}");
+        // Nothing made from flange poses: nothing to compare.
+        assert_eq!(
+            kinematics_check(&Ok(robot), &hpd(Vec::new())).status,
+            Status::Ok
+        );
+        // No answer from the controller: not checked.
+        let none = kinematics_check(&Err("no answer".into()), &hpd(Vec::new()));
+        assert_eq!(none.status, Status::Skip);
     }
 
     #[test]

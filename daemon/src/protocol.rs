@@ -768,6 +768,10 @@ pub struct FrameHeader {
     /// `"controller"` (the robot's own kinematics, TCP offset removed) or `"model"` (the
     /// nominal kinematics, when the robot reports no pose).
     pub pose_source: String,
+    /// The controller's KINEMATICS_INFO checksums when the frame was taken (none when the
+    /// robot did not send them): a calibration from these poses holds for them only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kinematics_checksum: Option<[u32; 6]>,
     /// Bytes that follow the line: 2 × width × height.
     pub payload_bytes: u64,
     /// The pixels (not in the JSON line: written after it).

@@ -166,6 +166,13 @@ pub trait Robot: Send + Sync {
     fn controller_flange_pose(&self) -> Option<Isometry3<f64>> {
         None
     }
+
+    /// The controller's KINEMATICS_INFO checksums, which change when the arm is
+    /// recalibrated: a calibration made from flange poses records them. `None` when the
+    /// robot does not say.
+    fn kinematics_checksum(&self) -> BoxFut<'_, Option<[u32; 6]>> {
+        Box::pin(async { None })
+    }
 }
 
 /// Where the fine loop's joint steps come from: hp-learner, or a classical controller.

@@ -367,6 +367,10 @@ impl Drop for StopOnDrop {
     }
 }
 
+/// How long reading the controller's KINEMATICS_INFO may take (it comes in every robot
+/// state on the primary interface, at 10 Hz).
+const KINEMATICS_TIMEOUT: Duration = Duration::from_secs(1);
+
 /// The robot behind an `Arc`, so that an abandoned motion can still stop it.
 #[derive(Debug, Clone)]
 pub struct SharedUr(pub Arc<UrRobot>);
@@ -393,6 +397,28 @@ impl Robot for SharedUr {
 
     fn controller_flange_pose(&self) -> Option<Isometry3<f64>> {
         self.0.state().map(|s| s.flange_pose())
+    }
+
+    fn kinematics_checksum(&self) -> BoxFut<'_, Option<[u32; 6]>> {
+        Box::pin(async move {
+            let c = &self.0.config;
+            // A connection of its own: the motion one drops the state it receives.
+            let read = async {
+                let mut p =
+                    PrimaryClient::connect(&c.host, c.script_port, KINEMATICS_TIMEOUT).await?;
+                p.kinematics_info(KINEMATICS_TIMEOUT).await
+            };
+            match read.await {
+                Ok(k) => Some(k.checksum),
+                Err(e) => {
+                    tracing::warn!(
+                        "the controller's KINEMATICS_INFO could not be read ({e}): the frame \
+                         is recorded without its checksums"
+                    );
+                    None
+                }
+            }
+        })
     }
 
     fn move_joints(

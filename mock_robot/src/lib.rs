@@ -78,7 +78,7 @@ pub use accept::AcceptPolicy;
 pub use camera_link::scene as world_scene;
 pub use dashboard::{polyscope_version, SERIAL_NUMBER};
 pub use error::MockError;
-pub use primary::{FramingError, ScriptFramer};
+pub use primary::{kinematics_info, FramingError, ScriptFramer};
 pub use server::{
     set_realtime_priority, sleep_lateness, urcontrol_version, ClockStats, MockConfig, MockUr3,
     PortMode, Ports, SleepStats, DEFAULT_CAMERA_PORT, DEFAULT_CONTROL_PORT,

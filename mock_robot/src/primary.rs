@@ -237,6 +237,25 @@ fn robot_message(e: &Event, timestamp: f64) -> Option<PrimaryPackage> {
     Some(PrimaryPackage::RobotMessage(m))
 }
 
+/// The KINEMATICS_INFO of a controller calibrated to `dh`. A real controller's checksums
+/// change when the arm is recalibrated or a joint replaced; the mock's are a hash of each
+/// joint's DH row (FNV-1a over the bytes of θ, a, d, α), so that another calibration (another
+/// `--seed` or `--calibration-error-mm`) sends other checksums, as a real one would.
+pub fn kinematics_info(dh: &hp_arm::DhParams) -> KinematicsInfo {
+    let mut k = KinematicsInfo::from_dh(dh);
+    for (j, c) in k.checksum.iter_mut().enumerate() {
+        let mut h: u32 = 0x811c_9dc5;
+        for v in [k.dh_theta[j], k.dh_a[j], k.dh_d[j], k.dh_alpha[j]] {
+            for b in v.to_le_bytes() {
+                h ^= u32::from(b);
+                h = h.wrapping_mul(0x0100_0193);
+            }
+        }
+        *c = h;
+    }
+    k
+}
+
 /// Serves one primary or secondary connection.
 pub(crate) async fn serve(
     stream: TcpStream,
@@ -245,7 +264,7 @@ pub(crate) async fn serve(
     interface: Interface,
 ) {
     let (mut rd, mut wr) = stream.into_split();
-    let kinematics = KinematicsInfo::from_dh(&shared.controller().true_dh());
+    let kinematics = kinematics_info(&shared.controller().true_dh());
     let mut events = shared.events.subscribe();
     let mut out = Vec::with_capacity(2048);
     if version_message(shared.model).encode(&mut out).is_err() || wr.write_all(&out).await.is_err()

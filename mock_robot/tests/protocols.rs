@@ -365,6 +365,13 @@ async fn primary_version_state_and_kinematics_then_a_movej_on_the_grid() {
     let dh = state.kinematics_info().unwrap().dh_params().unwrap();
     assert_eq!(dh, mock.with_controller(|c| c.true_dh()));
     assert_ne!(dh, hp_arm::DhParams::ur3e());
+    // Its checksums are those of that calibration, one per joint, and another calibration
+    // (another seed) has others: what `hpctl doctor` compares with the calibration file's.
+    let checksum = state.kinematics_info().unwrap().checksum;
+    assert_eq!(checksum, hp_mock_robot::kinematics_info(&dh).checksum);
+    let other = hp_arm::DhParams::ur3().perturbed(99, 1e-3).unwrap();
+    let other = hp_mock_robot::kinematics_info(&other).checksum;
+    assert_ne!(other, checksum);
 
     let goal_deg = [-40.123, -128.4567, -50.0049, -92.3, 88.76, 140.0];
     let script = format!(

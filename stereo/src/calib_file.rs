@@ -105,6 +105,11 @@ pub struct HandEyeSection {
     pub disagreement: bool,
     /// Every method's result.
     pub methods: Vec<HandEyeMethodResult>,
+    /// The controller's KINEMATICS_INFO checksums the flange poses were read with (none
+    /// for a capture that did not record them): the result holds for those kinematics
+    /// only, so `hpctl doctor` fails when the robot reports others.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kinematics_checksum: Option<[u32; 6]>,
 }
 
 /// The needle tip.
@@ -124,6 +129,10 @@ pub struct TipSection {
     pub pivot_residual_m: Option<f64>,
     /// Poses used for the pivot calibration.
     pub pivot_poses: Option<usize>,
+    /// The controller's KINEMATICS_INFO checksums the pivot poses were read with (see
+    /// [`HandEyeSection::kinematics_checksum`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kinematics_checksum: Option<[u32; 6]>,
 }
 
 /// The whole file.

@@ -268,13 +268,56 @@ fn a_stereo_cell_has_its_camera_and_calibration_checked_through_hpd() {
             .contains("calibration.json: stereo RMS"),
         "{calibration}"
     );
-    // The calibration does not say which controller kinematics it was made with.
+    // `calib handeye --live` recorded the controller's checksums with the poses.
     let kinematics = check(&r, "kinematics");
-    assert_eq!(kinematics["status"], "warn", "{kinematics}");
-    assert!(kinematics["detail"]
-        .as_str()
-        .unwrap()
-        .contains("KINEMATICS_INFO checksum"));
+    assert_eq!(kinematics["status"], "ok", "{kinematics}");
+    assert!(
+        kinematics["detail"]
+            .as_str()
+            .unwrap()
+            .contains("the checksums the hand-eye calibration"),
+        "{kinematics}"
+    );
+
+    // The same hpd and calibration against a controller calibrated otherwise (another
+    // seed of the mock's kinematics error): as after a recalibration at UR.
+    let (mut other, ports) = mock_alone(&["--seed", "6"]);
+    let port = |k: &str| ports[k].as_u64().expect("port").to_string();
+    let config = cell.dir.path().join("hpd.toml").display().to_string();
+    let out = cell.hpctl(&[
+        "doctor",
+        "--json",
+        "--config",
+        &config,
+        "--host",
+        "127.0.0.1",
+        "--rtde-port",
+        &port("rtde"),
+        "--primary-port",
+        &port("primary"),
+        "--dashboard-port",
+        &port("dashboard"),
+    ]);
+    let _ = other.kill();
+    let _ = other.wait();
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out));
+    let r = json(&out);
+    let kinematics = check(&r, "kinematics");
+    assert_eq!(kinematics["status"], "fail", "{kinematics}");
+    assert!(
+        kinematics["detail"]
+            .as_str()
+            .unwrap()
+            .contains("the hand-eye calibration was made with"),
+        "{kinematics}"
+    );
+    assert!(
+        kinematics["fix"]
+            .as_str()
+            .unwrap()
+            .contains("hpctl calib handeye --live"),
+        "{kinematics}"
+    );
 }
 
 /// `hpctl doctor` against `host`:`port` on every robot port, with no hpd.
@@ -336,9 +379,16 @@ fn a_robot_nobody_answers_for_fails_once_naming_host_port_and_timeout() {
 
 /// A mock UR3e started alone (`args` added), its ports, and the child to end.
 fn mock_ur3e(args: &[&str]) -> (std::process::Child, Value) {
+    let mut all = vec!["--model", "ur3e"];
+    all.extend_from_slice(args);
+    mock_alone(&all)
+}
+
+/// A mock started alone on free ports (`args` added), its ports, and the child to end.
+fn mock_alone(args: &[&str]) -> (std::process::Child, Value) {
     use std::io::BufRead;
     let mut mock = Command::new(bin("mock-ur3"))
-        .args(["--model", "ur3e", "--ports", "auto"])
+        .args(["--ports", "auto"])
         .args(args)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::null())

@@ -151,22 +151,24 @@ impl PrimaryClient {
         Ok(p)
     }
 
-    /// The controller's calibrated DH table (KINEMATICS_INFO), waiting at most `timeout`.
-    pub async fn kinematics(&mut self, timeout: Duration) -> Result<hp_arm::DhParams> {
+    /// The controller's KINEMATICS_INFO (its calibrated DH table and the checksums that
+    /// change when it is recalibrated), waiting at most `timeout`.
+    pub async fn kinematics_info(&mut self, timeout: Duration) -> Result<KinematicsInfo> {
         let deadline = Instant::now() + timeout;
         while self.kinematics.is_none() {
             self.next_package_until(deadline, "wait for KINEMATICS_INFO")
                 .await?;
         }
-        let (host, port) = (self.host.clone(), self.port);
-        match &self.kinematics {
-            Some(k) => k
-                .dh_params()
-                .map_err(|e| e.at(&host, port, "KINEMATICS_INFO")),
-            None => {
-                Err(Error::Timeout { after: timeout }.at(&host, port, "wait for KINEMATICS_INFO"))
-            }
-        }
+        self.kinematics.ok_or_else(|| {
+            Error::Timeout { after: timeout }.at(&self.host, self.port, "wait for KINEMATICS_INFO")
+        })
+    }
+
+    /// The controller's calibrated DH table (KINEMATICS_INFO), waiting at most `timeout`.
+    pub async fn kinematics(&mut self, timeout: Duration) -> Result<hp_arm::DhParams> {
+        let k = self.kinematics_info(timeout).await?;
+        k.dh_params()
+            .map_err(|e| e.at(&self.host, self.port, "KINEMATICS_INFO"))
     }
 
     /// Sends script text as is (it must end with a newline to run).

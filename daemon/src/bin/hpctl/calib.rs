@@ -356,7 +356,9 @@ fn handeye(args: HandEyeArgs) -> Result<ExitCode> {
         max_disagreement_deg: args.max_disagreement_deg,
         method: METHODS.iter().position(|m| m.0 == method).unwrap_or(0),
     };
-    let res = calibrate_hand_eye(&obs, &cfg).context("hand-eye calibration")?;
+    let mut res = calibrate_hand_eye(&obs, &cfg).context("hand-eye calibration")?;
+    res.kinematics_checksum = capture.kinematics_checksum;
+    warn_without_checksum(&capture, "hand-eye");
     let x = res.flange_from_camera.to_isometry();
     file.hand_eye = Some(res.clone());
     let written = args.common.save(&file, !res.disagreement)?;
@@ -411,6 +413,21 @@ fn handeye(args: HandEyeArgs) -> Result<ExitCode> {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// Says that a capture without the controller's KINEMATICS_INFO checksums (recorded offline,
+/// or by an older hpctl) leaves `hpctl doctor` unable to tell when the robot's kinematics
+/// change under the `what` calibration.
+fn warn_without_checksum(capture: &Capture, what: &str) {
+    if capture.kinematics_checksum.is_none() {
+        eprintln!(
+            "hpctl: {} does not record the controller's KINEMATICS_INFO checksums (it was not \
+             recorded live through hpd), so `hpctl doctor` cannot tell whether the robot's \
+             kinematics changed since this {what} calibration; record it with --live to \
+             have them",
+            capture.dir.join(hp_calib::INDEX_FILE).display()
+        );
+    }
 }
 
 /// Arguments of `hpctl calib tip`.
@@ -496,6 +513,8 @@ fn tip(args: TipArgs) -> Result<ExitCode> {
         section.pivot_in_base_m = Some(p.pivot_in_base_m.into());
         section.pivot_residual_m = Some(p.residual_m);
         section.pivot_poses = Some(p.poses);
+        section.kinematics_checksum = capture.kinematics_checksum;
+        warn_without_checksum(&capture, "pivot");
         worst = worst.max(p.residual_m);
         out.insert(
             "tip_in_flange_mm".into(),

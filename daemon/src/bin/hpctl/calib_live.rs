@@ -432,6 +432,14 @@ pub fn record_board_views(
         &resolution,
     )?;
     let mut capture_dir = Capture::new(dir, Some(*spec));
+    capture_dir.kinematics_checksum = header0.kinematics_checksum;
+    if header0.kinematics_checksum.is_none() {
+        eprintln!(
+            "hpctl: hpd did not report the controller's KINEMATICS_INFO checksums: the \
+             capture is recorded without them, and `hpctl doctor` will warn that it cannot \
+             compare"
+        );
+    }
     capture_dir.push_frame(Some(&frame0), Some(&pose0))?;
     eprintln!(
         "hpctl: view 1/{}: start pose (flange pose from the {})",
@@ -441,7 +449,17 @@ pub fn record_board_views(
     let result = (|| -> Result<()> {
         for (k, q) in plan.iter().enumerate() {
             move_to(&mut conn, q).with_context(|| format!("moving to view {}", k + 2))?;
-            let (frame, pose, _) = capture(&mut conn)?;
+            let (frame, pose, header) = capture(&mut conn)?;
+            if header.kinematics_checksum != capture_dir.kinematics_checksum {
+                bail!(
+                    "the controller's kinematics changed during the capture (KINEMATICS_INFO \
+                     checksums {:?} at the start, {:?} at view {}): was the robot \
+                     recalibrated? Record the views again",
+                    capture_dir.kinematics_checksum,
+                    header.kinematics_checksum,
+                    k + 2
+                );
+            }
             capture_dir.push_frame(Some(&frame), Some(&pose))?;
             eprintln!("hpctl: view {}/{} recorded", k + 2, plan.len() + 1);
         }

@@ -149,6 +149,7 @@ mod tests {
                 residual_translation_mm: 0.05,
                 disagreement: false,
                 methods: Vec::new(),
+                kinematics_checksum: Some([1, 2, 3, 4, 5, 6]),
             }),
             tip: Some(TipSection {
                 in_flange_m: Some([0.0, 0.0, 0.0848]),
