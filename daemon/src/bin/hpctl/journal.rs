@@ -122,7 +122,7 @@ fn read(path: &Path) -> Result<Vec<u8>> {
         Ok(b) => Ok(b),
         Err(e) if e.kind() == ErrorKind::NotFound => bail!(
             "no journal at {}: hpd writes it at its first reach (is journal.path right? \
-             --file reads another one)",
+             --config names hpd's configuration, --file the journal itself)",
             path.display()
         ),
         Err(e) if e.kind() == ErrorKind::PermissionDenied => bail!(
