@@ -288,6 +288,26 @@ pub fn calibrated_tip_in_flange(file: &CalibrationFile) -> Option<Vector3<f64>> 
     Some(x.transform_point(&in_camera.into()).coords)
 }
 
+/// The measurer hpd uses with the calibration read from `calibration`: its stereo section
+/// and its calibrated tip, the default settings. One place, so that a snapshot detects as
+/// a reach does.
+pub fn stereo_measurer(
+    file: &CalibrationFile,
+    calibration: &Path,
+) -> Result<StereoMeasurer, DaemonError> {
+    let bad = |reason: String| DaemonError::Config {
+        key: "camera.calibration".into(),
+        value: calibration.display().to_string(),
+        reason,
+    };
+    if file.stereo.is_none() {
+        return Err(bad(
+            "has no stereo section: run `hpctl calib stereo` on it first".into(),
+        ));
+    }
+    StereoMeasurer::from_calibration(file, MeasureConfig::default()).map_err(|e| bad(e.to_string()))
+}
+
 impl StereoMeasure {
     /// Loads the calibration (it needs a stereo and a hand-eye section) for frames of
     /// `camera`.
@@ -316,8 +336,7 @@ impl StereoMeasure {
                 "has no stereo section: run `hpctl calib stereo` on it first",
             ));
         }
-        let measurer = StereoMeasurer::from_calibration(file, MeasureConfig::default())
-            .map_err(|e| bad(&e.to_string()))?;
+        let measurer = stereo_measurer(file, calibration)?;
         let hint_radius_m = camera.config.search_radius_m;
         Ok(StereoMeasure {
             camera,

@@ -279,8 +279,51 @@ pub fn detect_cross_candidates(
     hint: Option<((f64, f64), f64)>,
     seeds: &[(f64, f64)],
 ) -> Result<Vec<CrossDetection>> {
+    cross_candidates(img, coarse, eye, cfg, hint, seeds, None)
+}
+
+/// What the cross search went through in one image, for a person to see (an overlay):
+/// the regions searched, the rings that looked like a cross, and what refining each gave.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CrossTrace {
+    /// The search circle in raw px (centre, radius), when a hint limited it.
+    pub hint: Option<((f64, f64), f64)>,
+    /// Bright regions searched for a mark: boxes (x0, y0, x1, y1) in raw px.
+    pub faces: Vec<(f64, f64, f64, f64)>,
+    /// Candidates: ring centres (raw px) and radii (px) that crossed four dark arms.
+    pub rings: Vec<((f64, f64), f64)>,
+    /// Each candidate refined: the mark, or why refinement refused it.
+    pub refined: Vec<std::result::Result<CrossDetection, String>>,
+}
+
+/// [`detect_cross_candidates`] that also fills `trace` with what it went through. The
+/// reach calls the untraced one; this is for overlays and diagnosis.
+pub fn detect_cross_candidates_traced(
+    img: &GrayView,
+    coarse: &Coarse,
+    eye: Eye,
+    cfg: &DetectorConfig,
+    hint: Option<((f64, f64), f64)>,
+    seeds: &[(f64, f64)],
+    trace: &mut CrossTrace,
+) -> Result<Vec<CrossDetection>> {
+    cross_candidates(img, coarse, eye, cfg, hint, seeds, Some(trace))
+}
+
+fn cross_candidates(
+    img: &GrayView,
+    coarse: &Coarse,
+    eye: Eye,
+    cfg: &DetectorConfig,
+    hint: Option<((f64, f64), f64)>,
+    seeds: &[(f64, f64)],
+    mut trace: Option<&mut CrossTrace>,
+) -> Result<Vec<CrossDetection>> {
     let f = Feature::Target;
     let mut found = Vec::new();
+    if let Some(t) = trace.as_deref_mut() {
+        t.hint = hint;
+    }
     // Within the hint's radius, if there is one.
     let near = |p: &(f64, f64)| match hint {
         Some(((hx, hy), r)) => (p.0 - hx).powi(2) + (p.1 - hy).powi(2) <= r * r,
@@ -302,6 +345,11 @@ pub fn detect_cross_candidates(
         // the face (a cross's centroid is its centre), nearest first, then from the
         // face's own centroid.
         let (x0, y0, x1, y1) = blob.bbox;
+        if let Some(t) = trace.as_deref_mut() {
+            let (ax, ay) = coarse.small.to_full(x0 as f64 - 0.5, y0 as f64 - 0.5);
+            let (bx, by) = coarse.small.to_full(x1 as f64 + 0.5, y1 as f64 + 0.5);
+            t.faces.push((ax, ay, bx, by));
+        }
         let mut starts: Vec<(f64, f64)> = coarse
             .dark
             .iter()
@@ -376,6 +424,9 @@ pub fn detect_cross_candidates(
             }
         }
         for (c, ring) in rings {
+            if let Some(t) = trace.as_deref_mut() {
+                t.rings.push((c, ring.radius));
+            }
             found.push((blob, c, side, ring));
         }
     }
@@ -412,6 +463,12 @@ pub fn detect_cross_candidates(
                 Ok(det)
             }
         });
+        if let Some(t) = trace.as_deref_mut() {
+            t.refined.push(match &det {
+                Ok(d) => Ok(d.clone()),
+                Err(e) => Err(e.to_string()),
+            });
+        }
         match det {
             Ok(d) => {
                 let seen = out.iter().any(|o: &CrossDetection| {
@@ -894,6 +951,35 @@ pub fn detect_tip(
     eye: Eye,
     cfg: &DetectorConfig,
 ) -> Result<TipDetection> {
+    find_tip(img, coarse, eye, cfg, None)
+}
+
+/// What the tip search went through in one image, for a person to see.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TipTrace {
+    /// Dark elongated regions from the border long enough to be the needle: the coarse
+    /// end of each (raw px) and its direction toward the point.
+    pub candidates: Vec<((f64, f64), (f64, f64))>,
+}
+
+/// [`detect_tip`] that also fills `trace` (for overlays and diagnosis).
+pub fn detect_tip_traced(
+    img: &GrayView,
+    coarse: &Coarse,
+    eye: Eye,
+    cfg: &DetectorConfig,
+    trace: &mut TipTrace,
+) -> Result<TipDetection> {
+    find_tip(img, coarse, eye, cfg, Some(trace))
+}
+
+fn find_tip(
+    img: &GrayView,
+    coarse: &Coarse,
+    eye: Eye,
+    cfg: &DetectorConfig,
+    trace: Option<&mut TipTrace>,
+) -> Result<TipDetection> {
     let f = Feature::Tip;
     let scale = coarse.small.factor as f64;
     let mut found = Vec::new();
@@ -931,6 +1017,9 @@ pub fn detect_tip(
         let width = blob.area as f64 / (hi - lo).max(1.0) * scale;
         let tip = coarse.small.to_full(end(tip_s).0, end(tip_s).1);
         found.push((tip, dir, width, border(end(tip_s)) * scale));
+    }
+    if let Some(t) = trace {
+        t.candidates = found.iter().map(|c| (c.0, c.1)).collect();
     }
     let (tip, dir, width, border_px) = match found.len() {
         0 => return Err(StereoError::NotSeen { feature: f, eye }),

@@ -13,6 +13,8 @@
 //! - [`detect`]: sub-pixel detection on raw luma.
 //! - [`StereoMeasurer`]: the measurement hpd calls, [`Measurement`] and [`BaseDelta`];
 //!   [`coverage`]: whether their covariances hold the true errors as often as they claim.
+//! - [`Evidence`] ([`StereoMeasurer::evidence`]): what the detection of one frame went
+//!   through, step by step, and [`overlay`], which draws it on the eyes for a person.
 //!
 //! Frames: the left camera's optical frame (x right, y down, z forward) is the camera
 //! frame of every result. Units: metres inside, pixels for image coordinates.
@@ -37,9 +39,11 @@ pub mod coverage;
 mod cvx;
 pub mod detect;
 mod error;
+mod evidence;
 mod frame;
 pub mod image;
 mod measure;
+pub mod overlay;
 mod rectify;
 mod source;
 pub mod wire;
@@ -51,10 +55,11 @@ pub use calib_file::{
 };
 pub use camera::{default_hand_eye, ImageSize, Intrinsics, StereoRig};
 pub use error::{Eye, Feature, Result, StereoError};
+pub use evidence::{EpipolarRows, Evidence};
 pub use frame::{PixelFormat, StereoFrame};
 pub use measure::{
-    BaseDelta, CalibratedTip, FrameDetections, MeasureConfig, Measurement, PointEstimate,
-    StereoMeasurer, StereoPoint, TipSource,
+    BaseDelta, CalibratedTip, DetectionTrace, FrameDetections, MeasureConfig, Measurement,
+    PointEstimate, StereoMeasurer, StereoPoint, TipSource,
 };
 pub use rectify::Rectifier;
 pub use source::{

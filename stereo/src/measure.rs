@@ -11,7 +11,8 @@ use nalgebra::{Isometry3, Matrix2, Matrix3, Matrix3x4, Matrix4, Vector3};
 use serde::Serialize;
 
 use crate::detect::{
-    detect_cross_candidates, detect_tip, Coarse, CrossDetection, DetectorConfig, LineFit,
+    detect_cross_candidates, detect_cross_candidates_traced, detect_tip, detect_tip_traced, Coarse,
+    CrossDetection, CrossTrace, DetectorConfig, LineFit, TipDetection, TipTrace,
 };
 use crate::image::GrayView;
 use crate::source::FrameSource;
@@ -95,6 +96,27 @@ pub struct FrameDetections {
     /// Whether the needle (seen, or the calibrated tip where it is not) comes near the
     /// mark's lines in either eye: the mark then carries [`MeasureConfig::needle_bias_px`].
     pub needle_near_mark: bool,
+}
+
+/// What one frame's detection went through, eye by eye (index 0 left, 1 right), as far
+/// as it got: the evidence an overlay draws. Filled by [`StereoMeasurer::evidence`].
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DetectionTrace {
+    /// The cross search in each eye.
+    pub cross: [CrossTrace; 2],
+    /// The tip search in each eye.
+    pub tip: [TipTrace; 2],
+    /// Why the cross search failed in an eye.
+    pub cross_error: [Option<String>; 2],
+    /// Why the tip search failed in an eye.
+    pub tip_error: [Option<String>; 2],
+    /// The mark both eyes agreed on (raw px), once associated.
+    pub chosen: Option<[CrossDetection; 2]>,
+    /// The live tip found in each eye, whether or not it was used.
+    pub live_tip: [Option<TipDetection>; 2],
+    /// Whether the live tip was used; `false` once the mark is found: the calibrated tip
+    /// stood in (the live one over the mark's lines, or not found).
+    pub live_tip_used: bool,
 }
 
 /// Where the needle tip of a measurement comes from.
@@ -369,6 +391,17 @@ impl StereoMeasurer {
         frame: &StereoFrame,
         hint: Option<(Vector3<f64>, f64)>,
     ) -> Result<FrameDetections> {
+        self.detect_traced(frame, hint, None)
+    }
+
+    /// [`Self::detect_near`], filling `trace` (when given) with what each step found, as
+    /// far as it got: the overlay's source. The reach passes `None`.
+    pub(crate) fn detect_traced(
+        &self,
+        frame: &StereoFrame,
+        hint: Option<(Vector3<f64>, f64)>,
+        mut trace: Option<&mut DetectionTrace>,
+    ) -> Result<FrameDetections> {
         let views = self.views(frame)?;
         let d = &self.cfg.detector;
         let coarse = [Coarse::new(&views[0], d), Coarse::new(&views[1], d)];
@@ -399,17 +432,48 @@ impl StereoMeasurer {
             Some((l, r)) => [vec![(l.x, l.y)], vec![(r.x, r.y)]],
             None => [Vec::new(), Vec::new()],
         };
-        let cross = [
-            detect_cross_candidates(&views[0], &coarse[0], Eye::Left, d, hints[0], &seeds[0]),
-            detect_cross_candidates(&views[1], &coarse[1], Eye::Right, d, hints[1], &seeds[1]),
-        ];
-        let tip = [
-            detect_tip(&views[0], &coarse[0], Eye::Left, d),
-            detect_tip(&views[1], &coarse[1], Eye::Right, d),
-        ];
+        let eyes = [Eye::Left, Eye::Right];
+        let cross_in = |i: usize, t: Option<&mut CrossTrace>| {
+            let (v, c, e) = (&views[i], &coarse[i], eyes[i]);
+            match t {
+                None => detect_cross_candidates(v, c, e, d, hints[i], &seeds[i]),
+                Some(t) => detect_cross_candidates_traced(v, c, e, d, hints[i], &seeds[i], t),
+            }
+        };
+        let tip_in = |i: usize, t: Option<&mut TipTrace>| {
+            let (v, c, e) = (&views[i], &coarse[i], eyes[i]);
+            match t {
+                None => detect_tip(v, c, e, d),
+                Some(t) => detect_tip_traced(v, c, e, d, t),
+            }
+        };
+        let (cross, tip) = match trace.as_deref_mut() {
+            None => (
+                [cross_in(0, None), cross_in(1, None)],
+                [tip_in(0, None), tip_in(1, None)],
+            ),
+            Some(t) => {
+                let [c0, c1] = &mut t.cross;
+                let [t0, t1] = &mut t.tip;
+                (
+                    [cross_in(0, Some(c0)), cross_in(1, Some(c1))],
+                    [tip_in(0, Some(t0)), tip_in(1, Some(t1))],
+                )
+            }
+        };
+        if let Some(t) = trace.as_deref_mut() {
+            for i in 0..2 {
+                t.cross_error[i] = cross[i].as_ref().err().map(|e| e.to_string());
+                t.tip_error[i] = tip[i].as_ref().err().map(|e| e.to_string());
+                t.live_tip[i] = tip[i].as_ref().ok().copied();
+            }
+        }
         let [cl, cr] = cross;
         let (cl, cr) = both(Feature::Target, cl, cr)?;
         let (cl, cr) = self.associate(cl, cr, hint.map(|h| h.0))?;
+        if let Some(t) = trace.as_deref_mut() {
+            t.chosen = Some([cl.clone(), cr.clone()]);
+        }
         let [tl, tr] = tip;
         let live = both(Feature::Tip, tl, tr);
         let needle_near_mark = match (&live, &self.calibrated_tip) {
@@ -459,6 +523,9 @@ impl StereoMeasurer {
                 }
             }
         };
+        if let Some(t) = trace.as_deref_mut() {
+            t.live_tip_used = tip.is_some();
+        }
         let target = self.cross_point(&cl, &cr)?;
         Ok(FrameDetections {
             target,
@@ -467,7 +534,11 @@ impl StereoMeasurer {
         })
     }
 
-    fn cross_point(&self, cl: &CrossDetection, cr: &CrossDetection) -> Result<StereoPoint> {
+    pub(crate) fn cross_point(
+        &self,
+        cl: &CrossDetection,
+        cr: &CrossDetection,
+    ) -> Result<StereoPoint> {
         let (left, cov_left) = self.rectified_cross(Eye::Left, &cl.lines)?;
         let (right, cov_right) = self.rectified_cross(Eye::Right, &cr.lines)?;
         Ok(StereoPoint {
@@ -546,7 +617,7 @@ impl StereoMeasurer {
 
     /// Whether the needle near its tip (the tip and the shaft the refinement reads behind
     /// it) stays `tip_clearance_px` away from every point found on the mark's lines.
-    fn clear_of_mark(&self, tip: &crate::detect::TipDetection, cross: &CrossDetection) -> bool {
+    fn clear_of_mark(&self, tip: &TipDetection, cross: &CrossDetection) -> bool {
         // The refinement reads 60 px of shaft behind the tip and a window of some 30 px
         // across: keep the lines that far and the clearance away.
         let (reach, half_width) = (80.0, 15.0);
@@ -592,11 +663,7 @@ impl StereoMeasurer {
         near(cl, (l.x, l.y)) || near(cr, (r.x, r.y))
     }
 
-    fn tip_point(
-        &self,
-        tl: &crate::detect::TipDetection,
-        tr: &crate::detect::TipDetection,
-    ) -> Result<StereoPoint> {
+    pub(crate) fn tip_point(&self, tl: &TipDetection, tr: &TipDetection) -> Result<StereoPoint> {
         let (left, cov_left) = self.rectified_tip(Eye::Left, tl)?;
         let (right, cov_right) = self.rectified_tip(Eye::Right, tr)?;
         Ok(StereoPoint {
@@ -687,11 +754,7 @@ impl StereoMeasurer {
         Ok((c, ninv * s * ninv.transpose()))
     }
 
-    fn rectified_tip(
-        &self,
-        eye: Eye,
-        tip: &crate::detect::TipDetection,
-    ) -> Result<((f64, f64), Matrix2<f64>)> {
+    fn rectified_tip(&self, eye: Eye, tip: &TipDetection) -> Result<((f64, f64), Matrix2<f64>)> {
         // Map the tip and a point one pixel along the axis to get the local scale.
         let a = tip.axis;
         let pts = self.rect.rectify_points(

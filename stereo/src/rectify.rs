@@ -22,6 +22,7 @@ pub struct Rectifier {
     p: [Mat; 2],
     p_mats: [Mat; 2],
     r1: Matrix3<f64>,
+    r2: Matrix3<f64>,
     f: f64,
     cx: f64,
     cy: f64,
@@ -78,6 +79,7 @@ impl Rectifier {
         Ok(Rectifier {
             rig: *rig,
             r1: matrix3(&r1)?,
+            r2: matrix3(&r2)?,
             cx: at(&p1, 0, 2)?,
             cy: at(&p1, 1, 2)?,
             k: [k1, k2],
@@ -142,6 +144,23 @@ impl Rectifier {
             &src, &mut dst, &self.k[i], &self.d[i], &self.r[i], &self.p[i], criteria,
         )?;
         Ok(dst.iter().map(|p| (p.x, p.y)).collect())
+    }
+
+    /// The inverse of [`Self::rectify_points`] for one point: a rectified pixel of `eye`
+    /// back to its raw (distorted) pixel; `None` for a ray that does not leave the camera
+    /// forward. Draws a rectified row (an epipolar line) on a raw image.
+    pub fn unrectify_point(&self, eye: Eye, rectified: (f64, f64)) -> Option<(f64, f64)> {
+        let (r, intrinsics) = match eye {
+            Eye::Left => (&self.r1, &self.rig.left),
+            Eye::Right => (&self.r2, &self.rig.right),
+        };
+        let ray = Vector3::new(
+            (rectified.0 - self.cx) / self.f,
+            (rectified.1 - self.cy) / self.f,
+            1.0,
+        );
+        let p = intrinsics.project(&(r.transpose() * ray))?;
+        Some((p.x, p.y))
     }
 
     /// Equations 2–3 of the paper on a rectified pair: depth from disparity, then x, y by
@@ -209,6 +228,14 @@ mod tests {
             let lr = rect.rectify_points(Eye::Left, &[(l.x, l.y)]).unwrap()[0];
             let rr = rect.rectify_points(Eye::Right, &[(r.x, r.y)]).unwrap()[0];
             assert!((lr.1 - rr.1).abs() < 1e-6, "rows {lr:?} {rr:?}");
+            // And back to the raw pixels.
+            for (eye, raw, rect_px) in [(Eye::Left, l, lr), (Eye::Right, r, rr)] {
+                let back = rect.unrectify_point(eye, rect_px).unwrap();
+                assert!(
+                    (back.0 - raw.x).hypot(back.1 - raw.y) < 1e-6,
+                    "{eye}: {back:?} vs {raw:?}"
+                );
+            }
             let eq = rect.to_camera(&rect.triangulate_rectified(lr, rr));
             let cv = rect.to_camera(&rect.triangulate_opencv(lr, rr).unwrap());
             assert!((eq - p).norm() < 1e-8, "{eq} vs {p}");

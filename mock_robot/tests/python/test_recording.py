@@ -1,24 +1,12 @@
 """A reach recording read back with the independent `mcap` package.
 
-The test starts its own isolated cell through the reach bench (`hpreach-sim bench reach
---spawn`: mock-ur3 on auto ports, hp-learner and hpd on their own iceoryx2 prefix and temp
-dirs, hpd in stereo mode calibrated on mock renders) and has it record its reach
-(`--record DIR --record-all`). Binaries are those under $HP_BIN_DIR, or target/debug under
-the repository root.
+The recording is conftest.py's `recording`: one reach on an isolated mock cell, recorded.
 """
 
 import json
-import os
-import subprocess
 from collections import defaultdict
-from pathlib import Path
 
-import pytest
 from mcap.reader import make_reader
-
-REPO = Path(__file__).resolve().parents[3]
-BIN = Path(os.environ.get("HP_BIN_DIR", str(REPO / "target" / "debug")))
-TIMEOUT_S = 900
 
 # Topic -> (schema name, message encoding).
 CHANNELS = {
@@ -37,36 +25,6 @@ CHANNELS = {
     "/truth/tip": ("foxglove.Point3InFrame", "protobuf"),
     "/truth/target": ("foxglove.Point3InFrame", "protobuf"),
 }
-
-
-def _bin(name):
-    p = BIN / name
-    if not p.exists():
-        pytest.fail(f"{name} not found at {p} (build the workspace's binaries or set HP_BIN_DIR)")
-    return str(p)
-
-
-@pytest.fixture(scope="module")
-def recording(tmp_path_factory):
-    """The bench's one recorded reach: (path, bench result)."""
-    root = tmp_path_factory.mktemp("recording")
-    model = root / "model.safetensors"
-    subprocess.run(
-        [_bin("hp-learner"), "pretrain", "--samples", "4000", "--iterations", "3",
-         "--epochs", "2", "--heldout", "0", "--seed", "3", "--out", str(model)],
-        check=True, capture_output=True, timeout=TIMEOUT_S,
-    )
-    out_dir = root / "recordings"
-    bench = subprocess.run(
-        [_bin("hpreach-sim"), "bench", "reach", "--spawn", "--model", str(model),
-         "--targets", "1", "--seed", "2", "--record", str(out_dir), "--record-all", "--json"],
-        capture_output=True, text=True, timeout=TIMEOUT_S,
-    )
-    assert bench.returncode == 0, bench.stderr
-    files = sorted(out_dir.glob("*.mcap"))
-    assert len(files) == 1, (files, bench.stderr)
-    assert not list(out_dir.glob("*.part")), "a temporary file was left"
-    return files[0], json.loads(bench.stdout)
 
 
 def _read(path):

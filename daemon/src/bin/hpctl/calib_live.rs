@@ -99,7 +99,7 @@ fn idle_joints(conn: &mut Connection) -> Result<(Joints, StatusReport)> {
 }
 
 /// One frame and the flange pose it was taken at.
-fn capture(conn: &mut Connection) -> Result<(StereoFrame, Isometry3<f64>, FrameHeader)> {
+pub(crate) fn capture(conn: &mut Connection) -> Result<(StereoFrame, Isometry3<f64>, FrameHeader)> {
     match conn.call(&Request::Capture)? {
         Reply::Frame(mut h) => {
             let eye = h.width as usize * h.height as usize;

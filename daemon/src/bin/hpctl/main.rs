@@ -10,6 +10,7 @@ mod calib;
 mod calib_live;
 mod calib_pictures;
 mod calib_zed;
+mod camera;
 mod control;
 mod dashboard;
 mod doctor;
@@ -44,6 +45,10 @@ enum Command {
     /// from a ZED's factory file.
     #[command(subcommand)]
     Calib(calib::CalibCommand),
+    /// The camera through hpd: `snapshot` writes both eyes as PNG, with --overlay the
+    /// detection drawn on them (also from a capture folder with --from).
+    #[command(subcommand)]
+    Camera(camera::CameraCommand),
     /// Put the needle tip on a target (X Y Z in millimetres, robot base frame, or the NAME
     /// of a target taught with `hpctl target add`), through hpd.
     Reach(control::ReachArgs),
@@ -84,6 +89,7 @@ fn main() -> ExitCode {
     hp_daemon::cli::run("hpctl", |cli: Cli| match cli.command {
         Command::Kin(cmd) => kin::run(cmd),
         Command::Calib(cmd) => calib::run(cmd),
+        Command::Camera(cmd) => camera::run(cmd),
         Command::Reach(args) => control::reach(args),
         Command::Target(cmd) => target::run(cmd),
         Command::Status(args) => control::status(args),
