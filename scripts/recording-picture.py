@@ -4,8 +4,9 @@
 Left: the needle tip's path in 3-D (base frame, mm), from `/tf` (base -> flange, composed
 with the static flange -> tip), the target and the measured marks (`/scene`), the planned
 coarse path, and the mock's true tip and target (`/truth/*`) when the recording has them.
-Right: one camera frame (`/camera/left/image`, default the last measurement's) with its
-annotations (`/camera/left/annotations`) and the measurement (`/measurement`) in words.
+Right: one camera frame (`/camera/left/image`, default the first measurement's: the tip still
+apart from the mark) with its annotations (`/camera/left/annotations`) and the measurement
+(`/measurement`) in words.
 
     scripts/recording-picture.py REACH.mcap --out docs/reach-recording.png
 
@@ -103,12 +104,12 @@ def draw_path(ax, by_topic):
         ax.plot(c[:, 0], c[:, 1], c[:, 2], "--", color="#3399ff", lw=1, label="planned coarse path")
     ax.plot(path[:, 0], path[:, 1], path[:, 2], color="#222222", lw=1.6, label="needle tip (/tf)")
     ax.scatter(*path[0], color="#222222", marker="o", s=25, label="start")
-    for name, colour, marker in (("target", "#19b319", "o"), ("measured mark", "#ff8000", "x")):
+    for name, colour, marker, label in (("target", "#19b319", "o", "target asked"), ("measured mark", "#ff8000", "x", "measured mark")):
         pts = spheres.get(name)
         if pts:
             p = np.array(pts) * 1e3
             ax.scatter(p[:, 0], p[:, 1], p[:, 2], color=colour, marker=marker, s=40,
-                       label=f"{name} (/scene)" + (f", {len(p)}" if len(p) > 1 else ""))
+                       label=f"{label} (/scene)" + (f", {len(p)}" if len(p) > 1 else ""))
     for topic, colour, marker, label in (
         ("/truth/target", "#8b00ff", "*", "true target (mock)"),
         ("/truth/tip", "#d62728", "^", "true tip at the end (mock)"),
@@ -137,7 +138,7 @@ def draw_frame(ax, by_topic, index):
         ax.text(0.5, 0.5, "no camera frame in the recording", ha="center", va="center")
         ax.axis("off")
         return None
-    index = index if index is not None else len(images) - 1
+    index = index if index is not None else 0
     if not -len(images) <= index < len(images):
         raise ValueError(f"--frame {index}: the recording has {len(images)} camera frames")
     t_ns, img = images[index]
@@ -183,7 +184,7 @@ def main(argv=None):
     ap.add_argument("--width", type=int, default=1600, help="picture width (px)")
     ap.add_argument("--height", type=int, default=700, help="picture height (px)")
     ap.add_argument("--frame", type=int, default=None,
-                    help="which camera frame to show (0 = first; default the last)")
+                    help="which camera frame to show (0, the default, is the first; -1 the last)")
     a = ap.parse_args(argv)
     if not (200 <= a.width <= 8000 and 200 <= a.height <= 8000):
         ap.error(f"--width {a.width} and --height {a.height} must each be 200 to 8000 px")

@@ -523,7 +523,7 @@ impl StereoMeasurer {
                 }
             }
         };
-        if let Some(t) = trace.as_deref_mut() {
+        if let Some(t) = trace {
             t.live_tip_used = tip.is_some();
         }
         let target = self.cross_point(&cl, &cr)?;

@@ -232,27 +232,36 @@ fn draw_eye(frame: &StereoFrame, ev: &Evidence, eye: Eye, caption: &str) -> Resu
     // The chosen mark: its line points, the lines fitted, the centre.
     if let Some(chosen) = &t.chosen {
         let c = &chosen[i];
-        // The fits first: the points found go on top of them.
+        // The points found, then the lines fitted to them on top, a little longer.
+        for &p in c.lines.iter().flatten() {
+            imgproc::circle(
+                &mut img,
+                pt(p),
+                1,
+                scalar(colour::LINE_POINTS),
+                -1,
+                imgproc::LINE_8,
+                0,
+            )?;
+        }
         for line in &c.lines {
             if let Some(fit) = LineFit::fit(line) {
                 let span = line
                     .iter()
                     .map(|p| (p.0 - fit.point.0) * fit.dir.0 + (p.1 - fit.point.1) * fit.dir.1)
                     .fold((f64::MAX, f64::MIN), |a, s| (a.0.min(s), a.1.max(s)));
+                let more = 20.0 * pen.scale;
                 let at = |s: f64| (fit.point.0 + s * fit.dir.0, fit.point.1 + s * fit.dir.1);
-                pen.polyline(&mut img, &[at(span.0), at(span.1)], colour::LINE_FIT, 1.0)?;
+                imgproc::line(
+                    &mut img,
+                    pt(at(span.0 - more)),
+                    pt(at(span.1 + more)),
+                    scalar(colour::LINE_FIT),
+                    1,
+                    imgproc::LINE_8,
+                    0,
+                )?;
             }
-        }
-        for &p in c.lines.iter().flatten() {
-            imgproc::circle(
-                &mut img,
-                pt(p),
-                pen.width(1.5),
-                scalar(colour::LINE_POINTS),
-                -1,
-                imgproc::LINE_8,
-                0,
-            )?;
         }
         pen.marker(
             &mut img,
@@ -457,12 +466,12 @@ mod tests {
         for (img, i) in [(&l, 0), (&r, 1)] {
             let c = centres[i];
             assert_eq!(pixel(img, (c.0 as i32, c.1 as i32)), colour::CENTRE);
-            // The first point of the horizontal line, beyond the centre's marker, on top
-            // of the line fitted.
-            assert_eq!(
-                pixel(img, (c.0 as i32 - 40, c.1 as i32)),
-                colour::LINE_POINTS
-            );
+            // Beyond the centre's marker: the first point of the horizontal line (its dot
+            // is 3 px across, the line fitted 1 px over it) and the fit drawn past it.
+            let (x, y) = (c.0 as i32 - 40, c.1 as i32);
+            assert_eq!(pixel(img, (x, y + 1)), colour::LINE_POINTS);
+            assert_eq!(pixel(img, (x, y)), colour::LINE_FIT);
+            assert_eq!(pixel(img, (x - 5, y)), colour::LINE_FIT);
             let t = tips[i];
             assert_eq!(pixel(img, (t.0 as i32, t.1 as i32)), colour::TIP_LIVE);
             // Away from everything drawn the image is the frame's grey.
