@@ -302,6 +302,61 @@ async fn newest_sample_wins_and_pause_resume() {
 }
 
 #[tokio::test]
+async fn the_tap_gets_every_package_the_watch_skips() {
+    // Four packages at once each period: the watch keeps the newest, the tap gets all.
+    let fake = FakeRtde::start(FakeRtdeConfig {
+        burst: 4,
+        ..FakeRtdeConfig::default()
+    })
+    .await;
+    let c = RtdeClient::connect(config(fake.port, &["timestamp", "actual_q"]))
+        .await
+        .unwrap();
+    let mut tap = c.tap(1024);
+    let mut samples = Vec::new();
+    while samples.len() < 80 {
+        let s = tokio::time::timeout(T, tap.recv()).await.unwrap().unwrap();
+        samples.push(s);
+    }
+    let stamps: Vec<f64> = samples
+        .iter()
+        .map(|s| match s.values[0] {
+            Value::Double(t) => t,
+            ref v => panic!("{v:?}"),
+        })
+        .collect();
+    // Consecutive packages of the controller, numbered consecutively as the watch counts.
+    for (w, s) in stamps.windows(2).zip(samples.windows(2)) {
+        assert_eq!(w[1], w[0] + 1.0, "{stamps:?}");
+        assert_eq!(s[1].seq, s[0].seq + 1);
+    }
+    assert_eq!(samples[1].values[1], Value::Vector6d([stamps[1] - 40.0; 6]));
+    assert!(
+        c.skipped() > 0,
+        "the watch skipped none: the test shows nothing"
+    );
+    assert_eq!(tap.dropped(), 0);
+    // The watch's newest sample carries the same counter as the tap's.
+    assert!(c.latest().seq >= samples[79].seq);
+}
+
+#[tokio::test]
+async fn a_full_tap_drops_and_counts_never_blocking_the_watch() {
+    let fake = FakeRtde::start(FakeRtdeConfig::default()).await;
+    let mut c = RtdeClient::connect(config(fake.port, &["timestamp"]))
+        .await
+        .unwrap();
+    let tap = c.tap(2);
+    // Nobody reads the tap: the watch goes on streaming, the tap counts what it drops.
+    let first = c.recv().await.unwrap().seq;
+    let mut last = first;
+    while last < first + 20 {
+        last = c.recv().await.unwrap().seq;
+    }
+    assert!(tap.dropped() >= 10, "{}", tap.dropped());
+}
+
+#[tokio::test]
 async fn connect_refused_names_host_port_and_step() {
     let (l, port) = support::listener().await;
     drop(l);

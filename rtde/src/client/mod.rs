@@ -8,8 +8,8 @@ mod rtde_session;
 
 pub use dashboard_client::{read_line_bounded, DashboardClient, MAX_LINE};
 pub use primary_client::{PrimaryClient, ProgramReport, WaitFor};
-pub use rtde_client::{LinkState, RtdeClient, RtdeConfig, Sample, SessionInfo};
+pub use rtde_client::{LinkState, RtdeClient, RtdeConfig, Sample, SampleTap, SessionInfo};
 pub use rtde_session::{
-    ClientState, InputRecipe, NotFoundPolicy, OutputRecipe, RtdeSession, DEFAULT_READ_TIMEOUT,
-    MAX_REQUEST_RETRIES,
+    ClientState, EachSample, InputRecipe, NotFoundPolicy, OutputRecipe, RtdeSession,
+    DEFAULT_READ_TIMEOUT, MAX_REQUEST_RETRIES,
 };

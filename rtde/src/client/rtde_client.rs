@@ -1,6 +1,11 @@
 //! The RTDE client hpreach runs: one handshake, then a background task that streams into a
 //! `watch` channel (newest package wins), sends inputs, and reconnects with a full
 //! re-initialisation (recipes again) when the controller drops or goes silent.
+//!
+//! The watch is for the control path, which wants the newest state only. A subscriber that
+//! wants every sample (a recording) takes a [`SampleTap`]: a bounded queue that the task
+//! fills with every decoded package, including those the watch skips, and that never waits
+//! (a full queue drops the sample and counts it).
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -9,7 +14,7 @@ use std::time::{Duration, Instant};
 use tokio::sync::{mpsc, oneshot, watch};
 
 use super::rtde_session::{
-    InputRecipe, NotFoundPolicy, OutputRecipe, RtdeSession, DEFAULT_READ_TIMEOUT,
+    EachSample, InputRecipe, NotFoundPolicy, OutputRecipe, RtdeSession, DEFAULT_READ_TIMEOUT,
 };
 use crate::error::{Error, Result};
 use crate::rtde::{ProtocolVersion, UrControlVersion, Value, RTDE_PORT};
@@ -105,6 +110,48 @@ pub struct SessionInfo {
     pub inputs: Vec<InputRecipe>,
 }
 
+/// Every decoded sample, for one subscriber ([`RtdeClient::tap`]).
+#[derive(Debug)]
+pub struct SampleTap {
+    rx: mpsc::Receiver<Sample>,
+    dropped: Arc<AtomicU64>,
+}
+
+impl SampleTap {
+    /// The next sample, oldest first; `None` once the client is gone.
+    pub async fn recv(&mut self) -> Option<Sample> {
+        self.rx.recv().await
+    }
+
+    /// Samples dropped because this tap's queue was full (the subscriber fell behind).
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    /// The drop counter itself, for a reader elsewhere.
+    pub fn dropped_counter(&self) -> Arc<AtomicU64> {
+        Arc::clone(&self.dropped)
+    }
+}
+
+/// The task's end of a [`SampleTap`].
+#[derive(Debug, Clone)]
+struct TapTx {
+    tx: mpsc::Sender<Sample>,
+    dropped: Arc<AtomicU64>,
+}
+
+impl TapTx {
+    /// Hands `sample` over, never waiting: a full queue drops it and counts it.
+    fn send(&self, sample: Sample) {
+        if let Err(mpsc::error::TrySendError::Full(_)) = self.tx.try_send(sample) {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+type TapSlot = Arc<Mutex<Option<TapTx>>>;
+
 enum Command {
     Send(usize, Vec<Value>, oneshot::Sender<Result<()>>),
     Pause(oneshot::Sender<Result<()>>),
@@ -120,6 +167,7 @@ pub struct RtdeClient {
     commands: mpsc::Sender<Command>,
     info: Arc<Mutex<SessionInfo>>,
     skipped: Arc<AtomicU64>,
+    tap: TapSlot,
     task: Option<tokio::task::JoinHandle<()>>,
 }
 
@@ -172,6 +220,7 @@ impl RtdeClient {
         let (commands, cmd_rx) = mpsc::channel(64);
         let info = Arc::new(Mutex::new(info));
         let skipped = Arc::new(AtomicU64::new(0));
+        let tap = TapSlot::default();
         let task = tokio::spawn(run(
             config.clone(),
             session,
@@ -180,6 +229,7 @@ impl RtdeClient {
             link_tx,
             cmd_rx,
             skipped.clone(),
+            tap.clone(),
         ));
         Ok(Self {
             config,
@@ -188,8 +238,21 @@ impl RtdeClient {
             commands,
             info,
             skipped,
+            tap,
             task: Some(task),
         })
+    }
+
+    /// A tap of every decoded sample from now on (across reconnects), through a queue of
+    /// `capacity` samples. One tap at a time: a new one replaces the last.
+    pub fn tap(&self, capacity: usize) -> SampleTap {
+        let (tx, rx) = mpsc::channel(capacity.max(1));
+        let dropped = Arc::new(AtomicU64::new(0));
+        *lock(&self.tap) = Some(TapTx {
+            tx,
+            dropped: Arc::clone(&dropped),
+        });
+        SampleTap { rx, dropped }
     }
 
     /// A receiver of the newest sample (for other tasks).
@@ -312,6 +375,7 @@ impl Drop for RtdeClient {
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 async fn run(
     config: RtdeConfig,
     mut session: RtdeSession,
@@ -320,6 +384,7 @@ async fn run(
     link: watch::Sender<LinkState>,
     mut commands: mpsc::Receiver<Command>,
     skipped: Arc<AtomicU64>,
+    tap: TapSlot,
 ) {
     let mut generation = 1u32;
     let mut seq = 0u64;
@@ -337,6 +402,7 @@ async fn run(
             &link,
             &mut commands,
             &skipped,
+            &tap,
             &mut seq,
             generation,
         )
@@ -398,11 +464,27 @@ async fn stream(
     link: &watch::Sender<LinkState>,
     commands: &mut mpsc::Receiver<Command>,
     skipped: &AtomicU64,
+    tap: &TapSlot,
     seq: &mut u64,
     generation: u32,
 ) -> Error {
     let mut paused = false;
     loop {
+        let tapped = lock(tap).clone();
+        // The packages the watch skips go to the tap first, numbered as the watch counts them.
+        let mut each = tapped.clone().map(|t| {
+            let mut s = *seq;
+            move |values: &[Value]| {
+                s += 1;
+                t.send(Sample {
+                    seq: s,
+                    generation,
+                    received_at: Instant::now(),
+                    values: values.to_vec(),
+                });
+            }
+        });
+        let each = each.as_mut().map(|f| f as EachSample<'_>);
         tokio::select! {
             cmd = commands.recv() => {
                 let Some(cmd) = cmd else {
@@ -447,7 +529,7 @@ async fn stream(
                     }
                 }
             }
-            r = read_step(session, paused, outputs, scratch, config.read_timeout) => {
+            r = read_step(session, paused, outputs, scratch, config.read_timeout, each) => {
                 match r {
                     Ok(None) => {}
                     Ok(Some(n)) => {
@@ -464,6 +546,14 @@ async fn stream(
                                 sample.values = scratch.to_vec();
                             }
                         });
+                        if let Some(t) = &tapped {
+                            t.send(Sample {
+                                seq: s,
+                                generation,
+                                received_at: Instant::now(),
+                                values: scratch.to_vec(),
+                            });
+                        }
                     }
                     Err(e) => return e,
                 }
@@ -479,10 +569,14 @@ async fn read_step(
     outputs: &OutputRecipe,
     scratch: &mut [Value],
     timeout: Duration,
+    each: Option<EachSample<'_>>,
 ) -> Result<Option<u64>> {
     if paused {
         session.wait_readable().await.map(|_| None)
     } else {
-        session.next_data(outputs, scratch, timeout).await.map(Some)
+        session
+            .next_data_each(outputs, scratch, timeout, each)
+            .await
+            .map(Some)
     }
 }

@@ -53,6 +53,9 @@ pub enum NotFoundPolicy {
     Drop,
 }
 
+/// What [`RtdeSession::next_data_each`] lends every package it skips to.
+pub type EachSample<'a> = &'a mut (dyn FnMut(&[Value]) + Send);
+
 /// An output recipe the controller accepted.
 #[derive(Debug, Clone, PartialEq)]
 pub struct OutputRecipe {
@@ -411,6 +414,19 @@ impl RtdeSession {
         out: &mut [Value],
         timeout: Duration,
     ) -> Result<u64> {
+        self.next_data_each(outputs, out, timeout, None).await
+    }
+
+    /// [`RtdeSession::next_data`], and when `each` is given, every package it skips is
+    /// decoded too (into `out`) and lent to `each` first, oldest first: a subscriber that
+    /// wants every sample (a recording) gets them, the newest still ends in `out`.
+    pub async fn next_data_each(
+        &mut self,
+        outputs: &OutputRecipe,
+        out: &mut [Value],
+        timeout: Duration,
+        mut each: Option<EachSample<'_>>,
+    ) -> Result<u64> {
         let step = "stream";
         let mut skipped = 0;
         loop {
@@ -422,7 +438,8 @@ impl RtdeSession {
             let (frame, _) = rtde::parse(&pkg).map_err(self.at(step))?;
             match frame.package_type() {
                 Some(PackageType::DataPackage) => {
-                    if self.reader.peek_complete(2) == Some(b'U') {
+                    let newer = self.reader.peek_complete(2) == Some(b'U');
+                    if newer && each.is_none() {
                         skipped += 1;
                         continue;
                     }
@@ -430,6 +447,13 @@ impl RtdeSession {
                         split_data(frame.payload, self.version >= ProtocolVersion::V2)
                             .map_err(self.at(step))?;
                     rtde::decode_values(id, values, &outputs.recipe, out).map_err(self.at(step))?;
+                    if newer {
+                        if let Some(f) = each.as_mut() {
+                            f(&*out);
+                        }
+                        skipped += 1;
+                        continue;
+                    }
                     return Ok(skipped);
                 }
                 Some(PackageType::TextMessage) => {

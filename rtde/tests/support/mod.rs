@@ -28,6 +28,9 @@ pub struct FakeRtdeConfig {
     pub drop_after: Option<u64>,
     /// Every connection: stop sending (but keep the socket open) after this many packages.
     pub silent_after: Option<u64>,
+    /// Data packages written at once each tick (1: one per period; more: the client finds
+    /// newer ones buffered behind the first).
+    pub burst: u64,
 }
 
 impl Default for FakeRtdeConfig {
@@ -45,6 +48,7 @@ impl Default for FakeRtdeConfig {
             text_mid_handshake: false,
             drop_after: None,
             silent_after: None,
+            burst: 1,
         }
     }
 }
@@ -216,13 +220,15 @@ async fn serve(
                 if cfg.silent_after.is_some_and(|n| sent >= n) { continue; }
                 if conn == 1 && cfg.drop_after.is_some_and(|n| sent >= n) { return; }
                 let recipe = outputs.as_ref().unwrap();
-                let values: Vec<Value> = recipe.fields().iter().map(|f| match f.ty {
-                    rtde::RtdeType::Double => Value::Double(40.0 + sent as f64),
-                    rtde::RtdeType::Vector6d => Value::Vector6d([sent as f64; 6]),
-                    t => t.zero(),
-                }).collect();
-                rtde::encode_data((version == ProtocolVersion::V2).then_some(1), recipe, &values, &mut out).unwrap();
-                sent += 1;
+                for _ in 0..cfg.burst.max(1) {
+                    let values: Vec<Value> = recipe.fields().iter().map(|f| match f.ty {
+                        rtde::RtdeType::Double => Value::Double(40.0 + sent as f64),
+                        rtde::RtdeType::Vector6d => Value::Vector6d([sent as f64; 6]),
+                        t => t.zero(),
+                    }).collect();
+                    rtde::encode_data((version == ProtocolVersion::V2).then_some(1), recipe, &values, &mut out).unwrap();
+                    sent += 1;
+                }
                 if w.write_all(&out).await.is_err() { return; }
                 out.clear();
             }
