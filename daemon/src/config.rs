@@ -644,7 +644,19 @@ pub struct RecordConfig {
     /// beside hpd's own view. Only a simulated cell has one; hpd's control path never reads
     /// it.
     pub truth: Option<String>,
+    /// Serve the live view: the recordings' channels over Foxglove's WebSocket protocol,
+    /// as they happen (off by default).
+    pub live: bool,
+    /// Where the live view listens (`ip:port`; port 0 = any free port, which hpd logs and
+    /// `hpctl status` reports). Loopback unless configured: any other address lets
+    /// whoever reaches it watch the cell, and hpd warns naming it.
+    pub live_bind: std::net::SocketAddr,
 }
+
+/// Where the live view listens when nothing else is configured.
+pub const DEFAULT_LIVE_BIND: std::net::SocketAddr = std::net::SocketAddr::V4(
+    std::net::SocketAddrV4::new(std::net::Ipv4Addr::LOCALHOST, 8765),
+);
 
 impl Default for RecordConfig {
     fn default() -> Self {
@@ -652,6 +664,8 @@ impl Default for RecordConfig {
             enabled: false,
             dir: DEFAULT_RECORDINGS.into(),
             truth: None,
+            live: false,
+            live_bind: DEFAULT_LIVE_BIND,
         }
     }
 }
@@ -1178,6 +1192,21 @@ mod tests {
         assert!(!c.ipc.busy_poll, "sleeping on events by default");
         assert_eq!(c.control.socket, PathBuf::from(DEFAULT_SOCKET));
         assert!(!c.camera.enabled(), "no camera by default: blind only");
+    }
+
+    #[test]
+    fn the_live_view_is_off_and_on_loopback_unless_configured() {
+        let c = Config::default();
+        assert!(!c.record.live);
+        assert!(c.record.live_bind.ip().is_loopback());
+        assert_eq!(c.record.live_bind.port(), 8765);
+        let c = Config::from_toml("[record]\nlive = true\nlive_bind = \"127.0.0.1:0\"").unwrap();
+        assert!(c.record.live && c.record.live_bind.port() == 0);
+        let [key, value, _] = error_of("[record]\nlive_bind = \"localhost\"");
+        assert_eq!(
+            (key.as_str(), value.as_str()),
+            ("record.live_bind", "localhost")
+        );
     }
 
     #[test]

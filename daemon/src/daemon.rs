@@ -131,6 +131,11 @@ impl Daemon {
         self.recorder.joint_state(state);
     }
 
+    /// The recorder (recordings and the live view).
+    pub fn recorder(&self) -> &crate::record::Recorder {
+        &self.recorder
+    }
+
     /// The same daemon keeping its named targets in `targets` (without, every target
     /// command is refused).
     pub fn with_targets(mut self, targets: TargetStore) -> Self {
@@ -333,14 +338,10 @@ impl Daemon {
                     (None, false) => return Err(Unreachable::NoCamera.into()),
                     (_, true) => &self.blind,
                 };
-                let recording = if self.recorder.wanted(req.record) {
-                    Some(
-                        self.recorder
-                            .start(id, hp_arm::Vector3::from(req.target_m))?,
-                    )
-                } else {
-                    None
-                };
+                let recording = self
+                    .recorder
+                    .start(id, hp_arm::Vector3::from(req.target_m), req.record)
+                    .await?;
                 let mut ctx = self.context(progress, cancel);
                 ctx.measure = measure;
                 ctx.recording = recording.as_ref();
@@ -359,18 +360,21 @@ impl Daemon {
                         None
                     }
                     Some(r) => match self.recorder.finish(r).await {
-                        Ok(summary) => {
+                        Ok(Some(summary)) => {
                             tracing::info!(
                                 reach = %id,
                                 recording = %summary.path.display(),
                                 messages = summary.messages,
                                 joint_states = summary.joint_states,
                                 dropped = summary.dropped,
+                                rtde_dropped = summary.rtde_dropped,
                                 missed = summary.missed,
                                 "reach recorded"
                             );
                             Some(summary.path.display().to_string())
                         }
+                        // Watched live only: no file.
+                        Ok(None) => None,
                         Err(e) => {
                             // The reach's own outcome stands; the recording is what failed.
                             tracing::error!(reach = %id, "the reach's recording failed: {e}");
@@ -587,6 +591,15 @@ impl Daemon {
                 .min_displacement_m(self.config.reach.lever_m)
                 * 1e3,
             blind_default: self.config.reach.blind,
+            record: {
+                let c = self.recorder.counters();
+                crate::protocol::RecordStatus {
+                    dropped: c.dropped,
+                    rtde_dropped: c.rtde_dropped,
+                    live_addr: c.live_addr,
+                    live_clients: c.live_clients,
+                }
+            },
             version: env!("CARGO_PKG_VERSION").to_string(),
         }
     }

@@ -854,8 +854,28 @@ pub struct StatusReport {
     pub threshold_mm: f64,
     /// Whether reaches default to blind mode.
     pub blind_default: bool,
+    /// The recorder's counters and the live view.
+    #[serde(default)]
+    pub record: RecordStatus,
     /// hpd's version.
     pub version: String,
+}
+
+/// The recorder in `hpctl status`: what its queues dropped since hpd started (values
+/// never waited for: a slow disk or viewer costs the recording values, never the control
+/// path time) and where the live view is.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct RecordStatus {
+    /// Values the recorder's queue dropped because its writer was behind.
+    pub dropped: u64,
+    /// RTDE samples the RTDE client's tap dropped because the recorder was behind.
+    pub rtde_dropped: u64,
+    /// The live view's address (`ip:port`), when it is served.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub live_addr: Option<String>,
+    /// Viewers connected to it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub live_clients: Option<usize>,
 }
 
 #[cfg(test)]

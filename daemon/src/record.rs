@@ -17,28 +17,34 @@
 //!
 //! # Off the control path
 //! The reach and the RTDE reader only hand plain values to a bounded queue
-//! ([`Recording`]'s `try_send`); a writer thread encodes them (protobuf, lz4) and writes
-//! the file. When the queue is full the value is dropped and counted, never waited for: a
-//! slow disk costs the recording samples, not the reach time. The file is written under a
-//! temporary name (`<reach id>.mcap.part`) and renamed when the reach ends, however it
-//! ends: a reach that fails leaves its file, which is when it matters most.
+//! ([`Recording`]'s `try_send`); one writer thread encodes them (protobuf, lz4) and logs
+//! them. When the queue is full the value is dropped and counted, never waited for: a
+//! slow disk costs the recording samples, not the reach time. The joint states come from
+//! the RTDE client's tap, every package decoded (the control path's watch keeps only the
+//! newest). The file is written under a temporary name (`<reach id>.mcap.part`) and
+//! renamed when the reach ends, however it ends: a reach that fails leaves its file, which
+//! is when it matters most. Its metadata record `hpreach.recording` counts the joint
+//! states and what the queues dropped.
 //!
-//! # The writer
-//! The Foxglove SDK (crate `foxglove`, without its default features: no WebSocket server,
-//! no TLS, no zstd; lz4 chunks only) rather than the bare `mcap` crate: the SDK carries
+//! # The writer and the live view
+//! The Foxglove SDK (crate `foxglove`, without its default features: no TLS, no zstd; lz4
+//! chunks and the WebSocket server) rather than the bare `mcap` crate: the SDK carries
 //! Foxglove's well-known schemas as typed structs with their protobuf descriptors, which
-//! Foxglove's 3D, image and log panels read as they are; with `mcap` alone hpd would bring
-//! and keep those schemas itself. The SDK writes through `mcap` in any case, so the cost
-//! above it is `prost`; and the live view (the SDK's WebSocket server, one feature away)
-//! serves the same channels.
+//! Foxglove's 3D, image and log panels read as they are. Its channels log to every sink of
+//! their context: the writer thread's context has the MCAP writer of the reach being
+//! recorded (from its start to its end) and, with `record.live`, a WebSocket server, so
+//! the live view gets the same messages from the same encoding. The server runs on the
+//! SDK's own runtime and gives each viewer a bounded outbox that drops its oldest
+//! messages when the viewer falls behind: logging never waits for a viewer.
 
 mod truth;
 mod writer;
 
+use std::fs::File;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{sync_channel, SyncSender, TrySendError};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use hp_arm::{Arm, Isometry3, Joints, Vector3};
 use hp_ipc::{RobotState, StepRequest, StepResponse};
@@ -115,6 +121,26 @@ enum Event {
     },
 }
 
+/// What the writer thread is asked: a value to log, or (never dropped) a change of sinks.
+#[allow(clippy::large_enum_variant)]
+enum Msg {
+    Event(Event),
+    /// A reach's file joins the sinks: from here on every value goes into it too.
+    Open(writer::Open),
+    /// The file leaves the sinks once every value before this has been written; the
+    /// counters of the values that never reached it go into the file's metadata.
+    Close {
+        lost: writer::Lost,
+        reply: std::sync::mpsc::SyncSender<Result<writer::Written, String>>,
+    },
+    /// The live view: a Foxglove WebSocket server on `bind` joins the sinks.
+    Live {
+        bind: std::net::SocketAddr,
+        model: writer::Model,
+        reply: std::sync::mpsc::SyncSender<Result<foxglove::WebSocketServerHandle, String>>,
+    },
+}
+
 /// The time now (ns since the Unix epoch): every message's log time.
 fn now_ns() -> u64 {
     std::time::SystemTime::now()
@@ -133,42 +159,81 @@ pub struct RecordingSummary {
     pub joint_states: u64,
     /// Values dropped because the queue was full (never waited for).
     pub dropped: u64,
-    /// RTDE samples hpd's client received that never reached the recording (gaps in their
-    /// counter): the state task that feeds it reads the newest sample, and a busy machine
-    /// lets it skip some.
+    /// RTDE samples dropped before the recorder because its tap of the RTDE client was
+    /// full (never waited for either).
+    pub rtde_dropped: u64,
+    /// RTDE samples missing from the recording (gaps in their counter): at most
+    /// `dropped + rtde_dropped`.
     pub missed: u64,
 }
 
-#[derive(Debug, Default)]
-struct Counters {
-    dropped: AtomicU64,
+/// What the recorder's counters say since hpd started (`hpctl status`).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RecorderCounters {
+    /// Values the recorder's queue dropped because it was full.
+    pub dropped: u64,
+    /// RTDE samples the tap of the RTDE client dropped because it was full.
+    pub rtde_dropped: u64,
+    /// The live view's address, when it is served.
+    pub live_addr: Option<String>,
+    /// Viewers connected to it.
+    pub live_clients: Option<usize>,
 }
 
-/// The queue into the current recording, which the RTDE reader feeds.
+/// The queue into the writer thread, which the RTDE reader and the reach feed.
 #[derive(Clone)]
 struct Tap {
-    tx: SyncSender<Event>,
-    counters: Arc<Counters>,
+    tx: SyncSender<Msg>,
+    dropped: Arc<AtomicU64>,
 }
 
 impl Tap {
     fn send(&self, e: Event) {
-        match self.tx.try_send(e) {
+        match self.tx.try_send(Msg::Event(e)) {
             Ok(()) => {}
             Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
-                self.counters.dropped.fetch_add(1, Ordering::Relaxed);
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+
+    /// A change of sinks, never dropped: waits for room on a blocking thread when the
+    /// queue is full (only a writer stalled for seconds makes it wait at all).
+    async fn control(&self, msg: Msg) -> Result<(), DaemonError> {
+        let gone = || DaemonError::Internal("the recording thread has stopped".into());
+        match self.tx.try_send(msg) {
+            Ok(()) => Ok(()),
+            Err(TrySendError::Disconnected(_)) => Err(gone()),
+            Err(TrySendError::Full(msg)) => {
+                let tx = self.tx.clone();
+                tokio::task::spawn_blocking(move || tx.send(msg))
+                    .await
+                    .map_err(|e| DaemonError::Internal(format!("recording task: {e}")))?
+                    .map_err(|_| gone())
             }
         }
     }
 }
 
-/// hpd's recorder: starts one [`Recording`] per reach and forwards the RTDE samples to the
-/// one running.
+/// hpd's recorder: one writer thread that logs what happens on Foxglove's channels, to
+/// the file of the reach being recorded (one MCAP file per reach) and to the live view's
+/// viewers when it is served ([`Recorder::start_live`]).
 pub struct Recorder {
     config: RecordConfig,
     arm: Arm,
     flange_from_camera: Option<Isometry3<f64>>,
-    current: Mutex<Option<Tap>>,
+    /// The writer thread's queue, started at the first use.
+    tap: OnceLock<Tap>,
+    dropped: Arc<AtomicU64>,
+    /// The RTDE tap's drop counter, once hpd's state task has one.
+    rtde_dropped: OnceLock<Arc<AtomicU64>>,
+    /// Whether joint states go to the writer: while a reach runs or a viewer may look.
+    live: AtomicBool,
+    /// Whether a reach's recording runs (its [`Recording`] clears it when it ends).
+    running: Arc<AtomicBool>,
+    server: OnceLock<(foxglove::WebSocketServerHandle, String)>,
+    /// Serialises the start of the writer thread.
+    starting: Mutex<()>,
 }
 
 impl std::fmt::Debug for Recorder {
@@ -179,6 +244,15 @@ impl std::fmt::Debug for Recorder {
     }
 }
 
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        if let Some((server, _)) = self.server.take() {
+            // Stops accepting and closes the viewers' connections; nothing waits for it.
+            drop(server.stop());
+        }
+    }
+}
+
 impl Recorder {
     /// A recorder of `config` whose poses come from the model `arm`.
     pub fn new(config: RecordConfig, arm: Arm) -> Self {
@@ -186,7 +260,13 @@ impl Recorder {
             config,
             arm,
             flange_from_camera: None,
-            current: Mutex::new(None),
+            tap: OnceLock::new(),
+            dropped: Arc::new(AtomicU64::new(0)),
+            rtde_dropped: OnceLock::new(),
+            live: AtomicBool::new(false),
+            running: Arc::new(AtomicBool::new(false)),
+            server: OnceLock::new(),
+            starting: Mutex::new(()),
         }
     }
 
@@ -202,9 +282,15 @@ impl Recorder {
         self
     }
 
-    /// Whether a reach records: asked for by its request, or every reach by the config.
+    /// Whether a reach records into a file: asked for by its request, or every reach by
+    /// the config.
     pub fn wanted(&self, requested: bool) -> bool {
         requested || self.config.enabled
+    }
+
+    /// Whether the live view is served.
+    pub fn live(&self) -> bool {
+        self.live.load(Ordering::Relaxed)
     }
 
     /// The file a reach's recording ends in.
@@ -212,95 +298,209 @@ impl Recorder {
         self.config.dir.join(format!("{id}.mcap"))
     }
 
-    /// Starts the recording of reach `id` toward `target` (m): the folder and the file are
-    /// made here, so that a recording that cannot be written refuses the reach before
-    /// anything moves.
-    pub fn start(&self, id: ReachId, target: Vector3<f64>) -> Result<Recording, DaemonError> {
-        let dir = &self.config.dir;
-        std::fs::create_dir_all(dir).map_err(|e| {
-            DaemonError::io(
-                format!(
-                    "create the recordings folder {} (record.dir)",
-                    dir.display()
-                ),
-                e,
-            )
-        })?;
-        let path = self.path_of(id);
-        let part = path.with_extension("mcap.part");
-        let file = std::fs::File::create_new(&part)
-            .map_err(|e| DaemonError::io(format!("create the recording {}", part.display()), e))?;
-        let (tx, rx) = sync_channel(QUEUE);
-        let counters = Arc::new(Counters::default());
-        let model = writer::Model {
+    fn model(&self, reach_id: Option<ReachId>) -> writer::Model {
+        writer::Model {
             arm: self.arm,
             flange_from_camera: self.flange_from_camera,
-            reach_id: id,
+            reach_id,
             start_ns: now_ns(),
-        };
-        let thread = std::thread::Builder::new()
+        }
+    }
+
+    /// The writer thread's queue, starting the thread the first time.
+    fn tap(&self) -> Result<&Tap, DaemonError> {
+        if let Some(t) = self.tap.get() {
+            return Ok(t);
+        }
+        let _one = self.starting.lock();
+        if let Some(t) = self.tap.get() {
+            return Ok(t);
+        }
+        let (tx, rx) = sync_channel(QUEUE);
+        std::thread::Builder::new()
             .name("hp-record".into())
-            .spawn({
-                let (part, path) = (part.clone(), path.clone());
-                move || writer::run(rx, file, &part, &path, model)
-            })
+            .spawn(move || writer::run(rx))
             .map_err(|e| DaemonError::io("start the recording thread", e))?;
-        let tap = Tap { tx, counters };
+        Ok(self.tap.get_or_init(|| Tap {
+            tx,
+            dropped: Arc::clone(&self.dropped),
+        }))
+    }
+
+    /// Counts the RTDE samples that the tap feeding [`Recorder::joint_state`] dropped
+    /// (the RTDE client's counter), so that a recording can say what it misses and why.
+    pub fn count_rtde_drops(&self, counter: Arc<AtomicU64>) {
+        let _ = self.rtde_dropped.set(counter);
+    }
+
+    fn rtde_dropped(&self) -> u64 {
+        self.rtde_dropped
+            .get()
+            .map_or(0, |c| c.load(Ordering::Relaxed))
+    }
+
+    /// Serves the live view on `record.live_bind`: the same channels as the recordings,
+    /// over Foxglove's WebSocket protocol, joint states at all times and each reach's
+    /// events as they happen. Returns the address bound (an ephemeral port when the
+    /// config gives 0). Blocks until the server listens: call it from a blocking context.
+    ///
+    /// The server runs on its own runtime (the SDK's), and each viewer has a bounded
+    /// outbox (1024 messages) that drops its oldest messages when the viewer does not
+    /// keep up: the writer thread never waits for a viewer, and the reach never waits for
+    /// the writer thread.
+    pub fn start_live(&self) -> Result<String, DaemonError> {
+        let bind = self.config.live_bind;
+        let failed = |reason: String| DaemonError::Config {
+            key: "record.live_bind".into(),
+            value: bind.to_string(),
+            reason,
+        };
+        if !bind.ip().is_loopback() {
+            tracing::warn!(
+                live_bind = %bind,
+                "the live view is served beyond this machine: anyone who reaches {bind} sees the cell"
+            );
+        }
+        let (reply, rx) = sync_channel(1);
+        let msg = Msg::Live {
+            bind,
+            model: self.model(None),
+            reply,
+        };
+        self.tap()?
+            .tx
+            .send(msg)
+            .map_err(|_| DaemonError::Internal("the recording thread has stopped".into()))?;
+        let server = rx
+            .recv()
+            .map_err(|_| DaemonError::Internal("the recording thread has stopped".into()))?
+            .map_err(|e| {
+                failed(format!(
+                    "cannot serve the live view there ({e}); free the port or choose another (0 = any free port)"
+                ))
+            })?;
+        let addr = std::net::SocketAddr::new(bind.ip(), server.port()).to_string();
+        let _ = self.server.set((server, addr.clone()));
+        self.live.store(true, Ordering::Relaxed);
+        tracing::info!(live = %format!("ws://{addr}"), "live view served (Foxglove: Open connection, Foxglove WebSocket)");
+        Ok(addr)
+    }
+
+    /// The counters since hpd started.
+    pub fn counters(&self) -> RecorderCounters {
+        RecorderCounters {
+            dropped: self.dropped.load(Ordering::Relaxed),
+            rtde_dropped: self.rtde_dropped(),
+            live_addr: self.server.get().map(|(_, a)| a.clone()),
+            live_clients: self.server.get().map(|(s, _)| s.client_count()),
+        }
+    }
+
+    /// Starts the recording of reach `id` toward `target` (m): into its file when
+    /// [`Recorder::wanted`] says so (the folder and the file are made here, so that a
+    /// recording that cannot be written refuses the reach before anything moves), and to
+    /// the live view when it is served. `None` when neither.
+    pub async fn start(
+        &self,
+        id: ReachId,
+        target: Vector3<f64>,
+        requested: bool,
+    ) -> Result<Option<Recording>, DaemonError> {
+        let to_file = self.wanted(requested);
+        if !to_file && !self.live() {
+            return Ok(None);
+        }
+        let tap = self.tap()?.clone();
+        let file = if to_file {
+            let dir = &self.config.dir;
+            std::fs::create_dir_all(dir).map_err(|e| {
+                DaemonError::io(
+                    format!(
+                        "create the recordings folder {} (record.dir)",
+                        dir.display()
+                    ),
+                    e,
+                )
+            })?;
+            let path = self.path_of(id);
+            let part = path.with_extension("mcap.part");
+            let file = File::create_new(&part).map_err(|e| {
+                DaemonError::io(format!("create the recording {}", part.display()), e)
+            })?;
+            tap.control(Msg::Open(writer::Open {
+                file,
+                part: part.clone(),
+                path: path.clone(),
+                model: self.model(Some(id)),
+            }))
+            .await?;
+            tracing::info!(reach_id = %id, recording = %path.display(), "recording the reach");
+            Some(path)
+        } else {
+            None
+        };
         let truth = self
             .config
             .truth
             .as_ref()
             .map(|addr| truth::Poller::start(addr.clone(), target, tap.clone()));
-        if let Ok(mut c) = self.current.lock() {
-            *c = Some(tap.clone());
-        }
-        tracing::info!(reach_id = %id, recording = %path.display(), "recording the reach");
-        Ok(Recording {
-            path,
-            part,
+        self.running.store(true, Ordering::Relaxed);
+        Ok(Some(Recording {
+            running: Arc::clone(&self.running),
+            path: file,
             tap: Some(tap),
-            thread: Some(thread),
             truth,
-        })
+            dropped_at_start: self.dropped.load(Ordering::Relaxed),
+            rtde_dropped_at_start: self.rtde_dropped(),
+        }))
     }
 
-    /// One RTDE sample as read back, for the recording running (if any). Never blocks: a
-    /// full queue drops it.
+    /// One RTDE sample as read back, for the recording running and the live view (if
+    /// either). Never blocks: a full queue drops it.
     pub fn joint_state(&self, state: &RobotState) {
-        let tap = match self.current.try_lock() {
-            Ok(c) => c.clone(),
-            // The slot changes hands only at a reach's start and end.
-            Err(_) => return,
-        };
-        if let Some(tap) = tap {
+        if !(self.running.load(Ordering::Relaxed) || self.live()) {
+            return;
+        }
+        if let Some(tap) = self.tap.get() {
             tap.send(Event::Joint(*state));
         }
     }
 
-    /// Ends `recording` and forgets it as the RTDE samples' destination.
-    pub async fn finish(&self, recording: Recording) -> Result<RecordingSummary, DaemonError> {
-        if let Ok(mut c) = self.current.lock() {
-            *c = None;
-        }
-        recording.finish().await
+    /// Ends `recording`: waits until its file has every value sent before this and is
+    /// renamed to its name. `None` for a reach that was only watched live.
+    pub async fn finish(
+        &self,
+        recording: Recording,
+    ) -> Result<Option<RecordingSummary>, DaemonError> {
+        let lost = writer::Lost {
+            dropped: self
+                .dropped
+                .load(Ordering::Relaxed)
+                .saturating_sub(recording.dropped_at_start),
+            rtde_dropped: self
+                .rtde_dropped()
+                .saturating_sub(recording.rtde_dropped_at_start),
+        };
+        recording.finish(lost).await
     }
 
     /// Ends `recording` and deletes its file: the reach was refused before it started.
     pub async fn discard(&self, recording: Recording) {
-        let path = recording.path.clone();
-        if self.finish(recording).await.is_ok() {
-            let _ = std::fs::remove_file(&path);
+        if let Ok(Some(summary)) = self.finish(recording).await {
+            let _ = std::fs::remove_file(&summary.path);
         }
     }
 }
 
 /// One reach's recording in progress. The reach hands it what happens; nothing here waits.
 pub struct Recording {
-    path: PathBuf,
-    part: PathBuf,
+    running: Arc<AtomicBool>,
+    /// The file, when the reach is recorded into one (else it is only watched live).
+    path: Option<PathBuf>,
     tap: Option<Tap>,
-    thread: Option<std::thread::JoinHandle<Result<writer::Written, String>>>,
     truth: Option<truth::Poller>,
+    dropped_at_start: u64,
+    rtde_dropped_at_start: u64,
 }
 
 impl std::fmt::Debug for Recording {
@@ -312,9 +512,9 @@ impl std::fmt::Debug for Recording {
 }
 
 impl Recording {
-    /// Where the file will be once the reach ends.
-    pub fn path(&self) -> &Path {
-        &self.path
+    /// Where the file will be once the reach ends, when there is one.
+    pub fn path(&self) -> Option<&Path> {
+        self.path.as_deref()
     }
 
     fn send(&self, e: Event) {
@@ -385,57 +585,61 @@ impl Recording {
         });
     }
 
-    /// Closes the queue, waits for the writer to drain it, and renames the file to its
-    /// name. Waits on a blocking thread, never on the runtime.
-    async fn finish(mut self) -> Result<RecordingSummary, DaemonError> {
+    /// Closes the file once the writer has every value sent before, and renames it to
+    /// its name. Waits on a blocking thread, never on the runtime.
+    async fn finish(mut self, lost: writer::Lost) -> Result<Option<RecordingSummary>, DaemonError> {
+        self.running.store(false, Ordering::Relaxed);
         if let Some(t) = self.truth.take() {
             t.stop();
         }
-        let dropped = self
-            .tap
-            .as_ref()
-            .map_or(0, |t| t.counters.dropped.load(Ordering::Relaxed));
-        // The writer ends when every sender is gone: this one, the recorder's slot (cleared
-        // by the caller) and the truth poller's (joined above).
-        self.tap = None;
-        let thread = self.thread.take();
-        let (part, path) = (self.part.clone(), self.path.clone());
-        let written = tokio::task::spawn_blocking(move || thread.map(|t| t.join()))
-            .await
-            .map_err(|e| DaemonError::Internal(format!("recording task: {e}")))?;
+        let (Some(path), Some(tap)) = (self.path.take(), self.tap.take()) else {
+            return Ok(None);
+        };
         let failed = |reason: String| {
             DaemonError::io(
-                format!("write the recording {}", part.display()),
+                format!("write the recording {}", path.display()),
                 std::io::Error::other(reason),
             )
         };
-        let written = match written {
-            Some(Ok(Ok(w))) => w,
-            Some(Ok(Err(reason))) => return Err(failed(reason)),
-            Some(Err(_)) => return Err(failed("the writer thread panicked".into())),
-            None => return Err(failed("no writer thread".into())),
-        };
-        if dropped > 0 {
-            tracing::warn!(recording = %path.display(), dropped, "the recording's queue was full: values dropped");
+        let (reply, rx) = sync_channel(1);
+        tap.control(Msg::Close { lost, reply }).await?;
+        let written = tokio::task::spawn_blocking(move || rx.recv())
+            .await
+            .map_err(|e| DaemonError::Internal(format!("recording task: {e}")))?
+            .map_err(|_| failed("the writer thread stopped".into()))?
+            .map_err(failed)?;
+        if lost.dropped + lost.rtde_dropped > 0 {
+            tracing::warn!(recording = %path.display(), dropped = lost.dropped, rtde_dropped = lost.rtde_dropped, "the recording's queues were full: values dropped");
         }
-        Ok(RecordingSummary {
+        Ok(Some(RecordingSummary {
             path,
             messages: written.messages,
             joint_states: written.joint_states,
-            dropped,
+            dropped: lost.dropped,
+            rtde_dropped: lost.rtde_dropped,
             missed: written.missed,
-        })
+        }))
     }
 }
 
 impl Drop for Recording {
     fn drop(&mut self) {
         // A recording dropped without `finish` (a panic, a cancelled request) still ends
-        // its file: the writer finishes once the queue closes.
+        // its file: the close is queued without waiting for its answer.
+        self.running.store(false, Ordering::Relaxed);
         if let Some(t) = self.truth.take() {
             t.stop();
         }
-        self.tap = None;
+        if let (Some(_), Some(tap)) = (self.path.take(), self.tap.take()) {
+            let (reply, _rx) = sync_channel(1);
+            let msg = Msg::Close {
+                lost: writer::Lost::default(),
+                reply,
+            };
+            if let Err(TrySendError::Full(msg)) = tap.tx.try_send(msg) {
+                std::thread::spawn(move || tap.tx.send(msg));
+            }
+        }
     }
 }
 
@@ -443,16 +647,17 @@ impl Drop for Recording {
 mod tests {
     use super::*;
     use crate::journal::{ReachEnd, ReachIds};
+    use std::collections::BTreeMap;
+
+    fn config(dir: &Path) -> RecordConfig {
+        RecordConfig {
+            dir: dir.to_path_buf(),
+            ..RecordConfig::default()
+        }
+    }
 
     fn recorder(dir: &Path) -> Recorder {
-        Recorder::new(
-            RecordConfig {
-                enabled: false,
-                dir: dir.to_path_buf(),
-                truth: None,
-            },
-            Arm::default(),
-        )
+        Recorder::new(config(dir), Arm::default())
     }
 
     /// The RTDE sample `seq` at 125 Hz, stamped after `t0_ns`.
@@ -466,13 +671,30 @@ mod tests {
         }
     }
 
+    /// The metadata record `name` of the MCAP file `bytes`.
+    fn metadata(bytes: &[u8], name: &str) -> BTreeMap<String, String> {
+        let summary = mcap::Summary::read(bytes).unwrap().unwrap();
+        for index in &summary.metadata_indexes {
+            let m = mcap::read::metadata(bytes, index).unwrap();
+            if m.name == name {
+                return m.metadata;
+            }
+        }
+        panic!("no metadata {name}");
+    }
+
     #[tokio::test]
     async fn a_recording_ends_in_its_file_named_by_the_reach_id_with_every_sample() {
         let dir = tempfile::tempdir().unwrap();
         let rec = recorder(&dir.path().join("sub"));
         assert!(!rec.wanted(false) && rec.wanted(true));
         let id = ReachIds::after(None).next();
-        let r = rec.start(id, Vector3::new(0.2, -0.3, 0.1)).unwrap();
+        let target = Vector3::new(0.2, -0.3, 0.1);
+        assert!(
+            rec.start(id, target, false).await.unwrap().is_none(),
+            "neither a file nor a live view: nothing to record"
+        );
+        let r = rec.start(id, target, true).await.unwrap().unwrap();
         let part = dir.path().join("sub").join(format!("{id}.mcap.part"));
         assert!(part.exists(), "written under its temporary name first");
         // No sample before the recording, none after: only while it runs.
@@ -484,7 +706,7 @@ mod tests {
             reach_id: id,
             ..ReachEnd::default()
         }));
-        let summary = rec.finish(r).await.unwrap();
+        let summary = rec.finish(r).await.unwrap().unwrap();
         rec.joint_state(&state(t0, 301));
         assert_eq!(summary.path, rec.path_of(id));
         assert_eq!(summary.joint_states, 300);
@@ -495,6 +717,40 @@ mod tests {
         assert!(!part.exists());
         let bytes = std::fs::read(&summary.path).unwrap();
         assert!(bytes.starts_with(b"\x89MCAP0\r\n") && bytes.ends_with(b"\x89MCAP0\r\n"));
+        let counters = metadata(&bytes, "hpreach.recording");
+        assert_eq!(counters["joint_states"], "300");
+        assert_eq!(counters["missed"], "0");
+        assert_eq!(counters["dropped"], "0");
+    }
+
+    #[tokio::test]
+    async fn gaps_in_the_rtde_counter_are_counted_and_the_next_recording_starts_afresh() {
+        let dir = tempfile::tempdir().unwrap();
+        let rec = recorder(dir.path());
+        let ids = ReachIds::after(None);
+        let t0 = now_ns();
+        let r = rec
+            .start(ids.next(), Vector3::zeros(), true)
+            .await
+            .unwrap()
+            .unwrap();
+        for seq in (1..=100).filter(|s| s % 10 != 0) {
+            rec.joint_state(&state(t0, seq));
+        }
+        let first = rec.finish(r).await.unwrap().unwrap();
+        assert_eq!((first.joint_states, first.missed), (90, 9));
+        // The same writer thread, a new file with its own counters.
+        let r = rec
+            .start(ids.next(), Vector3::zeros(), true)
+            .await
+            .unwrap()
+            .unwrap();
+        for seq in 200..210 {
+            rec.joint_state(&state(t0, seq));
+        }
+        let second = rec.finish(r).await.unwrap().unwrap();
+        assert_ne!(first.path, second.path);
+        assert_eq!((second.joint_states, second.missed), (10, 0));
     }
 
     #[tokio::test]
@@ -502,7 +758,11 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let rec = recorder(dir.path());
         let id = ReachIds::after(None).next();
-        let r = rec.start(id, Vector3::zeros()).unwrap();
+        let r = rec
+            .start(id, Vector3::zeros(), true)
+            .await
+            .unwrap()
+            .unwrap();
         rec.discard(r).await;
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
     }
@@ -514,8 +774,265 @@ mod tests {
         std::fs::write(&file, b"").unwrap();
         let rec = recorder(&file.join("recordings"));
         let err = rec
-            .start(ReachIds::after(None).next(), Vector3::zeros())
+            .start(ReachIds::after(None).next(), Vector3::zeros(), true)
+            .await
             .unwrap_err();
         assert!(err.to_string().contains("record.dir"), "{err}");
+    }
+
+    #[tokio::test]
+    async fn a_live_port_taken_is_an_error_naming_the_key_and_what_to_do() {
+        let dir = tempfile::tempdir().unwrap();
+        let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let rec = Recorder::new(
+            RecordConfig {
+                live: true,
+                live_bind: taken.local_addr().unwrap(),
+                ..config(dir.path())
+            },
+            Arm::default(),
+        );
+        let err = tokio::task::spawn_blocking(move || rec.start_live())
+            .await
+            .unwrap()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("record.live_bind") && err.contains("0 = any free port"),
+            "{err}"
+        );
+    }
+
+    /// A recorder serving the live view on an ephemeral loopback port, and its address.
+    async fn live(dir: &Path) -> (Arc<Recorder>, String) {
+        let rec = Arc::new(Recorder::new(
+            RecordConfig {
+                live: true,
+                live_bind: "127.0.0.1:0".parse().unwrap(),
+                ..config(dir)
+            },
+            Arm::default(),
+        ));
+        let r = Arc::clone(&rec);
+        let addr = tokio::task::spawn_blocking(move || r.start_live())
+            .await
+            .unwrap()
+            .unwrap();
+        (rec, addr)
+    }
+
+    type Ws = tokio_tungstenite::WebSocketStream<
+        tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>,
+    >;
+
+    /// A viewer: connects with Foxglove's subprotocol and subscribes to `topics` (ids
+    /// 1, 2, … in their order) once they are advertised.
+    async fn viewer(addr: &str, topics: &[&str]) -> Ws {
+        use futures_util::{SinkExt, StreamExt};
+        use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+        use tokio_tungstenite::tungstenite::Message;
+        let mut req = format!("ws://{addr}").into_client_request().unwrap();
+        req.headers_mut()
+            .insert("sec-websocket-protocol", "foxglove.sdk.v1".parse().unwrap());
+        let (mut ws, _) = tokio_tungstenite::connect_async(req).await.unwrap();
+        let mut channels = std::collections::HashMap::new();
+        while channels.len() < topics.len() {
+            let Some(Ok(Message::Text(t))) = ws.next().await else {
+                continue;
+            };
+            let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+            if v["op"] == "advertise" {
+                for c in v["channels"].as_array().unwrap() {
+                    let topic = c["topic"].as_str().unwrap().to_string();
+                    if topics.contains(&topic.as_str()) {
+                        channels.insert(topic, c["id"].as_u64().unwrap());
+                    }
+                }
+            }
+        }
+        let subscriptions: Vec<_> = topics
+            .iter()
+            .enumerate()
+            .map(|(i, t)| serde_json::json!({"id": i + 1, "channelId": channels[*t]}))
+            .collect();
+        let sub = serde_json::json!({"op": "subscribe", "subscriptions": subscriptions});
+        ws.send(Message::Text(sub.to_string().into()))
+            .await
+            .unwrap();
+        ws
+    }
+
+    /// The next message data of subscription `id` (op 1: id, log time, payload).
+    async fn next_of(ws: &mut Ws, id: u32) -> Vec<u8> {
+        use futures_util::StreamExt;
+        use tokio_tungstenite::tungstenite::Message;
+        loop {
+            let m = tokio::time::timeout(std::time::Duration::from_secs(10), ws.next())
+                .await
+                .expect("nothing from the live view within 10 s")
+                .unwrap()
+                .unwrap();
+            if let Message::Binary(b) = m {
+                if b[0] == 1 && u32::from_le_bytes(b[1..5].try_into().unwrap()) == id {
+                    return b[13..].to_vec();
+                }
+            }
+        }
+    }
+
+    #[tokio::test]
+    async fn the_live_view_streams_joint_states_between_reaches_and_frames_in_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let (rec, addr) = live(dir.path()).await;
+        assert_eq!(rec.counters().live_addr.as_deref(), Some(addr.as_str()));
+        let mut ws = viewer(&addr, &["/joint_states", "/camera/left/image"]).await;
+        // No reach: joint states still stream (a viewer sees the arm).
+        let t0 = now_ns();
+        let mut seq = 1;
+        let js = loop {
+            rec.joint_state(&state(t0, seq));
+            seq += 1;
+            let got =
+                tokio::time::timeout(std::time::Duration::from_millis(50), next_of(&mut ws, 1))
+                    .await;
+            if let Ok(js) = got {
+                break js;
+            }
+        };
+        let js: serde_json::Value = serde_json::from_slice(&js).unwrap();
+        assert_eq!(js["q_rad"].as_array().unwrap().len(), 6);
+        // A reach watched live only: no file, its frames at the measurement.
+        let id = ReachIds::after(None).next();
+        let r = rec
+            .start(id, Vector3::zeros(), false)
+            .await
+            .unwrap()
+            .unwrap();
+        assert!(r.path().is_none());
+        let evidence = CameraEvidence {
+            width: 8,
+            height: 4,
+            left: vec![7; 32],
+            right: vec![9; 32],
+            ..CameraEvidence::default()
+        };
+        r.measured(
+            state(t0, 1).q,
+            Err(&DaemonError::Internal("no mark".into())),
+            Some(evidence),
+        );
+        let image = next_of(&mut ws, 2).await;
+        assert!(image.windows(32).any(|w| w == [7; 32]), "the left pixels");
+        assert!(rec.finish(r).await.unwrap().is_none());
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+        assert_eq!(rec.counters().dropped, 0);
+    }
+
+    #[tokio::test]
+    async fn a_viewer_that_never_reads_delays_nothing() {
+        use std::io::{Read, Write};
+        let dir = tempfile::tempdir().unwrap();
+        let (rec, addr) = live(dir.path()).await;
+        // A viewer that subscribes to everything and then never reads a byte, with a small
+        // receive buffer: its outbox fills at once.
+        let stuck = std::net::TcpStream::connect(&addr).unwrap();
+        let mut s = &stuck;
+        write!(
+            s,
+            "GET / HTTP/1.1\r\nHost: {addr}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+             Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\
+             Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n"
+        )
+        .unwrap();
+        let mut head = Vec::new();
+        while !head.ends_with(b"\r\n\r\n") {
+            let mut b = [0u8; 1];
+            s.read_exact(&mut b).unwrap();
+            head.push(b[0]);
+        }
+        assert!(
+            head.starts_with(b"HTTP/1.1 101"),
+            "{}",
+            String::from_utf8_lossy(&head)
+        );
+        // The server's frames (unmasked) up to its advertisement: every channel's id.
+        let ids: Vec<u64> = loop {
+            let mut h = [0u8; 2];
+            s.read_exact(&mut h).unwrap();
+            let len = match h[1] & 0x7f {
+                126 => {
+                    let mut l = [0u8; 2];
+                    s.read_exact(&mut l).unwrap();
+                    u16::from_be_bytes(l) as usize
+                }
+                127 => {
+                    let mut l = [0u8; 8];
+                    s.read_exact(&mut l).unwrap();
+                    u64::from_be_bytes(l) as usize
+                }
+                n => n as usize,
+            };
+            let mut payload = vec![0u8; len];
+            s.read_exact(&mut payload).unwrap();
+            let v: serde_json::Value = serde_json::from_slice(&payload).unwrap_or_default();
+            if v["op"] == "advertise" {
+                break v["channels"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|c| c["id"].as_u64().unwrap())
+                    .collect();
+            }
+        };
+        assert!(ids.len() >= 14, "{ids:?}");
+        // Its subscriptions, masked as a client's frames are (a zero mask).
+        let subscriptions: Vec<_> = ids
+            .iter()
+            .enumerate()
+            .map(|(i, c)| serde_json::json!({"id": i + 1, "channelId": c}))
+            .collect();
+        let sub =
+            serde_json::json!({"op": "subscribe", "subscriptions": subscriptions}).to_string();
+        let mut frame = vec![0x81, 0xfe];
+        frame.extend_from_slice(&(sub.len() as u16).to_be_bytes());
+        frame.extend_from_slice(&[0, 0, 0, 0]);
+        frame.extend_from_slice(sub.as_bytes());
+        s.write_all(&frame).unwrap();
+        let mut ws = viewer(&addr, &["/joint_states"]).await;
+        let id = ReachIds::after(None).next();
+        let r = rec
+            .start(id, Vector3::zeros(), true)
+            .await
+            .unwrap()
+            .unwrap();
+        let t0 = now_ns();
+        // Frame pairs of 2 × 0.3 MB (together far beyond what the socket buffers hold) and
+        // joint states faster than the RTDE rate: the stuck viewer's outbox overflows.
+        for seq in 1..=8000u64 {
+            rec.joint_state(&state(t0, seq));
+            if seq % 800 == 0 {
+                let evidence = CameraEvidence {
+                    width: 640,
+                    height: 480,
+                    left: vec![1; 640 * 480],
+                    right: vec![2; 640 * 480],
+                    ..CameraEvidence::default()
+                };
+                let q = state(t0, seq).q;
+                r.measured(q, Err(&DaemonError::Internal("-".into())), Some(evidence));
+            }
+            if seq % 50 == 0 {
+                tokio::time::sleep(std::time::Duration::from_millis(1)).await;
+            }
+        }
+        let summary = rec.finish(r).await.unwrap().unwrap();
+        // The writer kept up (its queue dropped nothing) and the file has every sample;
+        // the viewer that reads still gets joint states.
+        assert_eq!((summary.dropped, summary.missed), (0, 0), "{summary:?}");
+        assert_eq!(summary.joint_states, 8000);
+        rec.joint_state(&state(t0, 8001));
+        next_of(&mut ws, 1).await;
+        assert_eq!(rec.counters().dropped, 0);
+        drop(stuck);
     }
 }

@@ -204,6 +204,19 @@ impl UrRobot {
         }
     }
 
+    /// A tap of every RTDE sample from now on, once connected (see
+    /// [`hp_rtde::client::RtdeClient::tap`]): for the recorder, which wants them all where
+    /// the control path wants the newest.
+    pub async fn tap(&self, capacity: usize) -> Option<hp_rtde::client::SampleTap> {
+        self.client.lock().await.as_ref().map(|c| c.tap(capacity))
+    }
+
+    /// Decodes a sample of this connection's recipe (a tapped one).
+    pub fn decode(&self, sample: &Sample) -> Option<UrState> {
+        let fields = self.fields.read().ok().and_then(|f| *f)?;
+        fields.decode(sample)
+    }
+
     /// A receiver of raw samples, once connected.
     pub fn subscribe(&self) -> Option<watch::Receiver<Sample>> {
         self.samples.read().ok().and_then(|s| s.clone())

@@ -1130,7 +1130,11 @@ impl<'a> Reach<'a> {
             q_end_deg: Some(joints_to_deg(&q)),
             tip_model_mm: Some(record::mm(&self.ctx.arm.tip_position(&q))),
             elapsed_s: Some(elapsed_s),
-            recording: self.ctx.recording.map(|r| r.path().display().to_string()),
+            recording: self
+                .ctx
+                .recording
+                .and_then(|r| r.path())
+                .map(|p| p.display().to_string()),
             times: Some(self.clock.total()),
             optimal_motion_s: Some(self.clock.optimal_motion_s()),
             ..ReachEnd::default()

@@ -1,10 +1,13 @@
-//! The writer thread: takes the recording's values off its queue, encodes them on
-//! Foxglove's channels and writes the MCAP file; when the queue closes it finishes the
-//! file, syncs it and renames it to its name.
+//! The writer thread: takes the values off the recorder's queue and logs them on
+//! Foxglove's channels, once; the channels' sinks are the file of the reach being recorded
+//! (an MCAP writer, from `Open` to `Close`) and the live view (a WebSocket server), so both
+//! get the same messages from the same encoding. A channel nobody listens to costs nothing:
+//! the SDK encodes only for subscribed sinks, and the JSON channels check first.
 
+use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
-use std::path::Path;
+use std::path::PathBuf;
 use std::sync::mpsc::Receiver;
 use std::sync::Arc;
 
@@ -13,11 +16,14 @@ use foxglove::messages::{
     Point3InFrame, PointsAnnotation, Pose, Quaternion, RawImage, SceneEntity, SceneUpdate,
     SpherePrimitive, TextAnnotation, Timestamp,
 };
-use foxglove::{Channel, Context, McapCompression, McapWriteOptions, RawChannel, Schema};
+use foxglove::{
+    Channel, Context, McapCompression, McapWriteOptions, McapWriterHandle, RawChannel, Schema,
+    WebSocketServer,
+};
 use hp_arm::{Arm, Isometry3, Joints, Vector3};
 use serde_json::json;
 
-use super::{CameraEvidence, Event};
+use super::{CameraEvidence, Event, Msg};
 use crate::journal::{ReachId, Record};
 
 /// The base frame's name in the recording (Foxglove's 3D panel follows it).
@@ -33,14 +39,40 @@ const TIP: &str = "tip";
 /// the poses need not (Foxglove interpolates).
 const TF_PERIOD_NS: u64 = 20_000_000;
 
+/// How often the frames that never move are logged again while the live view is served
+/// (ns): a viewer that connects later needs them too.
+const STATIC_PERIOD_NS: u64 = 1_000_000_000;
+
 /// What the writer needs to turn joints into poses.
+#[derive(Clone, Copy)]
 pub(super) struct Model {
     pub arm: Arm,
     pub flange_from_camera: Option<Isometry3<f64>>,
-    pub reach_id: ReachId,
+    /// The reach recorded (none for the live view between reaches).
+    pub reach_id: Option<ReachId>,
     /// When the recording started (ns since the Unix epoch): the static frames' time, and
     /// the earliest pose time (a sample stamped before it may still come through).
     pub start_ns: u64,
+}
+
+/// A reach's file to add to the sinks.
+pub(super) struct Open {
+    pub file: File,
+    /// Its temporary name, where it is written.
+    pub part: PathBuf,
+    /// Its name once finished.
+    pub path: PathBuf,
+    pub model: Model,
+}
+
+/// Values that never reached the writer during a recording (counted where they were
+/// dropped).
+#[derive(Debug, Default, Clone, Copy)]
+pub(super) struct Lost {
+    /// By the recorder's queue.
+    pub dropped: u64,
+    /// By the RTDE client's tap.
+    pub rtde_dropped: u64,
 }
 
 /// What was written.
@@ -48,6 +80,17 @@ pub(super) struct Written {
     pub messages: u64,
     pub joint_states: u64,
     pub missed: u64,
+}
+
+/// The file being written and its counters.
+struct FileSink {
+    handle: McapWriterHandle<BufWriter<File>>,
+    part: PathBuf,
+    path: PathBuf,
+    messages: u64,
+    joint_states: u64,
+    last_seq: Option<u64>,
+    gaps: u64,
 }
 
 /// A JSON channel with a JSON schema of its own.
@@ -253,72 +296,178 @@ impl Channels {
     }
 }
 
-/// Writes every value of `rx` into `file` (at `part`) until the queue closes, then
-/// finishes the file and renames it to `path`.
-pub(super) fn run(
-    rx: Receiver<Event>,
-    file: File,
-    part: &Path,
-    path: &Path,
-    model: Model,
-) -> Result<Written, String> {
+/// Logs every value of `rx` until the queue closes (the recorder is gone), then finishes
+/// the file still open, if any.
+pub(super) fn run(rx: Receiver<Msg>) {
     let ctx = Context::new();
-    let options = McapWriteOptions::new().compression(Some(McapCompression::Lz4));
-    let handle = ctx
-        .mcap_writer_with_options(options)
-        .create(BufWriter::new(file))
-        .map_err(|e| format!("start the MCAP file: {e}"))?;
-    let mut w = Writer {
-        ch: Channels::new(&ctx)?,
-        model,
-        messages: 0,
-        joint_states: 0,
-        last_tf_ns: 0,
-        last_seq: None,
-        gaps: 0,
+    let ch = match Channels::new(&ctx) {
+        Ok(ch) => ch,
+        Err(e) => {
+            tracing::error!("the recorder's channels: {e}");
+            for msg in rx {
+                refuse(msg, &e);
+            }
+            return;
+        }
     };
-    w.static_frames();
-    for event in rx {
-        w.write(event);
+    let mut w = Writer {
+        ctx,
+        ch,
+        model: Model {
+            arm: Arm::default(),
+            flange_from_camera: None,
+            reach_id: None,
+            start_ns: 0,
+        },
+        file: None,
+        server: false,
+        last_tf_ns: 0,
+        last_static_ns: 0,
+    };
+    for msg in rx {
+        match msg {
+            Msg::Event(e) => w.write(e),
+            Msg::Open(open) => w.open(open),
+            Msg::Close { lost, reply } => {
+                let _ = reply.send(w.close(lost));
+            }
+            Msg::Live { bind, model, reply } => {
+                w.model = model;
+                let server = WebSocketServer::new()
+                    .context(&w.ctx)
+                    .name("hpd")
+                    .bind(bind.ip().to_string(), bind.port())
+                    .start_blocking()
+                    .map_err(|e| e.to_string());
+                w.server = server.is_ok();
+                let _ = reply.send(server);
+            }
+        }
     }
-    let out = handle
-        .close()
-        .map_err(|e| format!("finish the MCAP file: {e}"))?;
-    let file = out
-        .into_inner()
-        .map_err(|e| format!("flush the MCAP file: {}", e.error()))?;
-    file.sync_all()
-        .map_err(|e| format!("sync the MCAP file: {e}"))?;
-    std::fs::rename(part, path).map_err(|e| format!("rename to {}: {e}", path.display()))?;
-    Ok(Written {
-        messages: w.messages,
-        joint_states: w.joint_states,
-        missed: w.gaps,
-    })
+    if w.file.is_some() {
+        if let Err(e) = w.close(Lost::default()) {
+            tracing::error!("the last recording: {e}");
+        }
+    }
+}
+
+/// Answers a change of sinks that cannot be made.
+fn refuse(msg: Msg, why: &str) {
+    match msg {
+        Msg::Close { reply, .. } => {
+            let _ = reply.send(Err(why.to_string()));
+        }
+        Msg::Live { reply, .. } => {
+            let _ = reply.send(Err(why.to_string()));
+        }
+        Msg::Event(_) | Msg::Open(_) => {}
+    }
 }
 
 struct Writer {
+    ctx: Arc<Context>,
     ch: Channels,
     model: Model,
-    messages: u64,
-    joint_states: u64,
+    file: Option<FileSink>,
+    /// Whether the live view is served.
+    server: bool,
     last_tf_ns: u64,
-    last_seq: Option<u64>,
-    gaps: u64,
+    last_static_ns: u64,
 }
 
 impl Writer {
-    fn json(&mut self, ch: &Arc<RawChannel>, t_ns: u64, v: &serde_json::Value) {
-        if let Ok(bytes) = serde_json::to_vec(v) {
-            ch.log_with_meta(&bytes, foxglove::PartialMetadata::with_log_time(t_ns));
-            self.messages += 1;
+    /// One more message in the file, when one is open (every channel logs into it then).
+    fn count(&mut self) {
+        if let Some(f) = &mut self.file {
+            f.messages += 1;
         }
     }
 
-    /// The frames that never move (flange → camera, flange → tip), once at the start.
-    fn static_frames(&mut self) {
-        let t_ns = self.model.start_ns;
-        self.last_tf_ns = t_ns;
+    fn json(&mut self, ch: &Arc<RawChannel>, t_ns: u64, v: &serde_json::Value) {
+        if !ch.has_sinks() {
+            return;
+        }
+        if let Ok(bytes) = serde_json::to_vec(v) {
+            ch.log_with_meta(&bytes, foxglove::PartialMetadata::with_log_time(t_ns));
+            self.count();
+        }
+    }
+
+    /// Adds a reach's file to the sinks and logs the frames that never move into it.
+    fn open(&mut self, open: Open) {
+        if self.file.is_some() {
+            tracing::warn!("a recording was still open when the next began: finished first");
+            if let Err(e) = self.close(Lost::default()) {
+                tracing::error!("the earlier recording: {e}");
+            }
+        }
+        let options = McapWriteOptions::new().compression(Some(McapCompression::Lz4));
+        match self
+            .ctx
+            .mcap_writer_with_options(options)
+            .create(BufWriter::new(open.file))
+        {
+            Ok(handle) => {
+                self.file = Some(FileSink {
+                    handle,
+                    part: open.part,
+                    path: open.path,
+                    messages: 0,
+                    joint_states: 0,
+                    last_seq: None,
+                    gaps: 0,
+                });
+                self.model = open.model;
+                self.static_frames(self.model.start_ns);
+                self.last_tf_ns = self.model.start_ns;
+            }
+            Err(e) => {
+                tracing::error!(recording = %open.part.display(), "cannot start the MCAP file: {e}");
+            }
+        }
+    }
+
+    /// Finishes the open file: the counters of what it lacks into its metadata, then the
+    /// summary, a sync and the rename to its name.
+    fn close(&mut self, lost: Lost) -> Result<Written, String> {
+        let f = self
+            .file
+            .take()
+            .ok_or_else(|| "the MCAP file could not be started (see hpd's log)".to_string())?;
+        let counters = BTreeMap::from([
+            ("joint_states".to_string(), f.joint_states.to_string()),
+            ("missed".to_string(), f.gaps.to_string()),
+            ("dropped".to_string(), lost.dropped.to_string()),
+            ("rtde_dropped".to_string(), lost.rtde_dropped.to_string()),
+        ]);
+        f.handle
+            .write_metadata("hpreach.recording", counters)
+            .map_err(|e| format!("write the MCAP metadata: {e}"))?;
+        let out = f
+            .handle
+            .close()
+            .map_err(|e| format!("finish the MCAP file: {e}"))?;
+        let file = out
+            .into_inner()
+            .map_err(|e| format!("flush the MCAP file: {}", e.error()))?;
+        file.sync_all()
+            .map_err(|e| format!("sync the MCAP file: {e}"))?;
+        std::fs::rename(&f.part, &f.path)
+            .map_err(|e| format!("rename to {}: {e}", f.path.display()))?;
+        Ok(Written {
+            messages: f.messages,
+            joint_states: f.joint_states,
+            missed: f.gaps,
+        })
+    }
+
+    /// The frames that never move (flange → camera, flange → tip): at the start of a file,
+    /// and every second while the live view is served.
+    fn static_frames(&mut self, t_ns: u64) {
+        self.last_static_ns = t_ns;
+        if !self.ch.tf.has_sinks() {
+            return;
+        }
         let mut transforms = vec![transform(
             t_ns,
             FLANGE,
@@ -332,7 +481,7 @@ impl Writer {
             &FrameTransforms { transforms },
             foxglove::PartialMetadata::with_log_time(t_ns),
         );
-        self.messages += 1;
+        self.count();
     }
 
     fn write(&mut self, event: Event) {
@@ -383,10 +532,12 @@ impl Writer {
                         )],
                         ..Default::default()
                     };
-                    self.ch
-                        .scene
-                        .log_with_meta(&update, foxglove::PartialMetadata::with_log_time(t_ns));
-                    self.messages += 1;
+                    if self.ch.scene.has_sinks() {
+                        self.ch
+                            .scene
+                            .log_with_meta(&update, foxglove::PartialMetadata::with_log_time(t_ns));
+                        self.count();
+                    }
                 }
                 if let Some(c) = camera {
                     self.camera(t_ns, c);
@@ -432,21 +583,35 @@ impl Writer {
                     point: Some(point3(p)),
                 };
                 let meta = foxglove::PartialMetadata::with_log_time(t_ns);
-                self.ch.truth_tip.log_with_meta(&point(&tip), meta);
-                self.messages += 1;
+                if self.ch.truth_tip.has_sinks() {
+                    self.ch.truth_tip.log_with_meta(&point(&tip), meta);
+                    self.count();
+                }
                 if let Some(t) = target {
-                    self.ch.truth_target.log_with_meta(&point(&t), meta);
-                    self.messages += 1;
+                    if self.ch.truth_target.has_sinks() {
+                        self.ch.truth_target.log_with_meta(&point(&t), meta);
+                        self.count();
+                    }
                 }
             }
         }
     }
 
     fn joint(&mut self, s: &hp_ipc::RobotState) {
-        if let Some(last) = self.last_seq {
-            self.gaps += s.seq.saturating_sub(last + 1);
+        if let Some(f) = &mut self.file {
+            if let Some(last) = f.last_seq {
+                f.gaps += s.seq.saturating_sub(last + 1);
+            }
+            f.last_seq = Some(s.seq);
+            f.joint_states += 1;
         }
-        self.last_seq = Some(s.seq);
+        if self.server && s.stamp_ns >= self.last_static_ns + STATIC_PERIOD_NS {
+            // Never before the last pose: each channel's log times go forward.
+            let t_ns = s.stamp_ns.max(self.last_tf_ns);
+            self.last_tf_ns = t_ns;
+            self.static_frames(t_ns);
+        }
+        let first = self.file.as_ref().is_some_and(|f| f.joint_states == 1);
         let v = json!({
             "seq": s.seq,
             "controller_time_s": s.controller_time_s,
@@ -458,9 +623,9 @@ impl Writer {
         });
         let ch = Arc::clone(&self.ch.joints);
         self.json(&ch, s.stamp_ns, &v);
-        self.joint_states += 1;
-        // The first sample's pose at once (after the static frames), then one per period.
-        if self.joint_states == 1 || s.stamp_ns >= self.last_tf_ns + TF_PERIOD_NS {
+        // A file's first sample's pose at once (after the static frames), then one per
+        // period.
+        if (first || s.stamp_ns >= self.last_tf_ns + TF_PERIOD_NS) && self.ch.tf.has_sinks() {
             let t_ns = s.stamp_ns.max(self.last_tf_ns);
             self.last_tf_ns = t_ns;
             let flange = self.model.arm.flange_pose(&s.q);
@@ -470,7 +635,7 @@ impl Writer {
                 },
                 foxglove::PartialMetadata::with_log_time(t_ns),
             );
-            self.messages += 1;
+            self.count();
         }
     }
 
@@ -496,10 +661,12 @@ impl Writer {
             ],
             ..Default::default()
         };
-        self.ch
-            .scene
-            .log_with_meta(&update, foxglove::PartialMetadata::with_log_time(t_ns));
-        self.messages += 1;
+        if self.ch.scene.has_sinks() {
+            self.ch
+                .scene
+                .log_with_meta(&update, foxglove::PartialMetadata::with_log_time(t_ns));
+            self.count();
+        }
     }
 
     fn camera(&mut self, t_ns: u64, c: CameraEvidence) {
@@ -529,8 +696,10 @@ impl Writer {
                 step: width,
                 data: data.into(),
             };
-            self.ch.images[eye].log_with_meta(&image, meta);
-            self.messages += 1;
+            if self.ch.images[eye].has_sinks() {
+                self.ch.images[eye].log_with_meta(&image, meta);
+                self.count();
+            }
             let mut points = Vec::new();
             let mut texts = Vec::new();
             for (what, px, c) in [
@@ -577,8 +746,10 @@ impl Writer {
                 texts,
                 ..Default::default()
             };
-            self.ch.annotations[eye].log_with_meta(&annotations, meta);
-            self.messages += 1;
+            if self.ch.annotations[eye].has_sinks() {
+                self.ch.annotations[eye].log_with_meta(&annotations, meta);
+                self.count();
+            }
         }
     }
 
@@ -595,13 +766,18 @@ impl Writer {
             timestamp: Some(ts(t_ns)),
             level,
             message,
-            name: format!("{name} {}", self.model.reach_id),
+            name: match self.model.reach_id {
+                Some(id) => format!("{name} {id}"),
+                None => name.to_string(),
+            },
             file: String::new(),
             line: 0,
         };
-        self.ch
-            .log
-            .log_with_meta(&log, foxglove::PartialMetadata::with_log_time(t_ns));
-        self.messages += 1;
+        if self.ch.log.has_sinks() {
+            self.ch
+                .log
+                .log_with_meta(&log, foxglove::PartialMetadata::with_log_time(t_ns));
+            self.count();
+        }
     }
 }

@@ -458,6 +458,19 @@ fn one_shot(socket: &SocketArgs, req: Request) -> Result<ExitCode> {
                     if s.blind_default { "blind" } else { "stereo" },
                     s.reaches
                 );
+                if let Some(addr) = &s.record.live_addr {
+                    println!(
+                        "live view: ws://{addr} ({} viewers; Foxglove: Open connection)",
+                        s.record.live_clients.unwrap_or(0)
+                    );
+                }
+                if s.record.dropped + s.record.rtde_dropped > 0 {
+                    println!(
+                        "recorder: {} values and {} RTDE samples dropped since start (the \
+                         writer fell behind: check the disk)",
+                        s.record.dropped, s.record.rtde_dropped
+                    );
+                }
             }
             Ok(ExitCode::SUCCESS)
         }

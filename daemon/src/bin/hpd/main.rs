@@ -404,10 +404,17 @@ async fn serve(config: Config) -> Result<()> {
         Some(c) => daemon.with_camera(c),
         None => daemon,
     });
-    tokio::spawn(publish_state(
+    if config.record.live {
+        let d = Arc::clone(&daemon);
+        tokio::task::spawn_blocking(move || d.recorder().start_live())
+            .await
+            .context("start the live view")?
+            .context("live view (record.live)")?;
+    }
+    tokio::spawn(publish_state(Arc::clone(&ur), state_pub, shutdown.guard()));
+    tokio::spawn(record_states(
         Arc::clone(&ur),
         Arc::clone(&daemon),
-        state_pub,
         shutdown.guard(),
     ));
     tokio::spawn(watchdog(Arc::clone(&daemon), shutdown.guard()));
@@ -456,11 +463,9 @@ fn targets(path: &std::path::Path) -> hp_daemon::targets::TargetStore {
     store
 }
 
-/// Mirrors every RTDE sample onto iceoryx2 `robot/state` (latest-wins for readers), and
-/// into the recording of the reach running, if any (a bounded queue that never waits).
+/// Mirrors every RTDE sample onto iceoryx2 `robot/state` (latest-wins for readers).
 async fn publish_state(
     ur: Arc<UrRobot>,
-    daemon: Arc<Daemon>,
     publisher: hp_ipc::StatePublisher,
     guard: hp_daemon::shutdown::ShutdownGuard,
 ) {
@@ -495,6 +500,58 @@ async fn publish_state(
         if let Err(e) = publisher.publish(&msg) {
             tracing::debug!("robot/state: {e}");
         }
+    }
+}
+
+/// Samples the RTDE tap may hold for the recorder: seconds at 500 Hz.
+const RTDE_TAP: usize = 4096;
+
+/// Hands every RTDE sample (the tap of the RTDE client, not the newest-wins watch) to the
+/// recorder, which keeps it for the reach's recording and the live view. Never waits on
+/// the control path: the tap and the recorder's queue drop and count when full.
+async fn record_states(
+    ur: Arc<UrRobot>,
+    daemon: Arc<Daemon>,
+    guard: hp_daemon::shutdown::ShutdownGuard,
+) {
+    let mut tap = loop {
+        if let Some(tap) = ur.tap(RTDE_TAP).await {
+            break tap;
+        }
+        tokio::select! {
+            _ = tokio::time::sleep(Duration::from_millis(100)) => {}
+            _ = guard.triggered() => return,
+        }
+    };
+    daemon.recorder().count_rtde_drops(tap.dropped_counter());
+    let mut last_stamp_ns = 0;
+    loop {
+        let sample = tokio::select! {
+            s = tap.recv() => match s { Some(s) => s, None => return },
+            _ = guard.triggered() => return,
+        };
+        let Some(s) = ur.decode(&sample) else {
+            continue;
+        };
+        // Stamped when it was decoded, not when this task got to it (and in order: the
+        // two clocks read apart may disagree by a few ns).
+        let age_ns = sample.received_at.elapsed().as_nanos() as u64;
+        last_stamp_ns = hp_ipc::now_ns()
+            .saturating_sub(age_ns)
+            .max(last_stamp_ns + 1);
+        let msg = hp_ipc::RobotState {
+            seq: s.seq,
+            stamp_ns: last_stamp_ns,
+            controller_time_s: s.timestamp_s,
+            q: s.live.q,
+            qd: s.qd,
+            target_q: s.target_q,
+            tcp_pose: s.tcp_pose,
+            robot_mode: s.live.robot_mode.value(),
+            safety_mode: s.live.safety_mode.value(),
+            runtime_state: s.live.runtime_state.value(),
+            flags: hp_ipc::RobotState::FLAG_CONNECTED,
+        };
         daemon.record_state(&msg);
     }
 }
