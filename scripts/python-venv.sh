@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# Creates .venv with the Python test clients (ur-rtde, pytest, mcap) unless it already has them.
+# Creates .venv with the Python test clients (ur-rtde, pytest, mcap, websockets) unless it already has them.
 set -euo pipefail
 venv="${1:-.venv}"
-if [ -x "$venv/bin/python" ] && "$venv/bin/python" -c "import rtde_receive, pytest, mcap" 2>/dev/null; then
+if [ -x "$venv/bin/python" ] && "$venv/bin/python" -c "import rtde_receive, pytest, mcap, websockets" 2>/dev/null; then
   exit 0
 fi
 python3 -m venv "$venv"

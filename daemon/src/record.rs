@@ -206,10 +206,14 @@ impl Tap {
             Err(TrySendError::Disconnected(_)) => Err(gone()),
             Err(TrySendError::Full(msg)) => {
                 let tx = self.tx.clone();
-                tokio::task::spawn_blocking(move || tx.send(msg))
+                let sent = tokio::task::spawn_blocking(move || tx.send(msg).is_ok())
                     .await
-                    .map_err(|e| DaemonError::Internal(format!("recording task: {e}")))?
-                    .map_err(|_| gone())
+                    .map_err(|e| DaemonError::Internal(format!("recording task: {e}")))?;
+                if sent {
+                    Ok(())
+                } else {
+                    Err(gone())
+                }
             }
         }
     }
@@ -637,7 +641,9 @@ impl Drop for Recording {
                 reply,
             };
             if let Err(TrySendError::Full(msg)) = tap.tx.try_send(msg) {
-                std::thread::spawn(move || tap.tx.send(msg));
+                std::thread::spawn(move || {
+                    let _ = tap.tx.send(msg);
+                });
             }
         }
     }

@@ -100,6 +100,17 @@ pub struct BenchReachArgs {
     /// With --record: keep every reach's recording, not only the failed ones.
     #[arg(long, requires = "record")]
     record_all: bool,
+    /// With --record: what recording costs. Each target is reached twice from the same
+    /// start pose, recorded and not (in turn first), and the JSON's `record_budget` gives
+    /// the median reach time of each and their ratio (the budget: at most 1.05).
+    #[arg(long, requires = "record")]
+    record_budget: bool,
+    /// With --spawn: hpd serves the live view on an ephemeral loopback port, the bench
+    /// prints `live: ws://ADDR` on stderr and waits (up to 120 s) until N viewers are
+    /// connected before the first reach; the JSON's `recorder` gives hpd's recorder
+    /// counters at the end.
+    #[arg(long, value_name = "N", requires = "spawn")]
+    live_viewers: Option<usize>,
     /// Also draw the bench (.png or .svg): the distribution of the true final error against
     /// the minimum displacement, and the success rate within each iteration count.
     #[arg(long, value_name = "FILE")]
@@ -239,6 +250,12 @@ fn spawn_cell(args: &BenchReachArgs) -> Result<(Spawned, u16, PathBuf)> {
             port("control")?
         ));
     }
+    if args.live_viewers.is_some() {
+        if args.record.is_none() {
+            toml.push_str("[record]\n");
+        }
+        toml.push_str("live = true\nlive_bind = \"127.0.0.1:0\"\n");
+    }
     std::fs::write(&config, toml).context("write config")?;
     let socket = root.join("hpd.sock");
     let mut hpd = Command::new(sibling("hpd")?);
@@ -296,6 +313,9 @@ fn spawn_cell(args: &BenchReachArgs) -> Result<(Spawned, u16, PathBuf)> {
             bail!("hpd did not connect to the mock within 60 s");
         }
         std::thread::sleep(Duration::from_millis(50));
+    }
+    if let Some(n) = args.live_viewers {
+        wait_for_viewers(&socket, n)?;
     }
     Ok((spawned, control, socket))
 }
@@ -405,6 +425,31 @@ fn mock(port: u16, req: Value) -> Result<Value> {
     Ok(v)
 }
 
+/// hpd's status.
+fn status(socket: &Path) -> Result<hp_daemon::protocol::StatusReport> {
+    match request(socket, &Request::Status)?.pop() {
+        Some(Reply::Status(s)) => Ok(s),
+        other => bail!("hpd answered status with {other:?}"),
+    }
+}
+
+/// Prints the live view's address and waits until `n` viewers are connected to it.
+fn wait_for_viewers(socket: &Path, n: usize) -> Result<()> {
+    let addr = status(socket)?
+        .record
+        .live_addr
+        .context("hpd serves no live view (record.live)")?;
+    eprintln!("live: ws://{addr}");
+    let start = Instant::now();
+    while status(socket)?.record.live_clients.unwrap_or(0) < n {
+        if start.elapsed() > Duration::from_secs(120) {
+            bail!("fewer than {n} viewers connected to ws://{addr} within 120 s");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Ok(())
+}
+
 /// Every reply of one request, the last being the final one.
 fn request(socket: &Path, req: &Request) -> Result<Vec<Reply>> {
     let mut c = Connection::open(socket)?;
@@ -506,7 +551,21 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
         Controller::Pbvs => vec![Controller::Learned, Controller::Pbvs],
         Controller::Learned => vec![Controller::Learned],
     };
-    let mut tallies: Vec<Tally> = controllers.iter().map(|_| Tally::default()).collect();
+    // Each target's reaches: a controller and whether the reach is recorded.
+    let runs: Vec<(Controller, bool)> = if args.record_budget {
+        if controllers.len() > 1 {
+            bail!(
+                "--record-budget compares one controller with itself: leave out --controller pbvs"
+            );
+        }
+        vec![(controllers[0], false), (controllers[0], true)]
+    } else {
+        controllers
+            .iter()
+            .map(|c| (*c, args.record.is_some()))
+            .collect()
+    };
+    let mut tallies: Vec<Tally> = runs.iter().map(|_| Tally::default()).collect();
     let bench = Bench {
         args: &args,
         socket: &socket,
@@ -554,11 +613,21 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
         let estimate: Vec<f64> = (0..3).map(|i| truth_mm[i] + dir[i] * e).collect();
         // Every controller starts this target from the same pose, on the grid.
         let start_deg = start_pose(&socket, args.resolution)?;
-        for (c, tally) in controllers.iter().zip(tallies.iter_mut()) {
-            if c != &controllers[0] {
+        // With --record-budget the recorded reach goes first on every other target, so
+        // that neither kind always comes second.
+        let mut order: Vec<usize> = (0..runs.len()).collect();
+        if args.record_budget && k % 2 == 1 {
+            order.reverse();
+        }
+        for (n, &i) in order.iter().enumerate() {
+            let (c, record) = runs[i];
+            if n > 0 {
                 move_to(&socket, &start_deg)?;
             }
-            let label = if controllers.len() > 1 {
+            let label = if args.record_budget {
+                let what = if record { "recorded" } else { "plain" };
+                format!("target {:>3} {what:>8}", k + 1)
+            } else if controllers.len() > 1 {
                 format!("target {:>3} {c:>7}", k + 1)
             } else {
                 format!("target {:>3}", k + 1)
@@ -567,18 +636,25 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
                 estimate: &estimate,
                 truth_mm,
             };
-            reach_one(&bench, *c, &target, &label, tally)?;
+            reach_one(&bench, (c, record), &target, &label, &mut tallies[i])?;
         }
     }
-    let reports: Vec<(Controller, Value)> = controllers
+    let reports: Vec<(Controller, Value)> = runs
         .iter()
         .zip(&tallies)
-        .map(|(c, t)| (*c, t.report(&args, min_disp_mm)))
+        .map(|((c, _), t)| (*c, t.report(&args, min_disp_mm)))
         .collect();
     let mut result = reports[0].1.clone();
+    if args.record_budget {
+        result["record_budget"] = record_budget(&tallies[0], &tallies[1], &reports);
+    }
+    if args.live_viewers.is_some() {
+        let r = status(&socket)?.record;
+        result["recorder"] = serde_json::to_value(&r).context("encode the recorder")?;
+    }
     // Targets drawn again because hpd found no way onto their block's face.
     result["skipped_targets"] = skipped.into();
-    if reports.len() > 1 {
+    if controllers.len() > 1 {
         result["controllers"] = reports
             .iter()
             .map(|(c, r)| (c.name().to_string(), r.clone()))
@@ -596,11 +672,19 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
                 args.estimate_error_mm
             ),
             min_displacement_mm: min_disp_mm,
-            series: controllers
+            series: runs
                 .iter()
                 .zip(&tallies)
-                .map(|(c, t)| crate::bench_plot::Series {
-                    name: c.name().to_string(),
+                .map(|((c, record), t)| crate::bench_plot::Series {
+                    name: if args.record_budget {
+                        format!(
+                            "{} {}",
+                            c.name(),
+                            if *record { "recorded" } else { "plain" }
+                        )
+                    } else {
+                        c.name().to_string()
+                    },
                     errors_mm: t.errors_mm.clone(),
                     iterations: t.iterations.iter().map(|i| *i as u32).collect(),
                 })
@@ -613,7 +697,7 @@ fn reach(args: BenchReachArgs) -> Result<ExitCode> {
     }
     if args.json {
         println!("{result}");
-    } else if reports.len() > 1 {
+    } else if controllers.len() > 1 {
         print_side_by_side(&reports);
     } else {
         println!(
@@ -692,6 +776,34 @@ impl Tally {
             "median_non_motion_share": median(&self.non_motion_share),
         })
     }
+}
+
+/// What recording costs: the reach times of the same targets from the same start poses,
+/// recorded and not.
+fn record_budget(plain: &Tally, recorded: &Tally, reports: &[(Controller, Value)]) -> Value {
+    let (p, r) = (median(&plain.reach_s), median(&recorded.reach_s));
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    // Target by target (both reaches of a target moved from the same pose to the same
+    // mark), the ratio's median: less sensitive to one long reach than the medians' ratio.
+    let paired: Vec<f64> = plain
+        .reach_s
+        .iter()
+        .zip(&recorded.reach_s)
+        .map(|(a, b)| b / a)
+        .collect();
+    json!({
+        "median_reach_s_plain": p,
+        "median_reach_s_recorded": r,
+        "median_ratio": r / p,
+        "mean_reach_s_plain": mean(&plain.reach_s),
+        "mean_reach_s_recorded": mean(&recorded.reach_s),
+        "mean_ratio": mean(&recorded.reach_s) / mean(&plain.reach_s),
+        // Only when no reach of either kind was refused (else the pairs would not match).
+        "median_paired_ratio": (plain.reach_s.len() == recorded.reach_s.len()).then(|| median(&paired)),
+        "mean_iterations_plain": reports[0].1["mean_iterations"],
+        "mean_iterations_recorded": reports[1].1["mean_iterations"],
+        "budget_ratio": 1.05,
+    })
 }
 
 /// The median, NaN of nothing.
@@ -815,7 +927,7 @@ struct BenchTarget<'a> {
 /// One reach of `target` from its estimate, with its true error.
 fn reach_one(
     bench: &Bench<'_>,
-    controller: Controller,
+    (controller, record): (Controller, bool),
     target: &BenchTarget<'_>,
     label: &str,
     tally: &mut Tally,
@@ -840,7 +952,7 @@ fn reach_one(
             controller: Some(controller),
             dry_run: None,
             keep_out: Some(vec![block_at(truth_mm)]),
-            record: args.record.is_some().then_some(true),
+            record: record.then_some(true),
         },
     )?;
     let took = t0.elapsed().as_secs_f64();

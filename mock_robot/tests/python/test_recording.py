@@ -82,6 +82,12 @@ def _read(path):
     return summary, meta, by_topic
 
 
+def _metadata(path):
+    """The file's metadata records: {name: {key: value}}."""
+    with open(path, "rb") as f:
+        return {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+
+
 def test_the_recording_has_every_channel_with_its_schema(recording):
     path, _ = recording
     summary, meta, by_topic = _read(path)
@@ -120,9 +126,14 @@ def test_joint_states_come_at_the_rtde_rate_over_the_reach(recording):
     seqs = [s["seq"] for s in states]
     assert seqs == sorted(set(seqs)), "samples repeated or out of order"
     assert seqs[-1] - seqs[0] + 1 == expected, (seqs[0], seqs[-1], expected)
-    # ... and the recording holds them, less those hpd's state task skipped (it reads the
-    # newest sample: on a busy machine it misses some, and their counter shows where).
-    assert len(states) >= 0.5 * expected, (len(states), expected)
+    # ... and the recording holds every one of them (the recorder taps the RTDE client, not
+    # the newest-wins state), less only what its queues dropped and counted, which the
+    # file's metadata says.
+    counters = _metadata(path)["hpreach.recording"]
+    missing = expected - len(states)
+    assert missing == int(counters["missed"]), (missing, counters)
+    assert missing <= int(counters["dropped"]) + int(counters["rtde_dropped"]), counters
+    assert int(counters["joint_states"]) == len(states), counters
     for s in states:
         assert len(s["q_rad"]) == 6 and len(s["qd_rad_s"]) == 6
 
