@@ -682,11 +682,9 @@ impl Writer {
             ..
         } = c;
         for (eye, data) in [left, right].into_iter().enumerate() {
-            let frame_id = if eye == 0 {
-                "camera_left"
-            } else {
-                "camera_right"
-            };
+            // The left eye is the camera frame of `/tf` (the hand-eye's); the right eye has
+            // no transform there (the recording does not carry the rig).
+            let frame_id = if eye == 0 { CAMERA } else { "camera_right" };
             let image = RawImage {
                 timestamp: Some(ts(t_ns)),
                 frame_id: frame_id.into(),
