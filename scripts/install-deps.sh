@@ -7,6 +7,7 @@ packages=(
   build-essential pkg-config
   clang libclang-dev          # bindgen for the opencv crate (clang-runtime)
   libopencv-dev               # Debian's OpenCV 4.6: calib3d, imgproc, videoio, imgcodecs
+  libopencv-contrib-dev       # its contrib modules: aruco (the tag target); libopencv-dev pulls it too
   python3 python3-venv python3-pip   # the ur-rtde acceptance test runs in a virtual environment
   systemd                     # systemd-analyze verify of the unit files
   dpkg-dev binutils           # the Debian package: dpkg-shlibdeps, strip, readelf

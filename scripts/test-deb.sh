@@ -18,7 +18,7 @@ deb=$("$root/scripts/build-deb.sh" --profile "$profile" --out "$tmp/out")
 echo "test-deb: $(basename "$deb")"
 
 depends=$(dpkg-deb -f "$deb" Depends)
-for lib in libopencv-core406 libopencv-calib3d406 libopencv-imgproc406 libopencv-videoio406 libc6 systemd fonts-dejavu-core; do
+for lib in libopencv-core406 libopencv-calib3d406 libopencv-imgproc406 libopencv-videoio406 libopencv-contrib406 libc6 systemd fonts-dejavu-core; do
     grep -q "$lib" <<< "$depends" || fail "Depends lacks $lib: $depends"
 done
 if grep -q -- "-dev" <<< "$depends"; then fail "Depends names a -dev package: $depends"; fi

@@ -28,6 +28,8 @@ pub enum Feature {
     Target,
     /// The needle tip.
     Tip,
+    /// The target's fiducial tag.
+    Tag,
 }
 
 impl std::fmt::Display for Feature {
@@ -35,6 +37,7 @@ impl std::fmt::Display for Feature {
         f.write_str(match self {
             Feature::Target => "target cross mark",
             Feature::Tip => "needle tip",
+            Feature::Tag => "target tag",
         })
     }
 }
@@ -176,6 +179,14 @@ pub enum StereoError {
     CrossCheck {
         /// Distance between the two results (m).
         diff_m: f64,
+    },
+    /// The tags in view do not name one target.
+    #[error("tags {ids:?}: {detail}")]
+    TagIds {
+        /// The ids concerned.
+        ids: Vec<u32>,
+        /// What is wrong and what to do.
+        detail: String,
     },
     /// A parameter is out of range.
     #[error("invalid {name}: {value} ({reason})")]

@@ -10,7 +10,9 @@
 //!   is hpreach's own calibration (written by `hp-calib`, atomic writes).
 //! - [`Rectifier`]: sparse rectification with OpenCV and triangulation by the paper's
 //!   equations 2–3, cross-checked with `triangulatePoints`.
-//! - [`detect`]: sub-pixel detection on raw luma.
+//! - [`detect`]: sub-pixel detection on raw luma (the cross and the needle tip); [`tag`]:
+//!   AprilTag 36h11 fiducials through OpenCV's aruco module, the other kind of target
+//!   ([`TargetKind`]).
 //! - [`StereoMeasurer`]: the measurement hpd calls, [`Measurement`] and [`BaseDelta`];
 //!   [`coverage`]: whether their covariances hold the true errors as often as they claim.
 //!
@@ -42,6 +44,7 @@ pub mod image;
 mod measure;
 mod rectify;
 mod source;
+pub mod tag;
 pub mod wire;
 mod zed_conf;
 
@@ -54,8 +57,9 @@ pub use error::{Eye, Feature, Result, StereoError};
 pub use frame::{PixelFormat, StereoFrame};
 pub use measure::{
     BaseDelta, CalibratedTip, FrameDetections, MeasureConfig, Measurement, PointEstimate,
-    StereoMeasurer, StereoPoint, TipSource,
+    StereoMeasurer, StereoPoint, TagStereo, TargetKind, TipSource,
 };
+pub use tag::{TagBitmap, TagFamily, TagTarget};
 pub use rectify::Rectifier;
 pub use source::{
     check_device_size, frame_from_mat, read_frame_files, read_gray, write_side_by_side_png,

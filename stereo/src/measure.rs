@@ -7,7 +7,7 @@
 //! as a cross-check, and a covariance propagated from the detections' own scatter.
 //! Over N frames the rectified coordinates are averaged before triangulating.
 
-use nalgebra::{Isometry3, Matrix2, Matrix3, Matrix3x4, Matrix4, Vector3};
+use nalgebra::{Isometry3, Matrix2, Matrix3, Matrix3x4, Matrix4, Vector2, Vector3};
 use serde::Serialize;
 
 use crate::detect::{
@@ -15,15 +15,31 @@ use crate::detect::{
 };
 use crate::image::GrayView;
 use crate::source::FrameSource;
+use crate::tag::{detect_tags, map_from_tag, TagDetection, TagDetectorConfig, TagTarget};
 use crate::{
     CalibrationFile, Eye, Feature, Rectifier, Result, StereoError, StereoFrame, StereoRig,
 };
+
+/// What the measurer takes for the target.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum TargetKind {
+    /// A dark cross on a light face (the paper's mark): its centre.
+    #[default]
+    Cross,
+    /// A fiducial tag: its centre or a point at an offset on its plane; its corners also
+    /// give the face's normal.
+    Tag(TagTarget),
+}
 
 /// Settings of the measurement.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MeasureConfig {
     /// Detector settings.
     pub detector: DetectorConfig,
+    /// The target's kind.
+    pub target: TargetKind,
+    /// Tag detector settings (for a tag target).
+    pub tag_detector: TagDetectorConfig,
     /// Largest accepted row difference of a feature after rectification (px).
     pub max_epipolar_px: f64,
     /// Largest accepted distance between equations 2–3 and `triangulatePoints` (m).
@@ -58,6 +74,8 @@ impl Default for MeasureConfig {
     fn default() -> Self {
         MeasureConfig {
             detector: DetectorConfig::default(),
+            target: TargetKind::Cross,
+            tag_detector: TagDetectorConfig::default(),
             max_epipolar_px: 1.5,
             cross_check_m: 1e-6,
             hand_eye_sigma_rad: 0.05f64.to_radians(),
@@ -84,11 +102,22 @@ pub struct StereoPoint {
     pub cov_right: Matrix2<f64>,
 }
 
+/// A tag's four corners seen by both eyes (rectified px), in aruco's order.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TagStereo {
+    /// The tag's id.
+    pub id: u32,
+    /// Its corners.
+    pub corners: [StereoPoint; 4],
+}
+
 /// One frame's detections.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrameDetections {
-    /// The cross mark.
+    /// The target point: the cross mark's centre, or the tag's (offset) point.
     pub target: StereoPoint,
+    /// The tag's corners, for a tag target.
+    pub tag: Option<TagStereo>,
     /// The needle tip as seen; `None` where the calibrated tip stands in (the tip over
     /// the mark's lines, or not found with a calibration at hand).
     pub tip: Option<StereoPoint>,
@@ -156,6 +185,11 @@ pub struct Measurement {
     pub frames: usize,
     /// Where the tip came from.
     pub tip_source: TipSource,
+    /// The tag measured, for a tag target.
+    pub tag_id: Option<u32>,
+    /// The tag face's unit normal out of the printed face (left camera frame), from its
+    /// four triangulated corners; for a tag target.
+    pub target_normal: Option<Vector3<f64>>,
 }
 
 /// The target–tip vector in the robot base frame.
@@ -178,6 +212,17 @@ impl Measurement {
     /// 1-σ length of the camera-frame uncertainty: √trace(cov) (m).
     pub fn sigma_m(&self) -> f64 {
         self.delta_cov_camera_m2.trace().max(0.0).sqrt()
+    }
+
+    /// The tag face's normal in the base frame (for a tag target): the direction the
+    /// needle should come in against.
+    pub fn normal_in_base(
+        &self,
+        base_from_flange: &Isometry3<f64>,
+        flange_from_camera: &Isometry3<f64>,
+    ) -> Option<Vector3<f64>> {
+        self.target_normal
+            .map(|n| base_from_flange.rotation * flange_from_camera.rotation * n)
     }
 
     /// Rotates the vector into the base frame through the flange pose (from the robot)
@@ -391,30 +436,44 @@ impl StereoMeasurer {
                 [Some(((l.x, l.y), px)), Some(((r.x, r.y), px))]
             }
         };
-        // Near contact the mark is where the needle's point is.
-        let seeds = match self
-            .calibrated_tip
-            .and_then(|t| rig.project_both(&t.position_m))
-        {
-            Some((l, r)) => [vec![(l.x, l.y)], vec![(r.x, r.y)]],
-            None => [Vec::new(), Vec::new()],
+        let (target, tag, marks) = match self.cfg.target {
+            TargetKind::Cross => {
+                // Near contact the mark is where the needle's point is.
+                let seeds = match self
+                    .calibrated_tip
+                    .and_then(|t| rig.project_both(&t.position_m))
+                {
+                    Some((l, r)) => [vec![(l.x, l.y)], vec![(r.x, r.y)]],
+                    None => [Vec::new(), Vec::new()],
+                };
+                let cross = [
+                    detect_cross_candidates(&views[0], &coarse[0], Eye::Left, d, hints[0], &seeds[0]),
+                    detect_cross_candidates(&views[1], &coarse[1], Eye::Right, d, hints[1], &seeds[1]),
+                ];
+                let [cl, cr] = cross;
+                let (cl, cr) = both(Feature::Target, cl, cr)?;
+                let (cl, cr) = self.associate(cl, cr, hint.map(|h| h.0))?;
+                let marks = [
+                    cl.lines.iter().flatten().copied().collect::<Vec<_>>(),
+                    cr.lines.iter().flatten().copied().collect::<Vec<_>>(),
+                ];
+                (self.cross_point(&cl, &cr)?, None, marks)
+            }
+            TargetKind::Tag(t) => {
+                let (target, tag, marks) = self.detect_tag_pair(&views, &t, hint.map(|h| h.0))?;
+                (target, Some(tag), marks)
+            }
         };
-        let cross = [
-            detect_cross_candidates(&views[0], &coarse[0], Eye::Left, d, hints[0], &seeds[0]),
-            detect_cross_candidates(&views[1], &coarse[1], Eye::Right, d, hints[1], &seeds[1]),
-        ];
+        let (ml, mr) = (&marks[0][..], &marks[1][..]);
         let tip = [
             detect_tip(&views[0], &coarse[0], Eye::Left, d),
             detect_tip(&views[1], &coarse[1], Eye::Right, d),
         ];
-        let [cl, cr] = cross;
-        let (cl, cr) = both(Feature::Target, cl, cr)?;
-        let (cl, cr) = self.associate(cl, cr, hint.map(|h| h.0))?;
         let [tl, tr] = tip;
         let live = both(Feature::Tip, tl, tr);
         let needle_near_mark = match (&live, &self.calibrated_tip) {
-            (Ok((tl, tr)), _) => !(self.clear_of_mark(tl, &cl) && self.clear_of_mark(tr, &cr)),
-            (Err(_), Some(cal)) => self.calibrated_near_mark(cal, &cl, &cr),
+            (Ok((tl, tr)), _) => !(self.clear_of_mark(tl, ml) && self.clear_of_mark(tr, mr)),
+            (Err(_), Some(cal)) => self.calibrated_near_mark(cal, ml, mr),
             (Err(_), None) => false,
         };
         let tip = match (&self.calibrated_tip, live) {
@@ -427,7 +486,7 @@ impl StereoMeasurer {
                 None
             }
             (Some(cal), Ok((tl, tr))) => {
-                let clear = self.clear_of_mark(&tl, &cl) && self.clear_of_mark(&tr, &cr);
+                let clear = self.clear_of_mark(&tl, ml) && self.clear_of_mark(&tr, mr);
                 let live = if clear {
                     self.tip_point(&tl, &tr).and_then(|p| {
                         let seen = self.triangulate(Feature::Tip, &p)?;
@@ -459,9 +518,9 @@ impl StereoMeasurer {
                 }
             }
         };
-        let target = self.cross_point(&cl, &cr)?;
         Ok(FrameDetections {
             target,
+            tag,
             tip,
             needle_near_mark,
         })
@@ -545,14 +604,15 @@ impl StereoMeasurer {
     }
 
     /// Whether the needle near its tip (the tip and the shaft the refinement reads behind
-    /// it) stays `tip_clearance_px` away from every point found on the mark's lines.
-    fn clear_of_mark(&self, tip: &crate::detect::TipDetection, cross: &CrossDetection) -> bool {
+    /// it) stays `tip_clearance_px` away from every point found on the mark's lines (or a
+    /// tag's edges).
+    fn clear_of_mark(&self, tip: &crate::detect::TipDetection, mark: &[(f64, f64)]) -> bool {
         // The refinement reads 60 px of shaft behind the tip and a window of some 30 px
         // across: keep the lines that far and the clearance away.
         let (reach, half_width) = (80.0, 15.0);
         let limit = half_width + self.cfg.tip_clearance_px;
         let a = tip.axis;
-        cross.lines.iter().flatten().all(|p| {
+        mark.iter().all(|p| {
             let d = (p.0 - tip.tip.0, p.1 - tip.tip.1);
             // Behind the tip is against the axis (the axis points toward the apex).
             let along = -(d.0 * a.0 + d.1 * a.1);
@@ -575,21 +635,18 @@ impl StereoMeasurer {
     fn calibrated_near_mark(
         &self,
         cal: &CalibratedTip,
-        cl: &CrossDetection,
-        cr: &CrossDetection,
+        ml: &[(f64, f64)],
+        mr: &[(f64, f64)],
     ) -> bool {
         let Some((l, r)) = self.rect.rig().project_both(&cal.position_m) else {
             return false;
         };
         // The shaft read behind the tip and the window across it, as in `clear_of_mark`.
         let limit = 80.0 + 15.0 + self.cfg.tip_clearance_px;
-        let near = |c: &CrossDetection, t: (f64, f64)| {
-            c.lines
-                .iter()
-                .flatten()
-                .any(|p| (p.0 - t.0).hypot(p.1 - t.1) < limit)
+        let near = |m: &[(f64, f64)], t: (f64, f64)| {
+            m.iter().any(|p| (p.0 - t.0).hypot(p.1 - t.1) < limit)
         };
-        near(cl, (l.x, l.y)) || near(cr, (r.x, r.y))
+        near(ml, (l.x, l.y)) || near(mr, (r.x, r.y))
     }
 
     fn tip_point(
@@ -840,14 +897,15 @@ impl StereoMeasurer {
         if n == 0 {
             return Err(StereoError::NoFrame("no detections".into()));
         }
+        let feature = self.target_feature();
         let mean_target = mean_point(dets.iter().map(|d| &d.target));
-        let mut target = self.triangulate(Feature::Target, &mean_target)?;
+        let mut target = self.triangulate(feature, &mean_target)?;
         if n >= 5 {
             let per: Vec<Vector3<f64>> = dets
                 .iter()
                 .map(|d| {
                     Ok(self
-                        .triangulate_checked(Feature::Target, &d.target, false)?
+                        .triangulate_checked(feature, &d.target, false)?
                         .position_m)
                 })
                 .collect::<Result<_>>()?;
@@ -883,6 +941,7 @@ impl StereoMeasurer {
                 })
             }
         };
+        let (tag_id, target_normal) = self.tag_normal(dets)?;
         Ok(Measurement {
             delta_camera_m: target.position_m - tip.position_m,
             delta_cov_camera_m2: target.cov_m2 + tip.cov_m2,
@@ -890,7 +949,226 @@ impl StereoMeasurer {
             tip,
             frames: n,
             tip_source,
+            tag_id,
+            target_normal,
         })
+    }
+
+    /// The feature the target is, for errors.
+    fn target_feature(&self) -> Feature {
+        match self.cfg.target {
+            TargetKind::Cross => Feature::Target,
+            TargetKind::Tag(_) => Feature::Tag,
+        }
+    }
+
+    /// The tag's id and its face's normal over N frames: each corner averaged in
+    /// rectified pixels and triangulated, the normal across the diagonals. `(None, None)`
+    /// for a cross target.
+    fn tag_normal(&self, dets: &[FrameDetections]) -> Result<(Option<u32>, Option<Vector3<f64>>)> {
+        let Some(tags) = dets.iter().map(|d| d.tag).collect::<Option<Vec<TagStereo>>>() else {
+            return Ok((None, None));
+        };
+        let Some(first) = tags.first() else {
+            return Ok((None, None));
+        };
+        if let Some(other) = tags.iter().find(|t| t.id != first.id) {
+            return Err(StereoError::TagIds {
+                ids: vec![first.id, other.id],
+                detail: "the frames of one measurement saw different tags".into(),
+            });
+        }
+        let mut c = [Vector3::zeros(); 4];
+        for (k, corner) in c.iter_mut().enumerate() {
+            let m = mean_point(tags.iter().map(|t| &t.corners[k]));
+            *corner = self.triangulate_checked(Feature::Tag, &m, false)?.position_m;
+        }
+        let n = (c[3] - c[1]).cross(&(c[2] - c[0]));
+        let n = n.try_normalize(1e-12).ok_or_else(|| StereoError::Refinement {
+            feature: Feature::Tag,
+            eye: Eye::Left,
+            reason: "the triangulated corners are degenerate".into(),
+        })?;
+        Ok((Some(first.id), Some(n)))
+    }
+
+    /// The target tag seen by both eyes: its target point, its corners and the points on
+    /// its edges (raw px, for the needle's clearance). Tags of another id are ignored;
+    /// without an id the one tag in view, or the one nearest `expected`.
+    fn detect_tag_pair(
+        &self,
+        views: &[GrayView; 2],
+        t: &TagTarget,
+        expected: Option<Vector3<f64>>,
+    ) -> Result<(StereoPoint, TagStereo, [Vec<(f64, f64)>; 2])> {
+        t.validate()?;
+        let cfg = &self.cfg.tag_detector;
+        let find = |i: usize, eye: Eye| -> Result<Vec<TagDetection>> {
+            let found: Vec<TagDetection> = detect_tags(&views[i], t.family, cfg)?
+                .into_iter()
+                .filter(|d| t.id.is_none_or(|id| d.id == id))
+                .collect();
+            if found.is_empty() {
+                return Err(StereoError::NotSeen {
+                    feature: Feature::Tag,
+                    eye,
+                });
+            }
+            Ok(found)
+        };
+        let (left, right) = both(Feature::Tag, find(0, Eye::Left), find(1, Eye::Right))?;
+        for (eye, dets) in [(Eye::Left, &left), (Eye::Right, &right)] {
+            let mut ids: Vec<u32> = dets.iter().map(|d| d.id).collect();
+            ids.sort_unstable();
+            if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
+                return Err(StereoError::TagIds {
+                    ids: vec![w[0]],
+                    detail: format!("the {eye} image shows this id twice; give every tag in view its own id"),
+                });
+            }
+        }
+        let pairs: Vec<(&TagDetection, &TagDetection)> = left
+            .iter()
+            .flat_map(|a| right.iter().filter(move |b| b.id == a.id).map(move |b| (a, b)))
+            .collect();
+        let pair = match (pairs.len(), expected) {
+            (0, _) => {
+                return Err(StereoError::OutsideOverlap {
+                    feature: Feature::Tag,
+                    detail: format!(
+                        "no tag id seen by both cameras (left {:?}, right {:?})",
+                        left.iter().map(|d| d.id).collect::<Vec<_>>(),
+                        right.iter().map(|d| d.id).collect::<Vec<_>>()
+                    ),
+                })
+            }
+            (1, _) => pairs[0],
+            (_, Some(e)) => {
+                let mut best: Option<(f64, (&TagDetection, &TagDetection))> = None;
+                for p in &pairs {
+                    let Ok((sp, _)) = self.tag_point(p.0, p.1, t) else {
+                        continue;
+                    };
+                    let Ok(est) = self.triangulate(Feature::Tag, &sp) else {
+                        continue;
+                    };
+                    let d = (est.position_m - e).norm();
+                    if best.is_none_or(|(b, _)| d < b) {
+                        best = Some((d, *p));
+                    }
+                }
+                best.map(|b| b.1).unwrap_or(pairs[0])
+            }
+            (_, None) => {
+                return Err(StereoError::TagIds {
+                    ids: pairs.iter().map(|p| p.0.id).collect(),
+                    detail: "several tags in view; name the target's tag id".into(),
+                })
+            }
+        };
+        let (target, tag) = self.tag_point(pair.0, pair.1, t)?;
+        let marks = [
+            pair.0.edges.iter().flatten().copied().collect(),
+            pair.1.edges.iter().flatten().copied().collect(),
+        ];
+        Ok((target, tag, marks))
+    }
+
+    /// The target point and the corners of one tag seen by both eyes.
+    fn tag_point(
+        &self,
+        l: &TagDetection,
+        r: &TagDetection,
+        t: &TagTarget,
+    ) -> Result<(StereoPoint, TagStereo)> {
+        let off = t.offset_units();
+        let (lp, lcov) = self.rectified_tag(Eye::Left, l, off)?;
+        let (rp, rcov) = self.rectified_tag(Eye::Right, r, off)?;
+        let point = |k: usize| StereoPoint {
+            left: lp[k],
+            right: rp[k],
+            cov_left: lcov[k],
+            cov_right: rcov[k],
+        };
+        Ok((
+            point(4),
+            TagStereo {
+                id: l.id,
+                corners: [point(0), point(1), point(2), point(3)],
+            },
+        ))
+    }
+
+    /// One eye's tag in rectified pixels: straight lines fitted to each edge's points,
+    /// the corners where they meet and the target point (`off` in tag units) through the
+    /// homography of the corners. Returns the 4 corners and the point (index 4), with
+    /// covariances propagated from each line's offset (rms²/n) and angle (rms²/Σt²).
+    #[allow(clippy::type_complexity)]
+    fn rectified_tag(
+        &self,
+        eye: Eye,
+        det: &TagDetection,
+        off: (f64, f64),
+    ) -> Result<([(f64, f64); 5], [Matrix2<f64>; 5])> {
+        let refine = |reason: String| StereoError::Refinement {
+            feature: Feature::Tag,
+            eye,
+            reason,
+        };
+        let mut lines = Vec::with_capacity(4);
+        for (k, e) in det.edges.iter().enumerate() {
+            let pts = self.rect.rectify_points(eye, e)?;
+            let fit = LineFit::fit(&pts).ok_or_else(|| refine(format!("edge {k} degenerate")))?;
+            let st2: f64 = pts
+                .iter()
+                .map(|p| ((p.0 - fit.point.0) * fit.dir.0 + (p.1 - fit.point.1) * fit.dir.1).powi(2))
+                .sum();
+            let var_d = fit.rms.powi(2) / fit.n as f64;
+            let var_angle = fit.rms.powi(2) / st2.max(1e-9);
+            lines.push((fit, var_d, var_angle));
+        }
+        // Each line shifted along its normal by p[2k] and turned about its centroid by
+        // p[2k + 1].
+        let eval = |p: &[f64; 8]| -> Option<[(f64, f64); 5]> {
+            let mut fits = [lines[0].0; 4];
+            for (k, f) in fits.iter_mut().enumerate() {
+                let base = lines[k].0;
+                let n = base.normal();
+                let (c, s) = (p[2 * k + 1].cos(), p[2 * k + 1].sin());
+                f.point = (base.point.0 + n.0 * p[2 * k], base.point.1 + n.1 * p[2 * k]);
+                f.dir = (base.dir.0 * c - base.dir.1 * s, base.dir.0 * s + base.dir.1 * c);
+            }
+            let mut c = [(0.0, 0.0); 4];
+            for (k, corner) in c.iter_mut().enumerate() {
+                *corner = fits[(k + 3) % 4].intersect(&fits[k])?;
+            }
+            let t = map_from_tag(&c, off.0, off.1)?;
+            Some([c[0], c[1], c[2], c[3], t])
+        };
+        let degenerate = || refine("the edges do not form a quadrilateral".into());
+        let base = eval(&[0.0; 8]).ok_or_else(degenerate)?;
+        let mut cov = [Matrix2::zeros(); 5];
+        for j in 0..8 {
+            let (k, angle) = (j / 2, j % 2 == 1);
+            let (var, h) = if angle {
+                (lines[k].2, 1e-6)
+            } else {
+                (lines[k].1, 1e-4)
+            };
+            let mut p = [0.0; 8];
+            p[j] = h;
+            let plus = eval(&p).ok_or_else(degenerate)?;
+            p[j] = -h;
+            let minus = eval(&p).ok_or_else(degenerate)?;
+            for i in 0..5 {
+                let g = Vector2::new(
+                    (plus[i].0 - minus[i].0) / (2.0 * h),
+                    (plus[i].1 - minus[i].1) / (2.0 * h),
+                );
+                cov[i] += g * g.transpose() * var;
+            }
+        }
+        Ok((base, cov))
     }
 
     /// The live tip over N frames: averaged in rectified pixels, then triangulated; the
