@@ -27,6 +27,9 @@ pub fn scene(world: &World, flange: &Isometry3<f64>, seed: u64) -> Scene {
             face.size_m = block.size_mm[0].min(block.size_mm[1]) * 1e-3;
             face.cross_half_length_m = mark.cross_arm_mm * 1e-3;
             face.line_width_m = mark.line_width_mm * 1e-3;
+            // Validated when the world was read; a world built in code that is wrong
+            // shows its cross.
+            face.tag = mark.tag().ok().flatten();
             scene.blocks.push(face);
         }
     }

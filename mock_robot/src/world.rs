@@ -20,6 +20,13 @@
 //! offset_mm = [0, 0]                        # on the top face, from its centre
 //! cross_arm_mm = 8                          # half length of each cross arm
 //! line_width_mm = 1
+//! [[blocks.targets]]
+//! id = "a2"
+//! kind = "tag"                              # "cross" (the default) or "tag"
+//! tag_family = "apriltag_36h11"             # the default family
+//! tag_id = 7                                # names the target among tags in view
+//! tag_size_mm = 16                          # the black square's edge
+//! offset_mm = [0, 0]                        # the tag's centre (the target point)
 //!
 //! [board]
 //! origin_mm = [150, -480, 40]   # the first inner corner
@@ -36,7 +43,9 @@ use std::path::Path;
 use hp_arm::{Isometry3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
+use crate::camera::TagMark;
 use crate::MockError;
+use hp_stereo::TagFamily;
 
 mod camera;
 pub use camera::{CameraSpec, LightSpec};
@@ -60,12 +69,35 @@ pub struct StartSpec {
     pub q_deg: [f64; 6],
 }
 
-/// A cross-shaped target mark on a block's top face.
+/// What a target mark looks like.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MarkKind {
+    /// A dark cross: two lines crossing at the target point.
+    #[default]
+    Cross,
+    /// A fiducial tag centred on the target point.
+    Tag,
+}
+
+/// A target mark on a block's top face: a cross, or a fiducial tag (`kind = "tag"`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TargetMark {
     /// Unique id.
     pub id: String,
+    /// Cross or tag.
+    #[serde(default)]
+    pub kind: MarkKind,
+    /// A tag's family (default apriltag_36h11).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tag_family: Option<TagFamily>,
+    /// A tag's id in its family.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tag_id: Option<u32>,
+    /// A tag's black square edge (mm).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tag_size_mm: Option<f64>,
     /// Offset from the top face's centre, in the block's x, y (mm).
     #[serde(default)]
     pub offset_mm: [f64; 2],
@@ -83,6 +115,49 @@ fn default_cross_arm() -> f64 {
 
 fn default_line_width() -> f64 {
     1.0
+}
+
+impl TargetMark {
+    /// The tag this mark is (`None` for a cross); errors name the key that is wrong.
+    pub fn tag(&self) -> Result<Option<TagMark>, String> {
+        let key = |k: &str| format!("target {}: {k}", self.id);
+        match self.kind {
+            MarkKind::Cross => {
+                for (name, set) in [
+                    ("tag_family", self.tag_family.is_some()),
+                    ("tag_id", self.tag_id.is_some()),
+                    ("tag_size_mm", self.tag_size_mm.is_some()),
+                ] {
+                    if set {
+                        return Err(format!("{} is for kind = \"tag\"", key(name)));
+                    }
+                }
+                Ok(None)
+            }
+            MarkKind::Tag => {
+                let family = self.tag_family.unwrap_or_default();
+                let id = self
+                    .tag_id
+                    .ok_or_else(|| format!("{} is missing (kind = \"tag\")", key("tag_id")))?;
+                let size = self.tag_size_mm.ok_or_else(|| {
+                    format!("{} is missing (kind = \"tag\")", key("tag_size_mm"))
+                })?;
+                if !(size.is_finite() && size > 0.0) {
+                    return Err(format!("{} {size} must be a positive number", key("tag_size_mm")));
+                }
+                if id >= family.codes() {
+                    return Err(format!(
+                        "{} {id} is not a code of {family} (0 to {})",
+                        key("tag_id"),
+                        family.codes() - 1
+                    ));
+                }
+                TagMark::new(family, id, size * 1e-3)
+                    .map(Some)
+                    .map_err(|e| format!("{}: {e}", key("tag_id")))
+            }
+        }
+    }
 }
 
 /// A box standing on the table, its top face horizontal.
@@ -259,6 +334,28 @@ impl World {
                 if !ids.insert(format!("target:{}", t.id)) {
                     return Err(format!("target id {} used twice", t.id));
                 }
+                if let Some(tag) = t.tag()? {
+                    // A one-cell white quiet zone around the black square, on the face.
+                    let cells = tag.bitmap.cells as f64;
+                    let reach = (t.offset_mm[0].abs().max(t.offset_mm[1].abs()))
+                        + tag.size_m * 1e3 * (cells + 2.0) / cells / 2.0;
+                    let face = b.size_mm[0].min(b.size_mm[1]) / 2.0;
+                    if reach > face {
+                        return Err(format!(
+                            "target {}: tag_size_mm {} with its one-cell white margin does not fit on block {}'s face at offset_mm {:?}",
+                            t.id,
+                            tag.size_m * 1e3,
+                            b.id,
+                            t.offset_mm
+                        ));
+                    }
+                    if !ids.insert(format!("tag:{}:{}", tag.family, tag.id)) {
+                        return Err(format!(
+                            "target {}: tag_id {} of {} used twice: the id names the target",
+                            t.id, tag.id, tag.family
+                        ));
+                    }
+                }
             }
         }
         if let Some(camera) = &self.camera {
@@ -317,6 +414,10 @@ impl World {
             yaw_deg: 0.0,
             targets: vec![TargetMark {
                 id: id.to_string(),
+                kind: MarkKind::Cross,
+                tag_family: None,
+                tag_id: None,
+                tag_size_mm: None,
                 offset_mm: [0.0, 0.0],
                 cross_arm_mm: default_cross_arm(),
                 line_width_mm: default_line_width(),
@@ -384,6 +485,47 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("twice"));
+    }
+
+    const TAG_WORLD: &str = "[tool]\nneedle_length_mm = 80\n[start]\nq_deg=[0,0,0,0,0,0]\n[[blocks]]\nid='b'\ntop_center_mm=[300,0,50]\nsize_mm=[40,40,50]\n[[blocks.targets]]\nid='t'\nkind='tag'\ntag_id=7\ntag_size_mm=20\n[[blocks.targets]]\nid='c'\noffset_mm=[0,0]\n";
+
+    #[test]
+    fn a_tag_mark_parses_and_a_bad_one_names_its_key() {
+        let w = World::from_toml(TAG_WORLD, "t").unwrap();
+        let marks = &w.blocks[0].targets;
+        let tag = marks[0].tag().unwrap().unwrap();
+        assert_eq!((tag.family, tag.id), (TagFamily::AprilTag36h11, 7));
+        assert!((tag.size_m - 0.020).abs() < 1e-12);
+        // The cross stays the default.
+        assert_eq!(marks[1].kind, MarkKind::Cross);
+        assert!(marks[1].tag().unwrap().is_none());
+        let bad = |from: &str, to: &str| {
+            World::from_toml(&TAG_WORLD.replace(from, to), "t")
+                .unwrap_err()
+                .to_string()
+        };
+        let e = bad("tag_id=7\n", "");
+        assert!(e.contains("tag_id is missing"), "{e}");
+        let e = bad("tag_size_mm=20\n", "");
+        assert!(e.contains("tag_size_mm is missing"), "{e}");
+        let e = bad("tag_id=7", "tag_id=600");
+        assert!(e.contains("tag_id 600") && e.contains("0 to 586"), "{e}");
+        let e = bad("tag_size_mm=20", "tag_size_mm=-2");
+        assert!(e.contains("tag_size_mm -2"), "{e}");
+        let e = bad("tag_size_mm=20", "tag_size_mm=36");
+        assert!(e.contains("does not fit"), "{e}");
+        let e = bad("kind='tag'", "kind='qr'");
+        assert!(e.contains("kind") && e.contains("qr"), "{e}");
+        let e = bad("kind='tag'\n", "tag_family='apriltag_36h11'\n");
+        assert!(e.contains("tag_family is for kind"), "{e}");
+        let e = bad("kind='tag'", "kind='tag'\ntag_family='aruco_4x4'");
+        assert!(e.contains("tag_family") || e.contains("aruco_4x4"), "{e}");
+        let twice = TAG_WORLD.replace(
+            "id='c'\noffset_mm=[0,0]",
+            "id='c'\nkind='tag'\ntag_id=7\ntag_size_mm=8\noffset_mm=[0,0]",
+        );
+        let e = World::from_toml(&twice, "t").unwrap_err().to_string();
+        assert!(e.contains("tag_id 7") && e.contains("twice"), "{e}");
     }
 
     #[test]

@@ -5,7 +5,8 @@
 //! - [`Scene`]: everything one frame shows, in the frames the mock's world knows:
 //!   the true left-camera pose in the robot base frame (true flange pose × true hand-eye,
 //!   see [`Scene::from_flange`]), the needle in the camera frame, target blocks with their
-//!   cross marks and the calibration board in the base frame, and the optics.
+//!   cross marks or fiducial tags ([`TagMark`]) and the calibration board in the base
+//!   frame, and the optics.
 //! - [`Renderer`]: pinhole + plumb_bob distortion, defocus blur, pixel-area anti-aliasing
 //!   (edges integrated analytically, accurate to ~0.01 px), seeded noise. Only the regions
 //!   of interest around visible objects are drawn.
@@ -31,6 +32,7 @@ mod photometric;
 mod render;
 mod scene;
 mod server;
+mod tag;
 mod views;
 
 pub use photometric::{
@@ -44,9 +46,12 @@ pub use scene::{
     DEFAULT_NEEDLE_TIP_LENGTH_M,
 };
 pub use server::{serve, serve_with, RenderCache};
+pub use tag::TagMark;
 pub use views::{hand_eye_scenes, look_at, reach_scene, stereo_calibration_scenes};
 
 #[cfg(test)]
 mod photometric_tests;
+#[cfg(test)]
+mod tag_tests;
 #[cfg(test)]
 mod tests;

@@ -547,9 +547,14 @@ fn draw_block(eye: &Eye, b: &TargetBlock, optics: &Optics, img: &mut [f32]) {
             if face <= 0.0 {
                 continue;
             }
-            let line_x = strip(v * sy, hw * sy, 1.0) * phi((l - u.abs()) * sx);
-            let line_y = strip(u * sx, hw * sx, 1.0) * phi((l - v.abs()) * sy);
-            let cross = line_x + line_y - line_x * line_y;
+            let cross = match &b.tag {
+                Some(tag) => tag.coverage(u, v, sx, sy),
+                None => {
+                    let line_x = strip(v * sy, hw * sy, 1.0) * phi((l - u.abs()) * sx);
+                    let line_y = strip(u * sx, hw * sx, 1.0) * phi((l - v.abs()) * sy);
+                    line_x + line_y - line_x * line_y
+                }
+            };
             let mut value = b.face_gray * (1.0 - cross) + line_gray * cross;
             if let Some(p) = &print {
                 if p.texture != 0.0 {

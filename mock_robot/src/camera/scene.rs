@@ -5,6 +5,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use hp_stereo::StereoRig;
 
 use super::photometric::Photometry;
+use super::tag::TagMark;
 
 /// Radius of the default needle's shaft (m): a 0.8 mm needle.
 pub const DEFAULT_NEEDLE_RADIUS_M: f64 = 0.0004;
@@ -51,7 +52,7 @@ impl Needle {
 }
 
 /// A target block: a light square face with a dark cross (two lines crossing at its
-/// centre), as in the paper's real experiment. Only the face is drawn.
+/// centre), as in the paper's real experiment, or a fiducial tag. Only the face is drawn.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TargetBlock {
     /// Pose of the face in the base frame: origin at the cross centre (the target point),
@@ -65,8 +66,11 @@ pub struct TargetBlock {
     pub line_width_m: f64,
     /// Grey level of the face.
     pub face_gray: f64,
-    /// Grey level of the lines.
+    /// Grey level of the lines (and of a tag's black cells).
     pub line_gray: f64,
+    /// A tag printed instead of the cross, centred at the face's origin, its x and y
+    /// along the face's (see [`TagMark`]).
+    pub tag: Option<TagMark>,
 }
 
 impl TargetBlock {
@@ -84,6 +88,7 @@ impl TargetBlock {
             line_width_m: 0.0006,
             face_gray: 215.0,
             line_gray: 40.0,
+            tag: None,
         }
     }
 
