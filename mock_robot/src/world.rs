@@ -139,11 +139,14 @@ impl TargetMark {
                 let id = self
                     .tag_id
                     .ok_or_else(|| format!("{} is missing (kind = \"tag\")", key("tag_id")))?;
-                let size = self.tag_size_mm.ok_or_else(|| {
-                    format!("{} is missing (kind = \"tag\")", key("tag_size_mm"))
-                })?;
+                let size = self
+                    .tag_size_mm
+                    .ok_or_else(|| format!("{} is missing (kind = \"tag\")", key("tag_size_mm")))?;
                 if !(size.is_finite() && size > 0.0) {
-                    return Err(format!("{} {size} must be a positive number", key("tag_size_mm")));
+                    return Err(format!(
+                        "{} {size} must be a positive number",
+                        key("tag_size_mm")
+                    ));
                 }
                 if id >= family.codes() {
                     return Err(format!(

@@ -15,16 +15,27 @@
 //! slanted up to `--slant-deg` from facing the needle, and the tip from a tip calibration
 //! made on the bench first (needle alone, `--frames` views, as `hpctl calib tip` does),
 //! standing in wherever the live tip is over the mark.
+//!
+//! `--target tag` measures an AprilTag 36h11 (a random id per scene, `--tag-size-mm` on a
+//! face 1.5 × as wide) instead of the cross, and reports the tag's false detections (a
+//! tag of another id in view, or the measurement naming another) and the error of the
+//! face's measured normal. `--face-slant-deg` turns the face that far from facing the
+//! camera (about a random axis in its plane); `--false-tags` counts tags reported in
+//! the cross's frames too.
 
 use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
-use hp_mock_robot::camera::{default_hand_eye, reach_scene, Renderer, Scene, TargetBlock};
+use hp_mock_robot::camera::{default_hand_eye, reach_scene, Renderer, Scene, TagMark, TargetBlock};
 use hp_mock_robot::world::CameraSpec;
 use hp_stereo::coverage::Coverage;
-use hp_stereo::{CalibratedTip, Feature, MeasureConfig, StereoMeasurer, StereoRig, TipSource};
+use hp_stereo::tag::{detect_tags, TagDetectorConfig};
+use hp_stereo::{
+    CalibratedTip, Feature, MeasureConfig, StereoMeasurer, StereoRig, TagFamily, TagTarget,
+    TargetKind, TipSource,
+};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -78,6 +89,10 @@ pub struct BenchStereoArgs {
     /// default.
     #[arg(long)]
     needle_bias_px: Option<f64>,
+    /// The tag point's bias per eye and axis (px) the covariance assumes, instead of
+    /// hpd's default.
+    #[arg(long)]
+    tag_bias_px: Option<f64>,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
@@ -97,6 +112,18 @@ pub struct BenchStereoArgs {
     /// is on).
     #[arg(long, default_value_t = 0.0)]
     residual_speed_mm_s: f64,
+    /// The target: "cross" (the paper's mark) or "tag" (an AprilTag 36h11).
+    #[arg(long, default_value = "cross")]
+    target: String,
+    /// With --target tag: the black square's edge (mm).
+    #[arg(long, default_value_t = 20.0)]
+    tag_size_mm: f64,
+    /// Without --contact: the face turned this far from facing the camera (degrees).
+    #[arg(long, default_value_t = 0.0)]
+    face_slant_deg: f64,
+    /// Count tags reported in the frames of a cross target too (false detections).
+    #[arg(long)]
+    false_tags: bool,
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -219,6 +246,26 @@ fn stereo(args: BenchStereoArgs) -> Result<(ExitCode, serde_json::Value)> {
             args.residual_speed_mm_s
         );
     }
+    let tag = match args.target.as_str() {
+        "cross" => false,
+        "tag" => true,
+        other => bail!("--target {other:?} must be \"cross\" or \"tag\""),
+    };
+    if tag && !(args.tag_size_mm.is_finite() && (4.0..=40.0).contains(&args.tag_size_mm)) {
+        bail!(
+            "--tag-size-mm {} must be between 4 and 40",
+            args.tag_size_mm
+        );
+    }
+    if !(args.face_slant_deg.is_finite() && (0.0..=85.0).contains(&args.face_slant_deg)) {
+        bail!(
+            "--face-slant-deg {} must be between 0 and 85",
+            args.face_slant_deg
+        );
+    }
+    if tag && args.contact {
+        bail!("--contact is for the cross target only");
+    }
     let spec = CameraSpec::from_settings(Some(&args.camera), &args.camera_set)
         .map_err(|e| anyhow::anyhow!("--camera/--camera-set: {e}"))?;
     let mut photometry = spec
@@ -228,6 +275,11 @@ fn stereo(args: BenchStereoArgs) -> Result<(ExitCode, serde_json::Value)> {
     let rig = StereoRig::zed_mini_hd720();
     let renderer = Renderer::new(&rig);
     let mut config = MeasureConfig::default();
+    let family = TagFamily::AprilTag36h11;
+    if tag {
+        // The one tag in view, whichever id: the bench checks the id it reports.
+        config.target = TargetKind::Tag(TagTarget::centre(family, None, args.tag_size_mm * 1e-3));
+    }
     if let Some(b) = args.bias_px {
         if !(b.is_finite() && (0.0..=5.0).contains(&b)) {
             bail!("--bias-px {b} must be between 0 and 5");
@@ -239,6 +291,12 @@ fn stereo(args: BenchStereoArgs) -> Result<(ExitCode, serde_json::Value)> {
             bail!("--needle-bias-px {b} must be between 0 and 5");
         }
         config.needle_bias_px = b;
+    }
+    if let Some(b) = args.tag_bias_px {
+        if !(b.is_finite() && (0.0..=5.0).contains(&b)) {
+            bail!("--tag-bias-px {b} must be between 0 and 5");
+        }
+        config.tag_bias_px = b;
     }
     let (measurer, calibration) = match &args.calib {
         None => (
@@ -278,6 +336,10 @@ fn stereo(args: BenchStereoArgs) -> Result<(ExitCode, serde_json::Value)> {
     let mut render_times = Vec::new();
     let mut failures = Vec::new();
     let (mut attempted, mut found_target, mut found_tip) = (0usize, 0usize, 0usize);
+    let (mut false_tags, mut wrong_ids, mut normal_errors_deg) = (0usize, 0usize, Vec::new());
+    // Frames whose tag the detector decoded in both eyes (whatever became of the tip).
+    let mut tag_seen = 0usize;
+    let tag_cfg = TagDetectorConfig::default();
     for k in 0..args.scenes {
         let (mut scene, true_target, true_tip) = if args.contact {
             contact_scene(
@@ -294,6 +356,27 @@ fn stereo(args: BenchStereoArgs) -> Result<(ExitCode, serde_json::Value)> {
         if args.no_needle {
             scene.needle = None;
         }
+        let mut true_id = None;
+        if let Some(block) = scene.blocks.first_mut() {
+            if !args.contact && args.face_slant_deg > 0.0 {
+                let phi = rng.gen_range(0.0..std::f64::consts::TAU);
+                let axis = nalgebra::Unit::new_normalize(Vector3::new(phi.cos(), phi.sin(), 0.0));
+                let r = block.base_from_face.rotation
+                    * UnitQuaternion::from_axis_angle(&axis, args.face_slant_deg.to_radians());
+                block.base_from_face.rotation = r;
+            }
+            if tag {
+                let id = rng.gen_range(0..family.codes());
+                block.size_m = 1.5 * args.tag_size_mm * 1e-3;
+                block.tag = Some(
+                    TagMark::new(family, id, args.tag_size_mm * 1e-3).context("the bench's tag")?,
+                );
+                true_id = Some(id);
+            }
+        }
+        let true_normal = scene.blocks.first().map(|b| {
+            scene.base_from_camera.inverse().rotation * (b.base_from_face.rotation * Vector3::z())
+        });
         let truth = true_target - true_tip;
         scene.photometry = photometry.clone();
         if let (Some(blur), true) = (&photometry.motion, args.residual_speed_mm_s > 0.0) {
@@ -332,6 +415,24 @@ fn stereo(args: BenchStereoArgs) -> Result<(ExitCode, serde_json::Value)> {
             });
             times.push(t.elapsed().as_secs_f64() * 1e3);
             attempted += 1;
+            if tag || args.false_tags {
+                let mut seen_eyes = 0;
+                // Every tag the detector reports in either eye that is not the one in view.
+                for eye in [&frame.left, &frame.right] {
+                    let view = hp_stereo::image::GrayView::new(
+                        frame.width as usize,
+                        frame.height as usize,
+                        eye,
+                    )
+                    .context("a rendered frame")?;
+                    let found = detect_tags(&view, family, &tag_cfg)?;
+                    false_tags += found.iter().filter(|d| Some(d.id) != true_id).count();
+                    seen_eyes += usize::from(
+                        true_id.is_some() && found.iter().any(|d| Some(d.id) == true_id),
+                    );
+                }
+                tag_seen += usize::from(seen_eyes == 2);
+            }
             match det {
                 Ok(d) => {
                     found_target += 1;
@@ -350,6 +451,12 @@ fn stereo(args: BenchStereoArgs) -> Result<(ExitCode, serde_json::Value)> {
         }
         match measurer.measure_detections(&dets) {
             Ok(m) => {
+                if tag && m.tag_id != true_id {
+                    wrong_ids += 1;
+                }
+                if let (Some(n), Some(t)) = (m.target_normal, true_normal) {
+                    normal_errors_deg.push(n.dot(&t).clamp(-1.0, 1.0).acos().to_degrees());
+                }
                 let e = m.delta_camera_m - truth;
                 target_sq_mm2 += (m.target.position_m - true_target).norm_squared() * 1e6;
                 tip_sq_mm2 += (m.tip.position_m - true_tip).norm_squared() * 1e6;
@@ -403,7 +510,18 @@ fn stereo(args: BenchStereoArgs) -> Result<(ExitCode, serde_json::Value)> {
         "delta": cov_delta.report(), "target": cov_target.report(), "tip": cov_tip.report(),
         "live_tip": cov_live.report(), "calibrated_tip": cov_calibrated.report(),
     });
+    let normal_rms_deg = (normal_errors_deg.iter().map(|e| e * e).sum::<f64>()
+        / normal_errors_deg.len().max(1) as f64)
+        .sqrt();
+    let normal_max_deg = normal_errors_deg.iter().copied().fold(f64::NAN, f64::max);
     let report = json!({
+        "target": args.target, "face_slant_deg": args.face_slant_deg,
+        "tag_size_mm": if tag { Some(args.tag_size_mm) } else { None },
+        "false_tag_detections": if tag || args.false_tags { Some(false_tags) } else { None },
+        "wrong_tag_ids": if tag { Some(wrong_ids) } else { None },
+        "tag_detection_rate": if tag { Some(rate(tag_seen)) } else { None },
+        "normal_rms_error_deg": if tag { Some(normal_rms_deg) } else { None },
+        "normal_max_error_deg": if tag { Some(normal_max_deg) } else { None },
         "rms_error_mm": rms, "max_error_mm": max,
         "p50_frame_ms": p50, "p99_frame_ms": p99, "p50_render_ms": render_p50,
         "range_mm": args.range_mm, "frames": args.frames, "scenes": args.scenes,
@@ -433,6 +551,25 @@ fn stereo(args: BenchStereoArgs) -> Result<(ExitCode, serde_json::Value)> {
                 format!(" + {}", args.camera_set.join(", "))
             }
         );
+        println!(
+            "  target: {}, face slant {} deg",
+            args.target, args.face_slant_deg
+        );
+        if tag || args.false_tags {
+            println!(
+                "  false tag detections: {false_tags} in {attempted} frame pairs; measurements naming a wrong id: {wrong_ids}"
+            );
+        }
+        if tag {
+            println!(
+                "  tag decoded in both eyes in {:.1} % of {attempted} frames",
+                rate(tag_seen) * 100.0
+            );
+            println!(
+                "  face normal error: RMS {normal_rms_deg:.3} deg, max {normal_max_deg:.3} deg over {} measurements",
+                normal_errors_deg.len()
+            );
+        }
         println!(
             "  detected: target in {:.1} % and tip in {:.1} % of {attempted} frames",
             target_rate * 100.0,
@@ -493,12 +630,17 @@ mod tests {
             slant_deg: 40.0,
             bias_px: None,
             needle_bias_px: None,
+            tag_bias_px: None,
             no_needle: false,
             json: true,
             camera: "off".into(),
             camera_set: Vec::new(),
             camera_seed: None,
             residual_speed_mm_s: 0.0,
+            target: "cross".into(),
+            tag_size_mm: 20.0,
+            face_slant_deg: 0.0,
+            false_tags: false,
         }
     }
 
@@ -556,6 +698,35 @@ mod tests {
         bare.needle_bias_px = Some(0.0);
         let (_, bare) = stereo(bare).unwrap();
         assert!(within_3_sigma(&bare, "target") < 0.5, "{bare}");
+    }
+
+    /// A tag target at 100 mm, slanted 30°: found in every frame, the right id, no other
+    /// tag, the error inside its σ, the normal within a degree.
+    #[test]
+    fn the_tag_bench_finds_the_right_tag_and_holds_its_error_in_its_sigma() {
+        let (code, r) = stereo(BenchStereoArgs {
+            frames: 3,
+            scenes: 6,
+            seed: 3,
+            target: "tag".into(),
+            face_slant_deg: 30.0,
+            ..defaults()
+        })
+        .unwrap();
+        assert_eq!(code, ExitCode::SUCCESS, "{r}");
+        assert_eq!(r["tag_detection_rate"].as_f64(), Some(1.0), "{r}");
+        assert_eq!(r["false_tag_detections"].as_u64(), Some(0), "{r}");
+        assert_eq!(r["wrong_tag_ids"].as_u64(), Some(0), "{r}");
+        assert!(within_3_sigma(&r, "target") >= 0.99, "{r}");
+        assert!(r["target_rms_error_mm"].as_f64().unwrap() < 0.02, "{r}");
+        assert!(r["normal_max_error_deg"].as_f64().unwrap() < 1.0, "{r}");
+        let e = stereo(BenchStereoArgs {
+            target: "circle".into(),
+            ..defaults()
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("--target"), "{e}");
     }
 
     #[test]

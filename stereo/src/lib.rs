@@ -59,12 +59,12 @@ pub use measure::{
     BaseDelta, CalibratedTip, FrameDetections, MeasureConfig, Measurement, PointEstimate,
     StereoMeasurer, StereoPoint, TagStereo, TargetKind, TipSource,
 };
-pub use tag::{TagBitmap, TagFamily, TagTarget};
 pub use rectify::Rectifier;
 pub use source::{
     check_device_size, frame_from_mat, read_frame_files, read_gray, write_side_by_side_png,
     FrameSource, ImagePairSource, MockCameraSource, UvcStereoSource, UvcZedSource, VideoFileSource,
 };
+pub use tag::{TagBitmap, TagFamily, TagTarget};
 pub use zed_conf::{row_misalignment_px, write_zed_conf, ZedConf, ZedResolution, ZedRotation};
 
 /// OpenCV helpers shared with `hp-calib` (matrix conversions).

@@ -68,6 +68,10 @@ pub struct MeasureConfig {
     /// error near the needle was 10–100 × its σ (0.036 mm RMS, 0.0014 mm without the
     /// needle drawn); 0.2 px puts 100 % of 200 contact scenes inside 3 σ.
     pub needle_bias_px: f64,
+    /// 1-σ of a tag target point's bias (px, per eye and axis), in place of
+    /// [`Self::detector_bias_px`] for a tag: the edge lines' misfit, the same in every
+    /// still frame.
+    pub tag_bias_px: f64,
 }
 
 impl Default for MeasureConfig {
@@ -83,6 +87,7 @@ impl Default for MeasureConfig {
             tip_tolerance_m: 1e-3,
             detector_bias_px: 0.04,
             needle_bias_px: 0.2,
+            tag_bias_px: 0.04,
         }
     }
 }
@@ -447,8 +452,22 @@ impl StereoMeasurer {
                     None => [Vec::new(), Vec::new()],
                 };
                 let cross = [
-                    detect_cross_candidates(&views[0], &coarse[0], Eye::Left, d, hints[0], &seeds[0]),
-                    detect_cross_candidates(&views[1], &coarse[1], Eye::Right, d, hints[1], &seeds[1]),
+                    detect_cross_candidates(
+                        &views[0],
+                        &coarse[0],
+                        Eye::Left,
+                        d,
+                        hints[0],
+                        &seeds[0],
+                    ),
+                    detect_cross_candidates(
+                        &views[1],
+                        &coarse[1],
+                        Eye::Right,
+                        d,
+                        hints[1],
+                        &seeds[1],
+                    ),
                 ];
                 let [cl, cr] = cross;
                 let (cl, cr) = both(Feature::Target, cl, cr)?;
@@ -913,10 +932,14 @@ impl StereoMeasurer {
             target.cov_m2 = wider(spread, target.cov_m2);
         }
         // The needle near the lines in any frame: the mark's bias near the needle.
+        let own_bias_px = match self.cfg.target {
+            TargetKind::Cross => self.cfg.detector_bias_px,
+            TargetKind::Tag(_) => self.cfg.tag_bias_px,
+        };
         let bias_px = if dets.iter().any(|d| d.needle_near_mark) {
-            self.cfg.detector_bias_px.hypot(self.cfg.needle_bias_px)
+            own_bias_px.hypot(self.cfg.needle_bias_px)
         } else {
-            self.cfg.detector_bias_px
+            own_bias_px
         };
         target.cov_m2 += self
             .bias_cov_px(&mean_target, bias_px)
@@ -966,7 +989,11 @@ impl StereoMeasurer {
     /// rectified pixels and triangulated, the normal across the diagonals. `(None, None)`
     /// for a cross target.
     fn tag_normal(&self, dets: &[FrameDetections]) -> Result<(Option<u32>, Option<Vector3<f64>>)> {
-        let Some(tags) = dets.iter().map(|d| d.tag).collect::<Option<Vec<TagStereo>>>() else {
+        let Some(tags) = dets
+            .iter()
+            .map(|d| d.tag)
+            .collect::<Option<Vec<TagStereo>>>()
+        else {
             return Ok((None, None));
         };
         let Some(first) = tags.first() else {
@@ -981,14 +1008,18 @@ impl StereoMeasurer {
         let mut c = [Vector3::zeros(); 4];
         for (k, corner) in c.iter_mut().enumerate() {
             let m = mean_point(tags.iter().map(|t| &t.corners[k]));
-            *corner = self.triangulate_checked(Feature::Tag, &m, false)?.position_m;
+            *corner = self
+                .triangulate_checked(Feature::Tag, &m, false)?
+                .position_m;
         }
         let n = (c[3] - c[1]).cross(&(c[2] - c[0]));
-        let n = n.try_normalize(1e-12).ok_or_else(|| StereoError::Refinement {
-            feature: Feature::Tag,
-            eye: Eye::Left,
-            reason: "the triangulated corners are degenerate".into(),
-        })?;
+        let n = n
+            .try_normalize(1e-12)
+            .ok_or_else(|| StereoError::Refinement {
+                feature: Feature::Tag,
+                eye: Eye::Left,
+                reason: "the triangulated corners are degenerate".into(),
+            })?;
         Ok((Some(first.id), Some(n)))
     }
 
@@ -1000,7 +1031,7 @@ impl StereoMeasurer {
         views: &[GrayView; 2],
         t: &TagTarget,
         expected: Option<Vector3<f64>>,
-    ) -> Result<(StereoPoint, TagStereo, [Vec<(f64, f64)>; 2])> {
+    ) -> Result<(StereoPoint, TagStereo, MarkPoints)> {
         t.validate()?;
         let cfg = &self.cfg.tag_detector;
         let find = |i: usize, eye: Eye| -> Result<Vec<TagDetection>> {
@@ -1023,13 +1054,20 @@ impl StereoMeasurer {
             if let Some(w) = ids.windows(2).find(|w| w[0] == w[1]) {
                 return Err(StereoError::TagIds {
                     ids: vec![w[0]],
-                    detail: format!("the {eye} image shows this id twice; give every tag in view its own id"),
+                    detail: format!(
+                        "the {eye} image shows this id twice; give every tag in view its own id"
+                    ),
                 });
             }
         }
         let pairs: Vec<(&TagDetection, &TagDetection)> = left
             .iter()
-            .flat_map(|a| right.iter().filter(move |b| b.id == a.id).map(move |b| (a, b)))
+            .flat_map(|a| {
+                right
+                    .iter()
+                    .filter(move |b| b.id == a.id)
+                    .map(move |b| (a, b))
+            })
             .collect();
         let pair = match (pairs.len(), expected) {
             (0, _) => {
@@ -1121,7 +1159,9 @@ impl StereoMeasurer {
             let fit = LineFit::fit(&pts).ok_or_else(|| refine(format!("edge {k} degenerate")))?;
             let st2: f64 = pts
                 .iter()
-                .map(|p| ((p.0 - fit.point.0) * fit.dir.0 + (p.1 - fit.point.1) * fit.dir.1).powi(2))
+                .map(|p| {
+                    ((p.0 - fit.point.0) * fit.dir.0 + (p.1 - fit.point.1) * fit.dir.1).powi(2)
+                })
                 .sum();
             let var_d = fit.rms.powi(2) / fit.n as f64;
             let var_angle = fit.rms.powi(2) / st2.max(1e-9);
@@ -1136,7 +1176,10 @@ impl StereoMeasurer {
                 let n = base.normal();
                 let (c, s) = (p[2 * k + 1].cos(), p[2 * k + 1].sin());
                 f.point = (base.point.0 + n.0 * p[2 * k], base.point.1 + n.1 * p[2 * k]);
-                f.dir = (base.dir.0 * c - base.dir.1 * s, base.dir.0 * s + base.dir.1 * c);
+                f.dir = (
+                    base.dir.0 * c - base.dir.1 * s,
+                    base.dir.0 * s + base.dir.1 * c,
+                );
             }
             let mut c = [(0.0, 0.0); 4];
             for (k, corner) in c.iter_mut().enumerate() {
@@ -1192,6 +1235,9 @@ impl StereoMeasurer {
         Ok(tip)
     }
 }
+
+/// Points found on the mark in each eye (raw px): the cross's lines or a tag's edges.
+type MarkPoints = [Vec<(f64, f64)>; 2];
 
 /// The mean of N detections of one feature; the covariance of the mean is Σ cov / N².
 fn mean_point<'a>(points: impl ExactSizeIterator<Item = &'a StereoPoint>) -> StereoPoint {

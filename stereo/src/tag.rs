@@ -60,7 +60,9 @@ impl TagFamily {
 
     fn dictionary(self) -> Result<Ptr<opencv::aruco::Dictionary>> {
         let name = match self {
-            TagFamily::AprilTag36h11 => opencv::aruco::PREDEFINED_DICTIONARY_NAME::DICT_APRILTAG_36h11,
+            TagFamily::AprilTag36h11 => {
+                opencv::aruco::PREDEFINED_DICTIONARY_NAME::DICT_APRILTAG_36h11
+            }
         };
         Ok(opencv::aruco::get_predefined_dictionary(name)?)
     }
@@ -91,9 +93,7 @@ impl std::str::FromStr for TagFamily {
     fn from_str(s: &str) -> std::result::Result<Self, Self::Err> {
         match s {
             "apriltag_36h11" | "tag36h11" | "36h11" => Ok(TagFamily::AprilTag36h11),
-            _ => Err(format!(
-                "unknown tag family {s:?} (known: apriltag_36h11)"
-            )),
+            _ => Err(format!("unknown tag family {s:?} (known: apriltag_36h11)")),
         }
     }
 }
@@ -121,7 +121,11 @@ impl TagBitmap {
             return Err(StereoError::Refinement {
                 feature: Feature::Tag,
                 eye: Eye::Left,
-                reason: format!("drawMarker gave {}x{} cells, not {n}", img.cols(), img.rows()),
+                reason: format!(
+                    "drawMarker gave {}x{} cells, not {n}",
+                    img.cols(),
+                    img.rows()
+                ),
             });
         }
         let mut black = 0u64;
@@ -205,7 +209,11 @@ impl TagTarget {
             self.family.check_id(id)?;
         }
         let offset = self.offset_m[0] != 0.0 || self.offset_m[1] != 0.0;
-        if !self.offset_m.iter().all(|v| v.is_finite() && v.abs() <= 1.0) {
+        if !self
+            .offset_m
+            .iter()
+            .all(|v| v.is_finite() && v.abs() <= 1.0)
+        {
             return Err(StereoError::InvalidParameter {
                 name: "tag target offset",
                 value: self.offset_m[0].abs().max(self.offset_m[1].abs()),
@@ -227,7 +235,10 @@ impl TagTarget {
         if self.offset_m == [0.0, 0.0] {
             (0.0, 0.0)
         } else {
-            (self.offset_m[0] / self.size_m, self.offset_m[1] / self.size_m)
+            (
+                self.offset_m[0] / self.size_m,
+                self.offset_m[1] / self.size_m,
+            )
         }
     }
 }
@@ -246,8 +257,8 @@ pub struct TagDetectorConfig {
 impl Default for TagDetectorConfig {
     fn default() -> Self {
         TagDetectorConfig {
-            min_side_px: 24.0,
-            min_edge_points: 8,
+            min_side_px: 16.0,
+            min_edge_points: 6,
             border_margin_px: 6.0,
         }
     }
@@ -263,21 +274,16 @@ pub fn detect_tags(
     let mat = Mat::new_rows_cols_with_data(img.height as i32, img.width as i32, img.data)?;
     let dict = family.dictionary()?;
     let mut params = opencv::aruco::DetectorParameters::create()?;
-    params.set_corner_refinement_method(opencv::aruco::CornerRefineMethod::CORNER_REFINE_SUBPIX as i32);
+    params.set_corner_refinement_method(
+        opencv::aruco::CornerRefineMethod::CORNER_REFINE_SUBPIX as i32,
+    );
     params.set_corner_refinement_win_size(4);
     params.set_corner_refinement_max_iterations(50);
     params.set_corner_refinement_min_accuracy(0.01);
     let mut corners: Vector<Vector<Point2f>> = Vector::new();
     let mut ids: Vector<i32> = Vector::new();
     let mut rejected: Vector<Vector<Point2f>> = Vector::new();
-    opencv::aruco::detect_markers(
-        &mat,
-        &dict,
-        &mut corners,
-        &mut ids,
-        &params,
-        &mut rejected,
-    )?;
+    opencv::aruco::detect_markers(&mat, &dict, &mut corners, &mut ids, &params, &mut rejected)?;
     let mut out = Vec::new();
     for (quad, id) in corners.iter().zip(ids.iter()) {
         if quad.len() != 4 || id < 0 {
@@ -289,7 +295,10 @@ pub fn detect_tags(
         }
         let m = cfg.border_margin_px;
         let inside = c.iter().all(|p| {
-            p.0 >= m && p.1 >= m && p.0 <= img.width as f64 - 1.0 - m && p.1 <= img.height as f64 - 1.0 - m
+            p.0 >= m
+                && p.1 >= m
+                && p.0 <= img.width as f64 - 1.0 - m
+                && p.1 <= img.height as f64 - 1.0 - m
         });
         let shortest = (0..4)
             .map(|k| dist(c[k], c[(k + 1) % 4]))
@@ -346,9 +355,8 @@ fn refine_edges(
         if cell < 2.0 {
             return None;
         }
-        // Keep away from the corners by a cell: there the other edge's blur bends the
-        // profile.
-        let margin = (cell / len).max(0.08);
+        // Keep the profiles clear of the corners: there the other edge's blur bends them.
+        let margin = ((2.5 + half) / len).max(0.08);
         let samples = ((len * (1.0 - 2.0 * margin)) / 1.0).floor().max(2.0) as usize;
         let mut pts = Vec::with_capacity(samples);
         let mut contrasts = Vec::with_capacity(samples);
@@ -398,7 +406,10 @@ fn edge_offset(img: &GrayView, p: (f64, f64), n: (f64, f64), half: f64) -> Optio
     let mut last = (0.0, 0.0);
     for _ in 0..4 {
         let k = (half / step).round() as i32;
-        let mut prev = img.sample(p.0 + n.0 * (s0 - half - step), p.1 + n.1 * (s0 - half - step))?;
+        let mut prev = img.sample(
+            p.0 + n.0 * (s0 - half - step),
+            p.1 + n.1 * (s0 - half - step),
+        )?;
         let (mut sw, mut w) = (0.0, 0.0);
         for i in -k..=k {
             let s = s0 + i as f64 * step;
@@ -437,7 +448,10 @@ pub fn map_from_tag(corners: &[(f64, f64); 4], x: f64, y: f64) -> Option<(f64, f
     if w.abs() < 1e-12 {
         return None;
     }
-    Some(((h[0] * x + h[1] * y + h[2]) / w, (h[3] * x + h[4] * y + h[5]) / w))
+    Some((
+        (h[0] * x + h[1] * y + h[2]) / w,
+        (h[3] * x + h[4] * y + h[5]) / w,
+    ))
 }
 
 /// The homography (h33 = 1) from four point pairs, by the direct linear 8 × 8 solve.
@@ -492,7 +506,13 @@ mod tests {
 
     #[test]
     fn families_parse_by_name() {
-        assert_eq!("apriltag_36h11".parse::<TagFamily>(), Ok(TagFamily::AprilTag36h11));
-        assert!("aruco_4x4".parse::<TagFamily>().unwrap_err().contains("apriltag_36h11"));
+        assert_eq!(
+            "apriltag_36h11".parse::<TagFamily>(),
+            Ok(TagFamily::AprilTag36h11)
+        );
+        assert!("aruco_4x4"
+            .parse::<TagFamily>()
+            .unwrap_err()
+            .contains("apriltag_36h11"));
     }
 }

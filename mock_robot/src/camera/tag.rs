@@ -112,9 +112,15 @@ mod tests {
         let sharp = 1e6; // σ = 1 µm
         for r in 0..8 {
             for c in 0..8 {
-                let (u, v) = (-0.008 + (c as f64 + 0.5) * cell, 0.008 - (r as f64 + 0.5) * cell);
+                let (u, v) = (
+                    -0.008 + (c as f64 + 0.5) * cell,
+                    0.008 - (r as f64 + 0.5) * cell,
+                );
                 let want = if t.bitmap.is_black(r, c) { 1.0 } else { 0.0 };
-                assert!((t.coverage(u, v, sharp, sharp) - want).abs() < 1e-9, "{r} {c}");
+                assert!(
+                    (t.coverage(u, v, sharp, sharp) - want).abs() < 1e-9,
+                    "{r} {c}"
+                );
             }
         }
         // Outside: white. On the outer edge: half.

@@ -36,7 +36,14 @@ fn cell_with_tags(tags: &[(Vector3<f64>, u32, f64)], slant_rad: f64) -> Scene {
     let mut scene = Scene::camera_only();
     let cam = scene.base_from_camera.translation.vector;
     for (k, (c, id, size)) in tags.iter().enumerate() {
-        let b = tag_block(scene.to_base(c), &cam, *id, *size, 0.4 + k as f64, slant_rad);
+        let b = tag_block(
+            scene.to_base(c),
+            &cam,
+            *id,
+            *size,
+            0.4 + k as f64,
+            slant_rad,
+        );
         scene.blocks.push(b);
     }
     scene
@@ -77,25 +84,43 @@ fn the_rendered_tag_decodes_to_its_id_with_sub_pixel_corners() {
     let rect = measurer.rectifier();
     // Worst corner errors (px) up to 30° of slant and at 55°, and aruco's own.
     let (mut worst_refined, mut worst_slanted, mut worst_aruco): (f64, f64, f64) = (0.0, 0.0, 0.0);
-    for (k, (id, slant_deg)) in [(0u32, 0.0), (17, 30.0), (586, 55.0)].into_iter().enumerate() {
+    for (k, (id, slant_deg)) in [(0u32, 0.0), (17, 30.0), (586, 55.0)]
+        .into_iter()
+        .enumerate()
+    {
         let mut scene = cell_with_tags(&[], 0.0);
         let c = tag_ahead_of_the_tip(&scene);
         let cam = scene.base_from_camera.translation.vector;
-        let b = tag_block(scene.to_base(&c), &cam, id, 0.016, 0.3 * k as f64, f64::to_radians(slant_deg));
+        let b = tag_block(
+            scene.to_base(&c),
+            &cam,
+            id,
+            0.016,
+            0.3 * k as f64,
+            f64::to_radians(slant_deg),
+        );
         scene.blocks.push(b);
         scene.noise_seed = 11 + k as u64;
         let frame = renderer.render(&scene);
         for (eye, data) in [(Eye::Left, &frame.left), (Eye::Right, &frame.right)] {
             let view = GrayView::new(1280, 720, data).unwrap();
             let found = detect_tags(&view, FAMILY, &TagDetectorConfig::default()).unwrap();
-            assert_eq!(found.iter().map(|d| d.id).collect::<Vec<_>>(), vec![id], "{eye}");
+            assert_eq!(
+                found.iter().map(|d| d.id).collect::<Vec<_>>(),
+                vec![id],
+                "{eye}"
+            );
             let det = &found[0];
             // Compare in rectified pixels, where the edges are straight lines.
-            let truth = rect.rectify_points(eye, &true_corners(&scene, &b, eye)).unwrap();
+            let truth = rect
+                .rectify_points(eye, &true_corners(&scene, &b, eye))
+                .unwrap();
             let fits: Vec<_> = det
                 .edges
                 .iter()
-                .map(|e| hp_stereo::detect::LineFit::fit(&rect.rectify_points(eye, e).unwrap()).unwrap())
+                .map(|e| {
+                    hp_stereo::detect::LineFit::fit(&rect.rectify_points(eye, e).unwrap()).unwrap()
+                })
                 .collect();
             let aruco = rect.rectify_points(eye, &det.corners).unwrap();
             for j in 0..4 {
@@ -118,7 +143,10 @@ fn the_rendered_tag_decodes_to_its_id_with_sub_pixel_corners() {
     // Measured: 0.042 px up to 30°, 0.11 px at 55° (its short edges hold few points);
     // aruco's cornerSubPix corners 0.14–1.4 px.
     assert!(worst_refined < 0.05, "corners off by {worst_refined} px");
-    assert!(worst_slanted < 0.15, "corners at 55° off by {worst_slanted} px");
+    assert!(
+        worst_slanted < 0.15,
+        "corners at 55° off by {worst_slanted} px"
+    );
 }
 
 #[test]
@@ -127,7 +155,8 @@ fn a_stereo_measurement_of_a_tag_holds_the_truth_within_its_sigma() {
     let c = tag_ahead_of_the_tip(&scene);
     let cam = scene.base_from_camera.translation.vector;
     let b = tag_block(scene.to_base(&c), &cam, 123, 0.016, 0.7, 40f64.to_radians());
-    let true_normal = scene.base_from_camera.inverse().rotation * (b.base_from_face.rotation * Vector3::z());
+    let true_normal =
+        scene.base_from_camera.inverse().rotation * (b.base_from_face.rotation * Vector3::z());
     scene.blocks.push(b);
     let renderer = Renderer::new(&scene.rig);
     let measurer = StereoMeasurer::new(&scene.rig, tag_config(Some(123))).unwrap();
@@ -203,7 +232,10 @@ fn an_offset_target_lies_on_the_tag_plane_along_its_axes() {
 fn two_tags_in_view_are_told_apart_by_id() {
     let scene0 = cell_with_tags(&[], 0.0);
     let c = tag_ahead_of_the_tip(&scene0);
-    let (a, b) = (c + Vector3::new(-0.018, 0.0, 0.0), c + Vector3::new(0.018, 0.0, 0.0));
+    let (a, b) = (
+        c + Vector3::new(-0.018, 0.0, 0.0),
+        c + Vector3::new(0.018, 0.0, 0.0),
+    );
     let scene = cell_with_tags(&[(a, 3, 0.014), (b, 9, 0.014)], 0.0);
     let frame = Renderer::new(&scene.rig).render(&scene);
     for (id, want) in [(3, a), (9, b)] {
@@ -220,14 +252,23 @@ fn two_tags_in_view_are_told_apart_by_id() {
         .unwrap_err();
     assert!(matches!(e, StereoError::TagIds { .. }), "{e}");
     let text = e.to_string();
-    assert!(text.contains('3') && text.contains('9') && text.contains("tag id"), "{text}");
+    assert!(
+        text.contains('3') && text.contains('9') && text.contains("tag id"),
+        "{text}"
+    );
     // An id not in view is not seen (never another tag taken for it).
     let e = StereoMeasurer::new(&scene.rig, tag_config(Some(4)))
         .unwrap()
         .measure_frame(&frame)
         .unwrap_err();
     assert!(
-        matches!(e, StereoError::NotSeen { feature: hp_stereo::Feature::Tag, .. }),
+        matches!(
+            e,
+            StereoError::NotSeen {
+                feature: hp_stereo::Feature::Tag,
+                ..
+            }
+        ),
         "{e}"
     );
 }
@@ -255,11 +296,21 @@ fn a_frame_with_no_tag_reports_none() {
         for data in [&frame.left, &frame.right] {
             let view = GrayView::new(1280, 720, data).unwrap();
             let found = detect_tags(&view, FAMILY, &TagDetectorConfig::default()).unwrap();
-            assert!(found.is_empty(), "false tags {:?}", found.iter().map(|d| d.id).collect::<Vec<_>>());
+            assert!(
+                found.is_empty(),
+                "false tags {:?}",
+                found.iter().map(|d| d.id).collect::<Vec<_>>()
+            );
         }
         let e = measurer.measure_frame(&frame).unwrap_err();
         assert!(
-            matches!(e, StereoError::NotSeen { feature: hp_stereo::Feature::Tag, .. }),
+            matches!(
+                e,
+                StereoError::NotSeen {
+                    feature: hp_stereo::Feature::Tag,
+                    ..
+                }
+            ),
             "{e}"
         );
     }

@@ -9,6 +9,11 @@
 //! image's median and for the dark lines on it, as the mock renders face 215, lines 40 and
 //! table 120 of 255.
 //!
+//! `--kind tag` prints an AprilTag 36h11 instead (`--tag-id`, `--tag-size-mm` the black
+//! square's edge): its cells come from OpenCV's own dictionary (`hp_stereo::TagBitmap`,
+//! aruco's `drawMarker`), the detector's, on a white face with a two-cell quiet zone, the
+//! id printed under it.
+//!
 //! One list of shapes in millimetres from the page's top-left corner is written either way:
 //! SVG as text with mm user units, PDF with `pdf-writer` in points.
 
@@ -42,6 +47,88 @@ pub struct PrintArgs {
     /// Width of the cross's lines (mm); the mock world's is 1.
     #[arg(long, default_value_t = 1.0)]
     pub line_mm: f64,
+    /// The mark: "cross" or "tag" (a fiducial tag, `--tag-id`, `--tag-size-mm`).
+    #[arg(long, default_value = "cross")]
+    pub kind: String,
+    /// The tag's family.
+    #[arg(long, default_value = "apriltag_36h11")]
+    pub tag_family: String,
+    /// The tag's id in its family (with --kind tag).
+    #[arg(long)]
+    pub tag_id: Option<u32>,
+    /// The tag's black square edge (mm; with --kind tag).
+    #[arg(long, default_value_t = 20.0)]
+    pub tag_size_mm: f64,
+}
+
+/// The mark to print.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Mark {
+    /// The cross: arm and line (mm).
+    Cross { arm_mm: f64, line_mm: f64 },
+    /// A tag of `size_mm`.
+    Tag {
+        family: hp_stereo::TagFamily,
+        id: u32,
+        size_mm: f64,
+        bitmap: hp_stereo::TagBitmap,
+    },
+}
+
+impl Mark {
+    /// The mark of the arguments, checked.
+    fn from_args(a: &PrintArgs) -> Result<Mark> {
+        match a.kind.as_str() {
+            "cross" => {
+                if a.tag_id.is_some() {
+                    bail!("--tag-id is for --kind tag");
+                }
+                check(a.arm_mm, a.line_mm)?;
+                Ok(Mark::Cross {
+                    arm_mm: a.arm_mm,
+                    line_mm: a.line_mm,
+                })
+            }
+            "tag" => {
+                let family: hp_stereo::TagFamily = a
+                    .tag_family
+                    .parse()
+                    .map_err(|e| anyhow::anyhow!("--tag-family: {e}"))?;
+                let id = a
+                    .tag_id
+                    .context("--kind tag needs --tag-id (the id names the target)")?;
+                if id >= family.codes() {
+                    bail!(
+                        "--tag-id {id} is not a code of {family} (0 to {})",
+                        family.codes() - 1
+                    );
+                }
+                let size = a.tag_size_mm;
+                if !(size.is_finite() && (5.0..=120.0).contains(&size)) {
+                    bail!("--tag-size-mm must be in 5..=120 (mm: the black square, with its quiet zone on A4), got {size}");
+                }
+                let bitmap = hp_stereo::TagBitmap::new(family, id)
+                    .with_context(|| format!("tag {id} of {family}"))?;
+                Ok(Mark::Tag {
+                    family,
+                    id,
+                    size_mm: size,
+                    bitmap,
+                })
+            }
+            other => bail!("--kind {other:?} must be \"cross\" or \"tag\""),
+        }
+    }
+
+    /// The white face's side (mm).
+    fn face_mm(&self) -> f64 {
+        match self {
+            Mark::Cross { arm_mm, .. } => FACE_PER_ARM * arm_mm,
+            Mark::Tag {
+                size_mm, bitmap, ..
+            } => size_mm * (bitmap.cells as f64 + 4.0) / bitmap.cells as f64,
+        }
+    }
 }
 
 /// One shape, millimetres from the page's top-left corner; grey 0 is black, 1 white.
@@ -71,9 +158,9 @@ enum Shape {
 }
 
 /// The page: the mark centred in its surround, the scale bar, the name and the limits.
-fn page(name: Option<&str>, arm_mm: f64, line_mm: f64) -> Vec<Shape> {
+fn page(name: Option<&str>, mark: &Mark) -> Vec<Shape> {
     let (w, _) = PAGE_MM;
-    let face = FACE_PER_ARM * arm_mm;
+    let face = mark.face_mm();
     let surround = (3.0 * face).clamp(face + 40.0, w - 20.0);
     let (cx, cy) = (w / 2.0, 25.0 + surround / 2.0);
     let mut s = vec![
@@ -100,17 +187,49 @@ fn page(name: Option<&str>, arm_mm: f64, line_mm: f64) -> Vec<Shape> {
             h: face,
             gray: 1.0,
         },
-        Shape::Line {
-            from: (cx - arm_mm, cy),
-            to: (cx + arm_mm, cy),
-            width: line_mm,
-        },
-        Shape::Line {
-            from: (cx, cy - arm_mm),
-            to: (cx, cy + arm_mm),
-            width: line_mm,
-        },
     ];
+    match *mark {
+        Mark::Cross { arm_mm, line_mm } => {
+            s.push(Shape::Line {
+                from: (cx - arm_mm, cy),
+                to: (cx + arm_mm, cy),
+                width: line_mm,
+            });
+            s.push(Shape::Line {
+                from: (cx, cy - arm_mm),
+                to: (cx, cy + arm_mm),
+                width: line_mm,
+            });
+        }
+        Mark::Tag {
+            size_mm, bitmap, ..
+        } => {
+            // Each row's runs of black cells as one rectangle: no seams inside a run.
+            let n = bitmap.cells as i64;
+            let cell = size_mm / n as f64;
+            let (x0, y0) = (cx - size_mm / 2.0, cy - size_mm / 2.0);
+            for r in 0..n {
+                let mut c = 0;
+                while c < n {
+                    if !bitmap.is_black(r, c) {
+                        c += 1;
+                        continue;
+                    }
+                    let start = c;
+                    while c < n && bitmap.is_black(r, c) {
+                        c += 1;
+                    }
+                    s.push(Shape::Rect {
+                        x: x0 + start as f64 * cell,
+                        y: y0 + r as f64 * cell,
+                        w: (c - start) as f64 * cell,
+                        h: cell,
+                        gray: 0.0,
+                    });
+                }
+            }
+        }
+    }
     // The scale bar: 50 mm with a tick every 10 mm, the ends taller.
     let (x0, y0) = (15.0, cy + surround / 2.0 + 18.0);
     s.push(Shape::Line {
@@ -148,17 +267,45 @@ fn page(name: Option<&str>, arm_mm: f64, line_mm: f64) -> Vec<Shape> {
     if let Some(n) = name {
         line(format!("target {n}"), 6.0);
     }
-    line(
-        format!(
-            "cross: arms {arm_mm:.1} mm from the centre, lines {line_mm:.2} mm wide; face {face:.0} mm square"
-        ),
-        3.5,
-    );
-    for text in LIMITS {
-        line(text.to_string(), 3.2);
+    match *mark {
+        Mark::Cross { arm_mm, line_mm } => {
+            line(
+                format!(
+                    "cross: arms {arm_mm:.1} mm from the centre, lines {line_mm:.2} mm wide; face {face:.0} mm square"
+                ),
+                3.5,
+            );
+            for text in LIMITS {
+                line(text.to_string(), 3.2);
+            }
+        }
+        Mark::Tag {
+            family,
+            id,
+            size_mm,
+            ..
+        } => {
+            line(
+                format!(
+                    "tag: {family} id {id}, black square {size_mm:.1} mm (edge to edge); face {face:.1} mm square"
+                ),
+                3.5,
+            );
+            for text in TAG_LIMITS {
+                line(text.to_string(), 3.2);
+            }
+        }
     }
     s
 }
+
+/// What the tag detector needs, under the tag.
+const TAG_LIMITS: [&str; 4] = [
+    "The detector needs: the whole tag and its white quiet zone inside both views, its black square",
+    "at least 24 px across in each eye, matt print (no glare on the black), the sheet flat.",
+    "The id names the target: give every tag in view its own id (`hpctl target add NAME --tag-id ID`).",
+    "The target point is the tag's centre; its corners also give the face's normal.",
+];
 
 /// What the detector needs, under the mark.
 const LIMITS: [&str; 6] = [
@@ -334,22 +481,31 @@ fn format_of(out: &Path) -> Result<Format> {
 
 /// `hpctl target print`.
 pub fn print(args: PrintArgs) -> Result<ExitCode> {
-    check(args.arm_mm, args.line_mm)?;
+    let mark = Mark::from_args(&args)?;
     if let Some(n) = &args.name {
         hp_daemon::targets::check_name(n)?;
     }
     let format = format_of(&args.out)?;
-    let shapes = page(args.name.as_deref(), args.arm_mm, args.line_mm);
+    let shapes = page(args.name.as_deref(), &mark);
     let bytes = match format {
         Format::Svg => svg(&shapes).into_bytes(),
         Format::Pdf => pdf(&shapes),
     };
     std::fs::write(&args.out, bytes).with_context(|| format!("write {}", args.out.display()))?;
+    let what = match mark {
+        Mark::Cross { arm_mm, line_mm } => {
+            format!("the cross {arm_mm:.1} mm arms, {line_mm:.2} mm lines")
+        }
+        Mark::Tag {
+            family,
+            id,
+            size_mm,
+            ..
+        } => format!("{family} tag {id}, {size_mm:.1} mm black square"),
+    };
     println!(
-        "wrote {}: A4, the cross {:.1} mm arms, {:.2} mm lines, at true scale with a {SCALE_MM:.0} mm scale bar",
+        "wrote {}: A4, {what}, at true scale with a {SCALE_MM:.0} mm scale bar",
         args.out.display(),
-        args.arm_mm,
-        args.line_mm
     );
     Ok(ExitCode::SUCCESS)
 }
@@ -384,7 +540,13 @@ mod tests {
     #[test]
     fn the_svg_page_is_a4_and_its_lines_are_true_to_scale() {
         for (arm, line) in [(8.0, 1.0), (12.5, 0.6)] {
-            let text = svg(&page(Some("b1"), arm, line));
+            let text = svg(&page(
+                Some("b1"),
+                &Mark::Cross {
+                    arm_mm: arm,
+                    line_mm: line,
+                },
+            ));
             let root = &elements(&text, "svg")[0];
             assert_eq!(
                 (root["width"].as_str(), root["height"].as_str()),
@@ -434,7 +596,13 @@ mod tests {
 
     #[test]
     fn the_pdf_is_one_a4_page_in_points() {
-        let bytes = pdf(&page(Some("b1"), 8.0, 1.0));
+        let bytes = pdf(&page(
+            Some("b1"),
+            &Mark::Cross {
+                arm_mm: 8.0,
+                line_mm: 1.0,
+            },
+        ));
         assert!(bytes.starts_with(b"%PDF-"), "{:?}", &bytes[..8]);
         let text = String::from_utf8_lossy(&bytes);
         let at = text.find("/MediaBox").expect("a MediaBox");
@@ -457,6 +625,83 @@ mod tests {
         );
         assert!(text.contains("/Count 1"), "one page in the tree");
         assert!(text.contains("(target b1) Tj"), "the name is on the page");
+    }
+
+    fn tag_args(id: Option<u32>, size: f64) -> PrintArgs {
+        PrintArgs {
+            out: "t.svg".into(),
+            name: Some("t7".into()),
+            arm_mm: 8.0,
+            line_mm: 1.0,
+            kind: "tag".into(),
+            tag_family: "apriltag_36h11".into(),
+            tag_id: id,
+            tag_size_mm: size,
+        }
+    }
+
+    /// The printed tag, rasterised from its SVG rectangles at 10 px per cell, decodes with
+    /// OpenCV's aruco to its id, and its black square is `--tag-size-mm` across.
+    #[test]
+    fn the_tag_page_is_true_to_scale_and_decodes_to_its_id() {
+        let mark = Mark::from_args(&tag_args(Some(42), 24.0)).unwrap();
+        let text = svg(&page(Some("t7"), &mark));
+        assert!(text.contains("id 42"), "{text}");
+        let black: Vec<(f64, f64, f64, f64)> = elements(&text, "rect")
+            .iter()
+            .filter(|r| r["fill"] == "#000000")
+            .map(|r| (num(r, "x"), num(r, "y"), num(r, "width"), num(r, "height")))
+            .collect();
+        let x0 = black.iter().map(|b| b.0).fold(f64::MAX, f64::min);
+        let x1 = black.iter().map(|b| b.0 + b.2).fold(f64::MIN, f64::max);
+        let y0 = black.iter().map(|b| b.1).fold(f64::MAX, f64::min);
+        let y1 = black.iter().map(|b| b.1 + b.3).fold(f64::MIN, f64::max);
+        assert!((x1 - x0 - 24.0).abs() < 1e-3 && (y1 - y0 - 24.0).abs() < 1e-3);
+        // Rasterise: 3 mm (one cell) = 10 px, a two-cell white margin.
+        let px_per_mm = 10.0 / 3.0;
+        let side = 120usize;
+        let mut img = vec![255u8; side * side];
+        for (bx, by, bw, bh) in &black {
+            let to = |v: f64, o: f64| ((v - o) * px_per_mm + 20.0).round() as usize;
+            for y in to(*by, y0)..to(by + bh, y0) {
+                for x in to(*bx, x0)..to(bx + bw, x0) {
+                    img[y * side + x] = 0;
+                }
+            }
+        }
+        let view = hp_stereo::image::GrayView::new(side, side, &img).unwrap();
+        let found = hp_stereo::tag::detect_tags(
+            &view,
+            hp_stereo::TagFamily::AprilTag36h11,
+            &hp_stereo::tag::TagDetectorConfig::default(),
+        )
+        .unwrap();
+        assert_eq!(found.iter().map(|d| d.id).collect::<Vec<_>>(), vec![42]);
+        let pdf = pdf(&page(Some("t7"), &mark));
+        assert!(String::from_utf8_lossy(&pdf).contains("id 42"));
+    }
+
+    #[test]
+    fn bad_tag_arguments_are_refused_naming_the_flag() {
+        let e = Mark::from_args(&tag_args(None, 20.0))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--tag-id"), "{e}");
+        let e = Mark::from_args(&tag_args(Some(587), 20.0))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--tag-id 587"), "{e}");
+        let e = Mark::from_args(&tag_args(Some(1), 2.0))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--tag-size-mm"), "{e}");
+        let mut a = tag_args(Some(1), 20.0);
+        a.tag_family = "qr".into();
+        let e = Mark::from_args(&a).unwrap_err().to_string();
+        assert!(e.contains("--tag-family"), "{e}");
+        a.kind = "circle".into();
+        let e = Mark::from_args(&a).unwrap_err().to_string();
+        assert!(e.contains("--kind"), "{e}");
     }
 
     #[test]
