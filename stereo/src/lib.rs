@@ -10,7 +10,9 @@
 //!   is hpreach's own calibration (written by `hp-calib`, atomic writes).
 //! - [`Rectifier`]: sparse rectification with OpenCV and triangulation by the paper's
 //!   equations 2–3, cross-checked with `triangulatePoints`.
-//! - [`detect`]: sub-pixel detection on raw luma.
+//! - [`detect`]: sub-pixel detection on raw luma (the cross and the needle tip); [`tag`]:
+//!   AprilTag 36h11 fiducials through OpenCV's aruco module, the other kind of target
+//!   ([`TargetKind`]).
 //! - [`StereoMeasurer`]: the measurement hpd calls, [`Measurement`] and [`BaseDelta`];
 //!   [`coverage`]: whether their covariances hold the true errors as often as they claim.
 //! - [`Evidence`] ([`StereoMeasurer::evidence`]): what the detection of one frame went
@@ -46,6 +48,7 @@ mod measure;
 pub mod overlay;
 mod rectify;
 mod source;
+pub mod tag;
 pub mod wire;
 mod zed_conf;
 
@@ -59,13 +62,14 @@ pub use evidence::{EpipolarRows, Evidence};
 pub use frame::{PixelFormat, StereoFrame};
 pub use measure::{
     BaseDelta, CalibratedTip, DetectionTrace, FrameDetections, MeasureConfig, Measurement,
-    PointEstimate, StereoMeasurer, StereoPoint, TipSource,
+    PointEstimate, StereoMeasurer, StereoPoint, TagStereo, TargetKind, TipSource,
 };
 pub use rectify::Rectifier;
 pub use source::{
     check_device_size, frame_from_mat, read_frame_files, read_gray, write_side_by_side_png,
     FrameSource, ImagePairSource, MockCameraSource, UvcStereoSource, UvcZedSource, VideoFileSource,
 };
+pub use tag::{TagBitmap, TagFamily, TagTarget};
 pub use zed_conf::{row_misalignment_px, write_zed_conf, ZedConf, ZedResolution, ZedRotation};
 
 /// OpenCV helpers shared with `hp-calib` (matrix conversions).
