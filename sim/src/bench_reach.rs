@@ -104,6 +104,10 @@ pub struct BenchReachArgs {
     /// the minimum displacement, and the success rate within each iteration count.
     #[arg(long, value_name = "FILE")]
     plot: Option<PathBuf>,
+    /// The mock camera's photometric effects with --spawn: "off" (the ideal renderer) or
+    /// "realistic" (a ZED Mini in a lit cell), the world file's `[camera] preset`.
+    #[arg(long, default_value = "off")]
+    camera: String,
 }
 
 /// Child processes stopped (SIGTERM by pid, then SIGKILL) on drop.
@@ -171,6 +175,16 @@ cross_arm_mm = 8.0
 line_width_mm = 1.0
 "#;
 
+/// The bench world with the mock camera's `[camera] preset`.
+fn bench_world(camera: &str) -> Result<String> {
+    hp_mock_robot::world::CameraSpec::from_settings(Some(camera), &[])
+        .map_err(|e| anyhow::anyhow!("--camera: {e}"))?;
+    Ok(format!(
+        "{BENCH_WORLD}\n[camera]\npreset = {}\n",
+        toml_string(camera)
+    ))
+}
+
 /// The lowest a bench target may be (mm above the table): the top of a block that a mark
 /// stands on, with the needle's camera and flange clear of the table above it.
 const MIN_TARGET_HEIGHT_MM: f64 = 30.0;
@@ -190,7 +204,7 @@ fn spawn_cell(args: &BenchReachArgs) -> Result<(Spawned, u16, PathBuf)> {
     // One block, moved to each target in turn: the default world's other blocks would
     // stand in its way wherever a target falls into them.
     let world = root.join("world.toml");
-    std::fs::write(&world, BENCH_WORLD).context("write the bench world")?;
+    std::fs::write(&world, bench_world(&args.camera)?).context("write the bench world")?;
     let mut mock = Command::new(sibling("mock-ur3")?)
         .args([
             "--ports",

@@ -15,13 +15,22 @@
 //! slanted up to `--slant-deg` from facing the needle, and the tip from a tip calibration
 //! made on the bench first (needle alone, `--frames` views, as `hpctl calib tip` does),
 //! standing in wherever the live tip is over the mark.
+//!
+//! False detections: a frame whose target lies more than [`WRONG_MARK_MM`] from the true
+//! one (the wrong mark, or something else taken for it), and with `--no-target` (the block
+//! removed from every scene) any target at all. `--sweep noise|light|angle|blur` steps one
+//! effect from off to past its realistic value ([`sweep`]) and prints how each figure
+//! degrades, with `--plot` as a chart.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
-use hp_mock_robot::camera::{default_hand_eye, reach_scene, Renderer, Scene, TargetBlock};
+use hp_mock_robot::camera::{
+    default_hand_eye, reach_scene, slant_faces, Renderer, Scene, TargetBlock,
+};
 use hp_mock_robot::world::CameraSpec;
 use hp_stereo::coverage::Coverage;
 use hp_stereo::{CalibratedTip, Feature, MeasureConfig, StereoMeasurer, StereoRig, TipSource};
@@ -63,9 +72,11 @@ pub struct BenchStereoArgs {
     /// needle (mm).
     #[arg(long, default_value_t = 1.5)]
     offset_mm: f64,
-    /// With --contact: largest slant of the face from facing the needle (degrees).
-    #[arg(long, default_value_t = 40.0)]
-    slant_deg: f64,
+    /// With --contact: largest slant of the face from facing the needle (degrees, default
+    /// 40); else the face turned this far from facing the camera, about a random axis in
+    /// its plane (default 0).
+    #[arg(long)]
+    slant_deg: Option<f64>,
     /// With --contact: draw no needle (the calibrated tip stands in), to tell the needle's
     /// effect on the mark from the view's.
     #[arg(long)]
@@ -97,7 +108,31 @@ pub struct BenchStereoArgs {
     /// is on).
     #[arg(long, default_value_t = 0.0)]
     residual_speed_mm_s: f64,
+    /// The mock lens's blur in focus (Gaussian σ, px) instead of its 0.5 px.
+    #[arg(long)]
+    blur_px: Option<f64>,
+    /// No target block in any scene: every target reported is a false detection.
+    #[arg(long)]
+    no_target: bool,
+    /// Step one effect from off to past its realistic value, the others as `--camera`
+    /// and `--camera-set` say: sensor noise (the gain), light (vignetting's fall-off
+    /// toward the corners), angle (the face's slant) or blur (the lens's).
+    #[arg(long, value_enum)]
+    sweep: Option<sweep::Effect>,
+    /// With --sweep: also draw it to this file (.png or .svg).
+    #[arg(long, requires = "sweep")]
+    plot: Option<PathBuf>,
+    /// Print nothing (the sweep's steps).
+    #[arg(skip)]
+    quiet: bool,
 }
+
+#[path = "bench_sweep.rs"]
+mod sweep;
+
+/// A target found farther than this from the true one is the wrong mark (mm): a
+/// single frame's error at 100 mm is some 0.05 mm.
+pub const WRONG_MARK_MM: f64 = 1.0;
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     if sorted.is_empty() {
@@ -110,6 +145,7 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 /// Runs `hpreach-sim bench …`.
 pub fn run(cmd: BenchCommand) -> Result<ExitCode> {
     match cmd {
+        BenchCommand::Stereo(a) if a.sweep.is_some() => sweep::run(a),
         BenchCommand::Stereo(a) => Ok(stereo(a)?.0),
     }
 }
@@ -201,13 +237,19 @@ fn stereo(args: BenchStereoArgs) -> Result<(ExitCode, serde_json::Value)> {
     if !args.contact && (!args.range_mm.is_finite() || !(20.0..=250.0).contains(&args.range_mm)) {
         bail!("--range-mm {} must be between 20 and 250", args.range_mm);
     }
-    if args.contact
-        && !(args.offset_mm.is_finite()
-            && (0.0..=10.0).contains(&args.offset_mm)
-            && args.slant_deg.is_finite()
-            && (0.0..=70.0).contains(&args.slant_deg))
-    {
-        bail!("--offset-mm must be 0..=10 and --slant-deg 0..=70");
+    let slant_deg = args
+        .slant_deg
+        .unwrap_or(if args.contact { 40.0 } else { 0.0 });
+    if !(slant_deg.is_finite() && (0.0..=70.0).contains(&slant_deg)) {
+        bail!("--slant-deg {slant_deg} must be 0..=70");
+    }
+    if args.contact && !(args.offset_mm.is_finite() && (0.0..=10.0).contains(&args.offset_mm)) {
+        bail!("--offset-mm must be 0..=10");
+    }
+    if let Some(b) = args.blur_px {
+        if !(b.is_finite() && (0.0..=10.0).contains(&b)) {
+            bail!("--blur-px {b} must be between 0 and 10");
+        }
     }
     if args.frames == 0 || args.frames > 1000 || args.scenes == 0 || args.scenes > 10_000 {
         bail!("--frames must be 1..=1000 and --scenes 1..=10000");
@@ -278,21 +320,31 @@ fn stereo(args: BenchStereoArgs) -> Result<(ExitCode, serde_json::Value)> {
     let mut render_times = Vec::new();
     let mut failures = Vec::new();
     let (mut attempted, mut found_target, mut found_tip) = (0usize, 0usize, 0usize);
+    let mut false_detections = Vec::new();
     for k in 0..args.scenes {
         let (mut scene, true_target, true_tip) = if args.contact {
             contact_scene(
                 &rig,
                 args.offset_mm * 1e-3,
-                args.slant_deg.to_radians(),
+                slant_deg.to_radians(),
                 &mut rng,
             )
         } else {
-            let (scene, truth) = reach_scene(&rig, args.range_mm * 1e-3, &mut rng);
+            let (mut scene, truth) = reach_scene(&rig, args.range_mm * 1e-3, &mut rng);
+            if slant_deg > 0.0 {
+                slant_faces(&mut scene, slant_deg.to_radians(), &mut rng);
+            }
             let tip = scene.needle.map_or(Vector3::zeros(), |n| n.tip_camera_m);
             (scene, tip + truth, tip)
         };
         if args.no_needle {
             scene.needle = None;
+        }
+        if args.no_target {
+            scene.blocks.clear();
+        }
+        if let Some(b) = args.blur_px {
+            scene.optics.min_blur_px = b;
         }
         let truth = true_target - true_tip;
         scene.photometry = photometry.clone();
@@ -324,16 +376,31 @@ fn stereo(args: BenchStereoArgs) -> Result<(ExitCode, serde_json::Value)> {
             render_times.push(t.elapsed().as_secs_f64() * 1e3);
             let t = Instant::now();
             let det = measurer.detect(&frame).and_then(|d| {
-                measurer.triangulate(Feature::Target, &d.target)?;
+                let target = measurer.triangulate(Feature::Target, &d.target)?;
                 if let Some(tip) = &d.tip {
                     measurer.triangulate(Feature::Tip, tip)?;
                 }
-                Ok(d)
+                Ok((d, target.position_m))
             });
             times.push(t.elapsed().as_secs_f64() * 1e3);
             attempted += 1;
             match det {
-                Ok(d) => {
+                Ok((_, seen)) if args.no_target => {
+                    false_detections.push(format!(
+                        "scene {k} frame {f}: a target at {:.1} mm with none in view",
+                        seen.norm() * 1e3
+                    ));
+                }
+                Ok((_, seen)) if (seen - true_target).norm() * 1e3 > WRONG_MARK_MM => {
+                    false_detections.push(format!(
+                        "scene {k} frame {f}: the target {:.2} mm from the true one",
+                        (seen - true_target).norm() * 1e3
+                    ));
+                    failed.get_or_insert("the wrong mark".to_string());
+                }
+                // Nothing to see, nothing seen: what a frame without a target should give.
+                Err(_) if args.no_target => {}
+                Ok((d, _)) => {
                     found_target += 1;
                     found_tip += usize::from(d.tip.is_some());
                     dets.push(d);
@@ -346,6 +413,9 @@ fn stereo(args: BenchStereoArgs) -> Result<(ExitCode, serde_json::Value)> {
         }
         if let Some(e) = failed {
             failures.push(format!("scene {k}: {e}"));
+            continue;
+        }
+        if args.no_target {
             continue;
         }
         match measurer.measure_detections(&dets) {
@@ -417,8 +487,12 @@ fn stereo(args: BenchStereoArgs) -> Result<(ExitCode, serde_json::Value)> {
         "residual_speed_mm_s": args.residual_speed_mm_s,
         "frames_attempted": attempted,
         "target_detection_rate": target_rate, "tip_detection_rate": tip_rate,
+        "slant_deg": slant_deg, "blur_px": args.blur_px, "no_target": args.no_target,
+        "false_detections": false_detections.len(),
+        "false_detection_examples": false_detections.iter().take(10).collect::<Vec<_>>(),
     });
-    if args.json {
+    if args.quiet {
+    } else if args.json {
         println!("{report}");
     } else {
         println!(
@@ -464,11 +538,23 @@ fn stereo(args: BenchStereoArgs) -> Result<(ExitCode, serde_json::Value)> {
         }
         println!("  processing per frame pair: p50 {p50:.2} ms, p99 {p99:.2} ms");
         println!("  mock rendering per frame pair: p50 {render_p50:.2} ms");
+        println!(
+            "  false detections: {} of {attempted} frames{}",
+            false_detections.len(),
+            if args.no_target {
+                " (no target in view)"
+            } else {
+                ""
+            }
+        );
+        for f in false_detections.iter().take(10) {
+            println!("  false: {f}");
+        }
         for f in &failures {
             println!("  failed: {f}");
         }
     }
-    let code = if failures.is_empty() {
+    let code = if failures.is_empty() && false_detections.is_empty() {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(1)
@@ -490,7 +576,7 @@ mod tests {
             calib: None,
             contact: false,
             offset_mm: 1.5,
-            slant_deg: 40.0,
+            slant_deg: None,
             bias_px: None,
             needle_bias_px: None,
             no_needle: false,
@@ -499,6 +585,11 @@ mod tests {
             camera_set: Vec::new(),
             camera_seed: None,
             residual_speed_mm_s: 0.0,
+            blur_px: None,
+            no_target: false,
+            sweep: None,
+            plot: None,
+            quiet: true,
         }
     }
 
@@ -522,7 +613,6 @@ mod tests {
             calib: None,
             contact,
             offset_mm: 1.5,
-            slant_deg: 40.0,
             bias_px: None,
             needle_bias_px: None,
             no_needle: false,

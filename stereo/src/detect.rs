@@ -11,17 +11,24 @@
 //!   which is proportional to the silhouette width whatever the blur; it falls linearly
 //!   along the conical point, and its zero crossing is the apex.
 
-use crate::image::{blobs, Blob, GrayView, Small};
+use crate::image::{blobs, Background, Blob, GrayView, Small};
 use crate::{Eye, Feature, Result, StereoError};
 
 /// Settings of the detectors. The defaults fit the mock cell: mid-grey background, light
-/// block face, dark cross lines and a dark needle.
+/// block face, dark cross lines and a dark needle. Contrasts are fractions of the local
+/// background ([`Background`]), so that they hold wherever the light falls off.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DetectorConfig {
-    /// A pixel brighter than the background by this much is part of a block face (DN).
-    pub bright_contrast_dn: f64,
-    /// A pixel darker than the background by this much is part of the needle (DN).
-    pub dark_contrast_dn: f64,
+    /// A pixel brighter than the local background by this fraction of it is part of a
+    /// block face: a face of the mock cell is 1.8 times its table in full light, and as
+    /// little as 1.15 times under the realistic camera's lights 200 mm away.
+    pub bright_contrast: f64,
+    /// A pixel darker than the local background by this fraction of it is part of the
+    /// needle (the mock's needle is 0.3 of its table; 0.25 is the former 30 DN of 120).
+    pub dark_contrast: f64,
+    /// Smallest contrast in DN either way, whatever the background: in a dark corner a
+    /// fraction of the background is below the noise.
+    pub min_contrast_dn: f64,
     /// Downsampling factor of the coarse search.
     pub downsample: usize,
     /// Smallest block face accepted (full-resolution pixels).
@@ -35,8 +42,9 @@ pub struct DetectorConfig {
 impl Default for DetectorConfig {
     fn default() -> Self {
         DetectorConfig {
-            bright_contrast_dn: 40.0,
-            dark_contrast_dn: 30.0,
+            bright_contrast: 0.08,
+            dark_contrast: 0.25,
+            min_contrast_dn: 6.0,
             downsample: 4,
             min_target_area_px: 300,
             min_needle_length_px: 40.0,
@@ -44,6 +52,9 @@ impl Default for DetectorConfig {
         }
     }
 }
+
+/// Background grid: blocks of this many downsampled pixels (32 px at the default 4×).
+const BACKGROUND_CELL: usize = 8;
 
 /// A straight-line fit (total least squares).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -137,25 +148,38 @@ pub struct TipDetection {
     pub sigma_across_px: f64,
 }
 
-/// The coarse view of one image: background level and candidate regions.
+/// The coarse view of one image: the background under it and candidate regions.
 #[derive(Debug, Clone)]
 pub struct Coarse {
     small: Small,
-    background: f64,
+    background: Background,
     bright: Vec<Blob>,
     dark: Vec<Blob>,
+    cfg: DetectorConfig,
 }
 
 impl Coarse {
-    /// Downsamples and segments an image.
+    /// Downsamples and segments an image: bright and dark regions against the local
+    /// background.
     pub fn new(img: &GrayView, cfg: &DetectorConfig) -> Coarse {
         let small = Small::from(img, cfg.downsample.max(1));
-        let background = small.median() as f64;
-        let hi = background + cfg.bright_contrast_dn;
-        let lo = background - cfg.dark_contrast_dn;
+        let background = Background::estimate(&small, BACKGROUND_CELL);
+        let under = background.on(&small);
+        let (rb, rd, floor) = (
+            cfg.bright_contrast as f32,
+            cfg.dark_contrast as f32,
+            cfg.min_contrast_dn as f32,
+        );
         let f2 = cfg.downsample.max(1).pow(2);
-        let bright_mask: Vec<bool> = small.data.iter().map(|&v| v as f64 > hi).collect();
-        let dark_mask: Vec<bool> = small.data.iter().map(|&v| (v as f64) < lo).collect();
+        let (bright_mask, dark_mask): (Vec<bool>, Vec<bool>) = small
+            .data
+            .iter()
+            .zip(&under)
+            .map(|(&v, &b)| {
+                let v = v as f32;
+                (v > b + (rb * b).max(floor), v < b - (rd * b).max(floor))
+            })
+            .unzip();
         let bright = blobs(
             &bright_mask,
             small.width,
@@ -168,12 +192,45 @@ impl Coarse {
             background,
             bright,
             dark,
+            cfg: *cfg,
         }
     }
 
-    /// The background grey level (median).
+    /// The background grey level: the median of the local background.
     pub fn background(&self) -> f64 {
-        self.background
+        self.background.median()
+    }
+
+    /// A summary of the candidate regions (debugging).
+    pub fn debug_blobs(&self) -> String {
+        let f = |b: &Blob| {
+            let c = self.small.to_full(b.centroid.0, b.centroid.1);
+            format!(
+                "[a{} c({:.0},{:.0}) e{:.1} bd{}]",
+                b.area,
+                c.0,
+                c.1,
+                b.principal_axis().1,
+                b.touches_border
+            )
+        };
+        format!(
+            "bright {} dark {}",
+            self.bright.iter().map(f).collect::<Vec<_>>().join(""),
+            self.dark.iter().map(f).collect::<Vec<_>>().join("")
+        )
+    }
+
+    /// The local background at a full-resolution point.
+    pub fn background_at(&self, p: (f64, f64)) -> f64 {
+        self.background.at(p.0, p.1)
+    }
+
+    /// The least grey level of a face around `p`: brighter than the local background by
+    /// half the coarse stage's contrast (a ring is sampled on the face, clear of its blur).
+    fn min_face_at(&self, p: (f64, f64)) -> f64 {
+        let b = self.background_at(p);
+        b + (0.5 * self.cfg.bright_contrast * b).max(self.cfg.min_contrast_dn)
     }
 }
 
@@ -202,7 +259,10 @@ struct LineProfile {
 type ArmSample = ((f64, f64), LineProfile, usize);
 
 /// Darkness-weighted centroid of a profile across a line through `c` with normal `n`,
-/// `half` px either side; background from the two outermost samples each side.
+/// `half` px either side; background from the two outermost samples each side, a straight
+/// line between the two sides: light falling off across the face would otherwise pull
+/// the centroid toward its dark side (0.3 px for a 20 % fall-off over a 20 mm face at
+/// 190 mm).
 #[inline]
 fn profile(img: &GrayView, c: (f64, f64), n: (f64, f64), half: i32) -> Option<LineProfile> {
     let mut vals = [0.0f64; 128];
@@ -219,10 +279,12 @@ fn profile(img: &GrayView, c: (f64, f64), n: (f64, f64), half: i32) -> Option<Li
         0.5 * (vals[len - 1] + vals[len - 2]),
     );
     let bg = 0.5 * (lo + hi);
+    // The sides' means sit at ±(half − 0.5).
+    let slope = (hi - lo) / (2 * half - 1) as f64;
     let (mut m0, mut m1, mut peak) = (0.0, 0.0, 0.0f64);
     for (k, v) in vals[2..len - 2].iter().enumerate() {
         let t = (k as i32 + 2 - half) as f64;
-        let d = bg - v;
+        let d = bg + slope * t - v;
         m0 += d;
         m1 += d * t;
         peak = peak.max(d);
@@ -360,9 +422,9 @@ pub fn detect_cross_candidates(
             let ring = shapes
                 .iter()
                 .find_map(|shape| {
-                    RING_FRACTIONS
-                        .iter()
-                        .find_map(|k| ring_search(img, start, k * side, shape, coarse.background))
+                    RING_FRACTIONS.iter().find_map(|k| {
+                        ring_search(img, start, k * side, shape, coarse.min_face_at(start))
+                    })
                 })
                 .filter(|(centre, _)| near(centre));
             // Rings from starts on the same mark meet; refinement tells the rest apart.
@@ -447,11 +509,11 @@ fn ring_search(
     c0: (f64, f64),
     r: f64,
     shape: &Shape,
-    bg: f64,
+    min_face: f64,
 ) -> Option<((f64, f64), Ring)> {
     let mut c = c0;
     for _ in 0..6 {
-        let ring = ring_directions(img, c, r, shape, bg, N_RING / 4)?;
+        let ring = ring_directions(img, c, r, shape, min_face, N_RING / 4)?;
         let at = |a: f64| {
             let u = shape.apply((a.cos(), a.sin()));
             (c.0 + r * u.0, c.1 + r * u.1)
@@ -466,7 +528,7 @@ fn ring_search(
         }
         c = next;
         if moved < 0.5 {
-            let ring = ring_directions(img, c, r, shape, bg, N_RING / 10)?;
+            let ring = ring_directions(img, c, r, shape, min_face, N_RING / 10)?;
             return Some((c, ring));
         }
     }
@@ -537,7 +599,7 @@ fn ring_directions(
     c: (f64, f64),
     r: f64,
     shape: &Shape,
-    bg: f64,
+    min_face: f64,
     tolerance: usize,
 ) -> Option<Ring> {
     const N: usize = N_RING;
@@ -550,7 +612,7 @@ fn ring_directions(
     let mut sorted = ring;
     sorted.sort_by(f64::total_cmp);
     let face = sorted[N * 3 / 4];
-    if face < bg + 10.0 {
+    if face < min_face {
         return None;
     }
     // Smoothed ring, then its separated deep minima.
@@ -953,10 +1015,10 @@ pub fn detect_tip(
 }
 
 /// Raw sums of one profile across the needle: Σv, Σt·v, Σt, count over the inner
-/// samples, the mean of the three outermost samples each side (local background), and
-/// the difference of the two sides' means.
+/// samples, the mean of the three outermost samples each side (local background), the
+/// difference of the two sides' means, and Σt².
 #[inline]
-fn profile_sums(img: &GrayView, c: (f64, f64), n: (f64, f64), half: i32) -> Option<[f64; 6]> {
+fn profile_sums(img: &GrayView, c: (f64, f64), n: (f64, f64), half: i32) -> Option<[f64; 7]> {
     let mut vals = [0.0f64; 160];
     let len = (2 * half + 1) as usize;
     if len > vals.len() || len < 9 {
@@ -970,13 +1032,14 @@ fn profile_sums(img: &GrayView, c: (f64, f64), n: (f64, f64), half: i32) -> Opti
         vals[..3].iter().sum::<f64>() / 3.0,
         vals[len - 3..].iter().sum::<f64>() / 3.0,
     );
-    let mut out = [0.0, 0.0, 0.0, 0.0, 0.5 * (lo + hi), lo - hi];
+    let mut out = [0.0, 0.0, 0.0, 0.0, 0.5 * (lo + hi), lo - hi, 0.0];
     for (k, v) in vals[3..len - 3].iter().enumerate() {
         let t = (k as i32 + 3 - half) as f64;
         out[0] += v;
         out[1] += t * v;
         out[2] += t;
         out[3] += 1.0;
+        out[6] += t * t;
     }
     Some(out)
 }
@@ -993,7 +1056,8 @@ struct AxisSample {
 }
 
 /// Profiles along `dir` from `tip`, with the background smoothed over neighbouring
-/// profiles (it varies slowly, and its noise times the window width dominates the mass).
+/// profiles (it varies slowly, and its noise times the window width dominates the mass),
+/// and its slope across the needle taken out of the centroid.
 fn axis_samples(
     img: &GrayView,
     tip: (f64, f64),
@@ -1003,7 +1067,7 @@ fn axis_samples(
     ahead: f64,
 ) -> Vec<AxisSample> {
     let n = (-dir.1, dir.0);
-    let mut raw: Vec<(f64, (f64, f64), [f64; 6])> = Vec::new();
+    let mut raw: Vec<(f64, (f64, f64), [f64; 7])> = Vec::new();
     let mut s = -back;
     while s <= ahead {
         let c = (tip.0 + s * dir.0, tip.1 + s * dir.1);
@@ -1019,11 +1083,15 @@ fn axis_samples(
         .map(|i| {
             let lo = i.saturating_sub(k);
             let hi = (i + k + 1).min(raw.len());
-            let bg = raw[lo..hi].iter().map(|r| r.2[4]).sum::<f64>() / (hi - lo) as f64;
+            let m = (hi - lo) as f64;
+            let bg = raw[lo..hi].iter().map(|r| r.2[4]).sum::<f64>() / m;
+            // The sides' means sit at ±(half − 1): the background's slope across.
+            let slope =
+                -raw[lo..hi].iter().map(|r| r.2[5]).sum::<f64>() / m / (2 * half - 2) as f64;
             let (s, c, p) = raw[i];
             let mass = p[3] * bg - p[0];
             let t = if mass.abs() > 1e-9 {
-                (bg * p[2] - p[1]) / mass
+                (bg * p[2] + slope * p[6] - p[1]) / mass
             } else {
                 0.0
             };
@@ -1129,7 +1197,25 @@ fn refine_tip(
         });
         let sides = around.iter().map(|p| p.sides.abs()).fold(0.0, f64::max);
         let uneven = (bg_hi - bg_lo).max(sides);
-        let s_apex = -icept / slope;
+        // A ground point is rounded: the cone's line meets zero some way ahead of the
+        // real end (0.9 mm for a 0.1 mm radius on this 5.7° cone), and the mass drops
+        // from the line to nothing at the end instead. Where it falls to half the line,
+        // well above the noise, is the end (a blurred step is at half height at its
+        // edge); a sharp point never leaves the line so far above zero.
+        let s_line = -icept / slope;
+        let ramp = |s: f64| slope * s + icept;
+        let ahead: Vec<(f64, f64)> = prof
+            .iter()
+            .filter(|p| p.s > taper[taper.len() - 1].0 - 4.0 && p.s < s_line)
+            .map(|p| (p.s, p.mass / ramp(p.s).max(1e-9)))
+            .collect();
+        let blunt = ahead.windows(3).find_map(|w| {
+            let (s0, q0) = w[0];
+            let (s1, q1) = w[1];
+            (q0 >= 0.5 && q1 < 0.5 && w[2].1 < 0.5 && ramp(s1) > 4.0 * rms)
+                .then(|| s0 + (q0 - 0.5) / (q0 - q1).max(1e-9) * (s1 - s0))
+        });
+        let s_apex = blunt.unwrap_or(s_line);
         let along0 = (tip.0 + s_apex * dir.0, tip.1 + s_apex * dir.1);
         let d = axis.distance(along0);
         let nn = axis.normal();

@@ -133,3 +133,16 @@ pub fn reach_scene(rig: &StereoRig, range_m: f64, rng: &mut impl Rng) -> (Scene,
     scene.blocks.push(block);
     (scene, target - tip)
 }
+
+/// Turns every face of `scene` by `slant_rad` from where it faces, about a random axis in
+/// its plane through the cross centre (the target point stays): a mark seen at a slant.
+pub fn slant_faces(scene: &mut Scene, slant_rad: f64, rng: &mut impl Rng) {
+    for block in &mut scene.blocks {
+        let phi = rng.gen_range(0.0..std::f64::consts::TAU);
+        let axis = nalgebra::Unit::new_normalize(
+            block.base_from_face.rotation * Vector3::new(phi.cos(), phi.sin(), 0.0),
+        );
+        let turn = UnitQuaternion::from_axis_angle(&axis, slant_rad);
+        block.base_from_face.rotation = turn * block.base_from_face.rotation;
+    }
+}
