@@ -20,8 +20,9 @@ use crate::{Eye, Feature, Result, StereoError};
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DetectorConfig {
     /// A pixel brighter than the local background by this fraction of it is part of a
-    /// block face: a face of the mock cell is 1.8 times its table in full light, and as
-    /// little as 1.15 times under the realistic camera's lights 200 mm away.
+    /// block face: a face of the mock cell is 1.8 times its table in full light. (Under
+    /// the realistic camera's lights 200 mm away it is as little as 1.15 times, or darker
+    /// than the table when turned away: then the mark is searched for on its own.)
     pub bright_contrast: f64,
     /// A pixel darker than the local background by this fraction of it is part of the
     /// needle (the mock's needle is 0.3 of its table; 0.25 is the former 30 DN of 120).
@@ -42,7 +43,7 @@ pub struct DetectorConfig {
 impl Default for DetectorConfig {
     fn default() -> Self {
         DetectorConfig {
-            bright_contrast: 0.08,
+            bright_contrast: 0.2,
             dark_contrast: 0.25,
             min_contrast_dn: 6.0,
             downsample: 4,
@@ -201,26 +202,6 @@ impl Coarse {
         self.background.median()
     }
 
-    /// A summary of the candidate regions (debugging).
-    pub fn debug_blobs(&self) -> String {
-        let f = |b: &Blob| {
-            let c = self.small.to_full(b.centroid.0, b.centroid.1);
-            format!(
-                "[a{} c({:.0},{:.0}) e{:.1} bd{}]",
-                b.area,
-                c.0,
-                c.1,
-                b.principal_axis().1,
-                b.touches_border
-            )
-        };
-        format!(
-            "bright {} dark {}",
-            self.bright.iter().map(f).collect::<Vec<_>>().join(""),
-            self.dark.iter().map(f).collect::<Vec<_>>().join("")
-        )
-    }
-
     /// The local background at a full-resolution point.
     pub fn background_at(&self, p: (f64, f64)) -> f64 {
         self.background.at(p.0, p.1)
@@ -259,10 +240,9 @@ struct LineProfile {
 type ArmSample = ((f64, f64), LineProfile, usize);
 
 /// Darkness-weighted centroid of a profile across a line through `c` with normal `n`,
-/// `half` px either side; background from the two outermost samples each side, a straight
-/// line between the two sides: light falling off across the face would otherwise pull
-/// the centroid toward its dark side (0.3 px for a 20 % fall-off over a 20 mm face at
-/// 190 mm).
+/// `half` px either side; background from the two outermost samples each side. (A straight
+/// line between the sides would take out a light gradient's pull, but the slope of four
+/// samples adds more noise to each centroid than the realistic camera's gradient bias.)
 #[inline]
 fn profile(img: &GrayView, c: (f64, f64), n: (f64, f64), half: i32) -> Option<LineProfile> {
     let mut vals = [0.0f64; 128];
@@ -279,12 +259,10 @@ fn profile(img: &GrayView, c: (f64, f64), n: (f64, f64), half: i32) -> Option<Li
         0.5 * (vals[len - 1] + vals[len - 2]),
     );
     let bg = 0.5 * (lo + hi);
-    // The sides' means sit at ±(half − 0.5).
-    let slope = (hi - lo) / (2 * half - 1) as f64;
     let (mut m0, mut m1, mut peak) = (0.0, 0.0, 0.0f64);
     for (k, v) in vals[2..len - 2].iter().enumerate() {
         let t = (k as i32 + 2 - half) as f64;
-        let d = bg + slope * t - v;
+        let d = bg - v;
         m0 += d;
         m1 += d * t;
         peak = peak.max(d);
@@ -348,17 +326,34 @@ pub fn detect_cross_candidates(
         Some(((hx, hy), r)) => (p.0 - hx).powi(2) + (p.1 - hy).powi(2) <= r * r,
         None => true,
     };
-    for blob in &coarse.bright {
+    // The faces, then, when no face holds a mark, the dark marks on their own: a face
+    // turned far from the lights is no brighter than the table, but its mark is dark.
+    let regions = coarse
+        .bright
+        .iter()
+        .map(|b| (b, true))
+        .chain(coarse.dark.iter().map(|b| (b, false)));
+    for (blob, is_face) in regions {
         let ((_, _), elong) = blob.principal_axis();
         let (bw, bh) = (blob.bbox.2 - blob.bbox.0 + 1, blob.bbox.3 - blob.bbox.1 + 1);
         let fill = blob.area as f64 / (bw * bh) as f64;
-        // A face at a steep slant is a thin sheared parallelogram: little of its
-        // bounding box is face.
-        if elong > MAX_FACE_ELONGATION || fill < 0.1 {
-            continue;
-        }
+        let k = coarse.small.factor;
+        let side = if is_face {
+            // A face at a steep slant is a thin sheared parallelogram: little of its
+            // bounding box is face.
+            if elong > MAX_FACE_ELONGATION || fill < 0.1 {
+                continue;
+            }
+            ((blob.area * k.pow(2)) as f64).sqrt()
+        } else {
+            // A mark alone: compact, inside the image; its face is some 1.4 times its
+            // arms' span (the mock's 20 mm face, 14 mm cross).
+            if !found.is_empty() || blob.touches_border || elong > MAX_MARK_ELONGATION {
+                continue;
+            }
+            1.4 * (k * bw.max(bh)) as f64
+        };
         let c = coarse.small.to_full(blob.centroid.0, blob.centroid.1);
-        let side = ((blob.area * coarse.small.factor.pow(2)) as f64).sqrt();
         // The mark's arms may end anywhere inside the face: try rings of several radii
         // and keep the first that crosses four arms. Start from the dark marks inside
         // the face (a cross's centroid is its centre), nearest first, then from the
@@ -416,15 +411,23 @@ pub fn detect_cross_candidates(
         if elong > 1.3 {
             shapes.extend(face_shape(blob.cov));
         }
+        // A face is brighter than the table; a mark alone says nothing of its face.
+        let min_face = |p: (f64, f64)| {
+            if is_face {
+                coarse.min_face_at(p)
+            } else {
+                f64::NEG_INFINITY
+            }
+        };
         // Every mark of the region, once: rings from starts on the same mark meet.
         let mut rings: Vec<((f64, f64), Ring)> = Vec::new();
         for &start in &starts {
             let ring = shapes
                 .iter()
                 .find_map(|shape| {
-                    RING_FRACTIONS.iter().find_map(|k| {
-                        ring_search(img, start, k * side, shape, coarse.min_face_at(start))
-                    })
+                    RING_FRACTIONS
+                        .iter()
+                        .find_map(|k| ring_search(img, start, k * side, shape, min_face(start)))
                 })
                 .filter(|(centre, _)| near(centre));
             // Rings from starts on the same mark meet; refinement tells the rest apart.
@@ -497,6 +500,10 @@ pub fn detect_cross_candidates(
 /// Longest face accepted, as the ratio of its major to minor standard deviation: a
 /// square face seen some 85° from its normal.
 const MAX_FACE_ELONGATION: f64 = 12.0;
+
+/// Longest dark region taken for a mark on its own (major to minor standard deviation):
+/// a cross seen some 70° from its normal.
+const MAX_MARK_ELONGATION: f64 = 6.0;
 
 /// Ring radii tried around a face's centre, as fractions of the face side.
 const RING_FRACTIONS: [f64; 5] = [0.15, 0.1, 0.2, 0.25, 0.3];
@@ -1212,7 +1219,7 @@ fn refine_tip(
         let blunt = ahead.windows(3).find_map(|w| {
             let (s0, q0) = w[0];
             let (s1, q1) = w[1];
-            (q0 >= 0.5 && q1 < 0.5 && w[2].1 < 0.5 && ramp(s1) > 4.0 * rms)
+            (q0 >= 0.5 && q1 < 0.5 && w[2].1 < 0.5 && ramp(s1) > (4.0 * rms).max(0.12 * a0))
                 .then(|| s0 + (q0 - 0.5) / (q0 - q1).max(1e-9) * (s1 - s0))
         });
         let s_apex = blunt.unwrap_or(s_line);

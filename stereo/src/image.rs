@@ -193,10 +193,10 @@ impl Background {
         for y in 0..small.height {
             let gy = (y / cell).min(rows - 1);
             let row = &small.data[y * small.width..(y + 1) * small.width];
-            for (x, &v) in row.iter().enumerate() {
-                let i = gy * cols + (x / cell).min(cols - 1);
-                acc[i] += v as u32;
-                count[i] += 1;
+            for (gx, chunk) in row.chunks(cell).enumerate() {
+                let i = gy * cols + gx.min(cols - 1);
+                acc[i] += chunk.iter().map(|&v| v as u32).sum::<u32>();
+                count[i] += chunk.len() as u32;
             }
         }
         let means: Vec<f64> = acc

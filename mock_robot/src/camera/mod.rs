@@ -44,9 +44,11 @@ pub use scene::{
     DEFAULT_NEEDLE_TIP_LENGTH_M,
 };
 pub use server::{serve, serve_with, RenderCache};
-pub use views::{hand_eye_scenes, look_at, reach_scene, stereo_calibration_scenes};
+pub use views::{hand_eye_scenes, look_at, reach_scene, slant_faces, stereo_calibration_scenes};
 
 #[cfg(test)]
 mod photometric_tests;
+#[cfg(test)]
+mod robust_tests;
 #[cfg(test)]
 mod tests;
