@@ -47,10 +47,12 @@ pub use scene::{
 };
 pub use server::{serve, serve_with, RenderCache};
 pub use tag::TagMark;
-pub use views::{hand_eye_scenes, look_at, reach_scene, stereo_calibration_scenes};
+pub use views::{hand_eye_scenes, look_at, reach_scene, slant_faces, stereo_calibration_scenes};
 
 #[cfg(test)]
 mod photometric_tests;
+#[cfg(test)]
+mod robust_tests;
 #[cfg(test)]
 mod tag_tests;
 #[cfg(test)]
