@@ -31,6 +31,8 @@ struct Cli {
 }
 
 #[derive(Debug, Subcommand)]
+// Parsed once per run: the size of the bench's options costs nothing.
+#[allow(clippy::large_enum_variant)]
 enum Command {
     /// Benchmarks with known truth (mock renders).
     #[command(subcommand)]

@@ -491,9 +491,9 @@ impl StereoMeasurer {
             }
         };
         if let Some(t) = trace.as_deref_mut() {
-            for i in 0..2 {
-                t.tip_error[i] = tip[i].as_ref().err().map(|e| e.to_string());
-                t.live_tip[i] = tip[i].as_ref().ok().copied();
+            for (i, found) in tip.iter().enumerate() {
+                t.tip_error[i] = found.as_ref().err().map(|e| e.to_string());
+                t.live_tip[i] = found.as_ref().ok().copied();
             }
         }
         let (target, tag, marks) = match self.cfg.target {
@@ -523,8 +523,8 @@ impl StereoMeasurer {
                     }
                 };
                 if let Some(t) = trace.as_deref_mut() {
-                    for i in 0..2 {
-                        t.cross_error[i] = cross[i].as_ref().err().map(|e| e.to_string());
+                    for (error, found) in t.cross_error.iter_mut().zip(&cross) {
+                        *error = found.as_ref().err().map(|e| e.to_string());
                     }
                 }
                 let [cl, cr] = cross;
