@@ -522,7 +522,13 @@ impl DashboardCommand {
         // The longest keyword the first words spell.
         let mut best: Option<(&'static str, usize)> = None;
         for n in 1..=words.len() {
-            let typed = squash(&text[..words[n - 1].1]);
+            // A word of only `-` or `_` spells no part of a keyword: it belongs to the
+            // argument (`popup _` is a popup saying "_", not a bare popup).
+            let (s, e) = words[n - 1];
+            if n > 1 && squash(&text[s..e]).is_empty() {
+                break;
+            }
+            let typed = squash(&text[..e]);
             if let Some(k) = KEYWORDS.iter().find(|k| squash(k) == typed) {
                 best = Some((k, n));
             }
