@@ -484,22 +484,28 @@ async fn publish_state(
             _ = guard.triggered() => return,
         }
         let Some(s) = ur.state() else { continue };
-        let msg = hp_ipc::RobotState {
-            seq: s.seq,
-            stamp_ns: hp_ipc::now_ns(),
-            controller_time_s: s.timestamp_s,
-            q: s.live.q,
-            qd: s.qd,
-            target_q: s.target_q,
-            tcp_pose: s.tcp_pose,
-            robot_mode: s.live.robot_mode.value(),
-            safety_mode: s.live.safety_mode.value(),
-            runtime_state: s.live.runtime_state.value(),
-            flags: hp_ipc::RobotState::FLAG_CONNECTED,
-        };
+        let msg = ipc_state(&s, hp_ipc::now_ns());
         if let Err(e) = publisher.publish(&msg) {
             tracing::debug!("robot/state: {e}");
         }
+    }
+}
+
+/// A decoded RTDE state as the robot-state message of iceoryx2 and the recorder, stamped
+/// `stamp_ns` (host clock).
+fn ipc_state(s: &hp_daemon::ur::UrState, stamp_ns: u64) -> hp_ipc::RobotState {
+    hp_ipc::RobotState {
+        seq: s.seq,
+        stamp_ns,
+        controller_time_s: s.timestamp_s,
+        q: s.live.q,
+        qd: s.qd,
+        target_q: s.target_q,
+        tcp_pose: s.tcp_pose,
+        robot_mode: s.live.robot_mode.value(),
+        safety_mode: s.live.safety_mode.value(),
+        runtime_state: s.live.runtime_state.value(),
+        flags: hp_ipc::RobotState::FLAG_CONNECTED,
     }
 }
 
@@ -539,19 +545,7 @@ async fn record_states(
         last_stamp_ns = hp_ipc::now_ns()
             .saturating_sub(age_ns)
             .max(last_stamp_ns + 1);
-        let msg = hp_ipc::RobotState {
-            seq: s.seq,
-            stamp_ns: last_stamp_ns,
-            controller_time_s: s.timestamp_s,
-            q: s.live.q,
-            qd: s.qd,
-            target_q: s.target_q,
-            tcp_pose: s.tcp_pose,
-            robot_mode: s.live.robot_mode.value(),
-            safety_mode: s.live.safety_mode.value(),
-            runtime_state: s.live.runtime_state.value(),
-            flags: hp_ipc::RobotState::FLAG_CONNECTED,
-        };
+        let msg = ipc_state(&s, last_stamp_ns);
         daemon.record_state(&msg);
     }
 }
